@@ -1,0 +1,51 @@
+# Two commands do all the set-up on a fresh machine:
+#   make demo   install everything into .venv/ and start the demo (localhost)
+#   make test   install everything (plus test extras and Debian chromium) and run the suite
+# Other targets: make bench, make lint, make clean.
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
+ARGS ?=
+
+.PHONY: demo test bench lint chromium install install-test clean
+
+demo: $(STAMP)
+	$(PY) -m server $(ARGS)
+
+test: $(TEST_STAMP) chromium
+	$(PY) -m pytest $(ARGS)
+
+bench: $(TEST_STAMP)
+	$(PY) -m benchmarks $(ARGS)
+
+lint: $(TEST_STAMP)
+	$(VENV)/bin/ruff check server tests benchmarks
+	$(VENV)/bin/ruff format --check server tests benchmarks
+
+install: $(STAMP)
+install-test: $(TEST_STAMP)
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(TEST_STAMP): pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e ".[test]"
+	touch $(STAMP) $@
+
+# Debian's chromium for the browser tests (never `playwright install`: no downloads).
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
+
+clean:
+	rm -rf $(VENV) .pytest_cache test-artifacts *.egg-info

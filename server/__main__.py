@@ -1,0 +1,112 @@
+"""Command line: ``python -m server`` (or ``balance-lab``) starts the demo."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+
+import uvicorn
+
+from server.app import SCENARIOS, BalanceLab, LabConfig
+from server.errors import BalanceLabError
+from server.model_loading import load_robot_config
+
+
+def parse_args(argv: list[str] | None = None) -> LabConfig:
+    variants = list(load_robot_config().variants)
+    parser = argparse.ArgumentParser(
+        prog="balance-lab",
+        description="Browser-based humanoid balance lab (TALOS, GIWC balancing).",
+    )
+    parser.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help=(
+            "interface to bind (default 127.0.0.1; 0.0.0.0 exposes the demo to "
+            "the network, without authentication)"
+        ),
+    )
+    parser.add_argument(
+        "--api-port", type=int, default=8000, help="FastAPI port (default 8000)"
+    )
+    parser.add_argument(
+        "--viser-port",
+        type=int,
+        default=8080,
+        help="viser 3-D view port (default 8080)",
+    )
+    parser.add_argument(
+        "--realtime-factor",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall second; 0 = as fast as possible (default 1.0)",
+    )
+    parser.add_argument(
+        "--scenario",
+        default="standing",
+        choices=SCENARIOS,
+        help="scenario to load (default standing)",
+    )
+    parser.add_argument(
+        "--variant",
+        default="talos",
+        choices=variants,
+        help="robot model variant (default talos, the stock robot)",
+    )
+    parser.add_argument(
+        "--log-level", default="info", choices=["debug", "info", "warning", "error"]
+    )
+    args = parser.parse_args(argv)
+    if not (args.realtime_factor >= 0 and args.realtime_factor <= 100):
+        parser.error("--realtime-factor must be in [0, 100]")
+    logging.basicConfig(
+        level=args.log_level.upper(),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    return LabConfig(
+        host=args.host,
+        api_port=args.api_port,
+        viser_port=args.viser_port,
+        realtime_factor=args.realtime_factor,
+        scenario=args.scenario,
+        variant=args.variant,
+    )
+
+
+class _Terminated(Exception):
+    """SIGTERM, re-raised by uvicorn after its graceful shutdown."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise _Terminated
+
+
+def main(argv: list[str] | None = None) -> int:
+    config = parse_args(argv)
+    try:
+        lab = BalanceLab(config)
+    except BalanceLabError as exc:
+        logging.getLogger("balance-lab").error("%s", exc)
+        return 2
+    lab.start()
+    # uvicorn catches SIGINT/SIGTERM, shuts down, then re-raises the signal to the
+    # handler that was there before it: ours, so that lab.stop() still runs.
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        # uvicorn owns SIGINT/SIGTERM: it returns after a graceful shutdown.
+        uvicorn.Server(
+            uvicorn.Config(
+                lab.app, host=config.host, port=config.api_port, log_level="warning"
+            )
+        ).run()
+    except (KeyboardInterrupt, _Terminated):
+        pass
+    finally:
+        lab.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

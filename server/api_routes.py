@@ -1,0 +1,199 @@
+"""The JSON API (FastAPI): read the state, drive the simulation from scripts.
+
+Every state-changing route validates its input completely before it submits a
+command to the simulation thread, so a refused request (422 with a message saying
+what is valid) changes nothing. OpenAPI docs are served at ``/docs``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from concurrent.futures import TimeoutError as FutureTimeout
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter, Body, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from server.errors import BalanceLabError
+from server.simulation import Simulation
+from server.snapshot import StateSnapshot
+
+log = logging.getLogger(__name__)
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+class StrictModel(BaseModel):
+    """Request body base: unknown fields are refused, naming the allowed ones."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_fields_only(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            unknown = sorted(set(data) - set(cls.model_fields))
+            if unknown:
+                allowed = ", ".join(cls.model_fields) or "none"
+                raise ValueError(
+                    f"unknown field(s) {unknown}; allowed fields: {allowed}"
+                )
+        return data
+
+
+class EmptyBody(StrictModel):
+    """No fields; an empty JSON object or no body at all."""
+
+
+class SimulationSettings(StrictModel):
+    realtime_factor: float = Field(
+        ge=0.0, le=100.0, allow_inf_nan=False, description="0 = as fast as possible"
+    )
+
+
+def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
+    """The public JSON form of a snapshot (units: m, rad, s, N, N·m)."""
+    return {
+        "time": snap.time,
+        "step": snap.step,
+        "status": snap.status,
+        "fall_reason": snap.fall_reason,
+        "realtime_factor": snap.realtime_factor,
+        "target_realtime_factor": snap.target_realtime_factor,
+        "scenario": snap.scenario,
+        "variant": snap.variant,
+        "base": {
+            "position": snap.base_position.tolist(),
+            "quaternion_wxyz": snap.base_quat_wxyz.tolist(),
+        },
+        "com": snap.com.tolist(),
+        "com_velocity": snap.com_velocity.tolist(),
+        "joints": dict(zip(snap.joint_names, snap.joint_angles.tolist(), strict=True)),
+        "joint_torques": dict(
+            zip(snap.joint_names, snap.joint_torques.tolist(), strict=True)
+        ),
+        "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
+        "controller": _jsonable(snap.controller),
+    }
+
+
+def _jsonable(value: Any) -> Any:
+    """Replace non-finite floats by None so the JSON stays standard."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
+        parts.append(f"{loc or 'body'}: {err.get('msg', 'invalid')}")
+    return "; ".join(parts)
+
+
+def create_app(sim: Simulation, viser_port: int | None = None) -> FastAPI:
+    """The FastAPI app bound to one running simulation."""
+    app = FastAPI(
+        title="Humanoid balance lab",
+        description=(
+            "Drive the TALOS balance simulation (GIWC torque-based balancing, "
+            "Abi-Farraj et al., RA-L 2019). Units: m, rad, s, N, N·m."
+        ),
+        version="0.1.0",
+    )
+    app.state.sim = sim
+    app.state.viser_port = viser_port
+
+    @app.exception_handler(RequestValidationError)
+    async def _on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse(
+            status_code=422,
+            content={
+                "detail": _validation_message(exc),
+                "errors": _jsonable(_errors(exc)),
+            },
+        )
+
+    @app.exception_handler(BalanceLabError)
+    async def _on_refused(_: Request, exc: BalanceLabError) -> JSONResponse:
+        return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+    @app.exception_handler(FutureTimeout)
+    async def _on_timeout(_: Request, exc: FutureTimeout) -> JSONResponse:
+        return JSONResponse(
+            status_code=503, content={"detail": "simulation busy, retry"}
+        )
+
+    app.include_router(_simulation_router(sim))
+    _mount_web(app)
+    return app
+
+
+def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
+    return [
+        {"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")}
+        for e in exc.errors()
+    ]
+
+
+def _simulation_router(sim: Simulation) -> APIRouter:
+    router = APIRouter(prefix="/api", tags=["simulation"])
+
+    def run(command: Callable[[Simulation], Any]) -> dict[str, Any]:
+        sim.submit(command)
+        return snapshot_json(sim.snapshot)
+
+    @router.get("/health")
+    def health() -> dict[str, str]:
+        """Liveness: ``{"status": "ok"}`` while the simulation thread runs."""
+        return {"status": "ok" if sim.running else "stopped"}
+
+    @router.get("/state")
+    def state() -> dict[str, Any]:
+        """The newest simulation state."""
+        return snapshot_json(sim.snapshot)
+
+    @router.post("/reset")
+    def reset(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Back to the start pose at t = 0."""
+        return run(lambda s: s.reset())
+
+    @router.post("/pause")
+    def pause(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Freeze simulated time (viewers keep streaming)."""
+        return run(lambda s: s.set_paused(True))
+
+    @router.post("/resume")
+    def resume(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Continue after a pause."""
+        return run(lambda s: s.set_paused(False))
+
+    @router.post("/simulation")
+    def settings(body: SimulationSettings) -> dict[str, Any]:
+        """``realtime_factor`` in [0, 100]; 0 = as fast as possible."""
+        return run(lambda s: s.set_realtime_factor(body.realtime_factor))
+
+    return router
+
+
+def _mount_web(app: FastAPI) -> None:
+    index = WEB_DIR / "index.html"
+
+    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def landing(request: Request) -> HTMLResponse:
+        port = request.app.state.viser_port
+        html = index.read_text().replace("{{VISER_PORT}}", str(port or 8080))
+        return HTMLResponse(html)
+
+    if WEB_DIR.is_dir():
+        app.mount("/web", StaticFiles(directory=WEB_DIR), name="web")

@@ -1,0 +1,74 @@
+"""Wire the parts into one process: simulation thread, viser view, FastAPI app.
+
+:class:`BalanceLab` is what ``python -m server`` runs and what the tests start on
+free ports: it owns the simulation, the viser server and its streaming thread; the
+caller runs uvicorn on :attr:`BalanceLab.app`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import viser
+
+from server.api_routes import create_app
+from server.errors import CommandError
+from server.model_loading import load_models
+from server.simulation import Simulation
+from server.viser_scene import SceneView
+
+log = logging.getLogger(__name__)
+
+SCENARIOS = ("standing",)
+"""Scenarios the command line accepts (more come with scenarios/*.toml)."""
+
+
+@dataclass(frozen=True)
+class LabConfig:
+    """How to start the lab (the command-line flags)."""
+
+    host: str = "127.0.0.1"
+    """Interface both servers bind to; 127.0.0.1 keeps the demo private."""
+    api_port: int = 8000
+    viser_port: int = 8080
+    realtime_factor: float = 1.0
+    """Simulated seconds per wall second; 0 = as fast as possible."""
+    scenario: str = "standing"
+    variant: str = "talos"
+
+
+class BalanceLab:
+    """The running lab: simulation + viser + the FastAPI app (served by the caller)."""
+
+    def __init__(self, config: LabConfig) -> None:
+        if config.scenario not in SCENARIOS:
+            raise CommandError(
+                f"Unknown scenario '{config.scenario}'; "
+                f"available: {', '.join(SCENARIOS)}"
+            )
+        self.config = config
+        models = load_models(config.variant)
+        self.sim = Simulation(models, config.realtime_factor, config.scenario)
+        self.viser = viser.ViserServer(
+            host=config.host, port=config.viser_port, verbose=False
+        )
+        self.view = SceneView(self.viser, self.sim)
+        self.app = create_app(self.sim, viser_port=config.viser_port)
+
+    def start(self) -> None:
+        self.sim.start()
+        self.view.start()
+        log.info(
+            "Balance lab up: 3-D view http://%s:%d  API http://%s:%d/docs",
+            self.config.host,
+            self.config.viser_port,
+            self.config.host,
+            self.config.api_port,
+        )
+
+    def stop(self) -> None:
+        self.view.stop()
+        self.sim.stop()
+        self.viser.stop()
+        log.info("Balance lab stopped")

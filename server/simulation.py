@@ -1,0 +1,334 @@
+"""The simulation thread: the only code that touches MuJoCo data.
+
+Each tick it drains the command queue, runs the controller, steps physics (1 ms),
+checks the state, and publishes an immutable :class:`StateSnapshot`. Everyone else
+talks to it through :meth:`Simulation.submit` (a function run in the simulation
+thread between two ticks, its result handed back) and reads
+:attr:`Simulation.snapshot`.
+
+Pacing: simulated time advances ``realtime_factor`` times as fast as the wall
+clock (0 = as fast as possible). The thread sleeps only when it is ahead by more
+than a couple of milliseconds, and forgives lateness larger than 0.1 s instead of
+racing to catch up.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any, TypeVar
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+
+from server.errors import CommandError
+from server.model_loading import RobotModels, start_configuration
+from server.robot_dynamics import RobotDynamics
+from server.snapshot import StateSnapshot, Status, frozen_copy
+from server.standing_controller import StandingController
+from server.state_mapping import StateMap
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+FloatArray = npt.NDArray[np.float64]
+
+FALL_HEIGHT_RATIO = 0.6
+"""Fallen when the base is below this share of its start height."""
+FALL_TILT_DEG = 40.0
+"""Fallen when the base tilts more than this from upright [deg]."""
+MAX_SLEEP_AHEAD = 0.002
+"""Sleep only when this far ahead of the pacing target [s]."""
+MAX_LATENESS = 0.1
+"""Lateness above this is forgiven (re-anchor the pacing clock) [s]."""
+PUBLISH_PERIOD = 0.001
+"""Publish at most this often in wall time [s]: every tick at real time, every
+few ticks when running faster (readers cannot use more)."""
+GRAVITY = 9.81
+"""[m/s²], as in models/scene.xml."""
+RTF_WINDOW = 0.5
+"""Wall-clock window over which the real-time factor is measured [s]."""
+
+
+class Simulation:
+    """Owns MjData, the controller and the loop thread."""
+
+    def __init__(
+        self,
+        models: RobotModels,
+        realtime_factor: float = 1.0,
+        scenario: str = "standing",
+    ) -> None:
+        if not math.isfinite(realtime_factor) or realtime_factor < 0:
+            raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
+        self.models = models
+        self.model = models.mj_model
+        self.data = mujoco.MjData(self.model)
+        self.map = StateMap(self.model, models.pin_model)
+        self.scenario = scenario
+        self.dt = float(self.model.opt.timestep)
+        ee_names = tuple(ee.name for ee in models.config.end_effectors)
+        self.feet = tuple(
+            ee.name for ee in models.config.end_effectors if ee.kind == "foot"
+        )
+        self.dynamics = RobotDynamics(models.pin_model, ee_names)
+        self.effort_limits = self.model.actuator_ctrlrange[
+            self.map.mj_actuator, 1
+        ].copy()
+        self.controller = StandingController(
+            self.dynamics, self.map.joint_names, self.feet, self.effort_limits
+        )
+        self.q0 = start_configuration(models.config, models.pin_model)
+        self.body_names = tuple(
+            self.model.body(i).name for i in range(self.model.nbody)
+        )
+        self._foot_ids = {
+            foot: (
+                mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, foot),
+                self.model.sensor(f"{foot}_force").adr[0],
+                self.model.sensor(f"{foot}_torque").adr[0],
+                self.model.site_bodyid[
+                    mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, foot)
+                ],
+            )
+            for foot in self.feet
+        }
+        self._q = np.zeros(self.map.nq)
+        self._v = np.zeros(self.map.nv)
+        self._tau = np.zeros(self.map.n_joints)
+        self._commands: queue.SimpleQueue[
+            tuple[Callable[[Simulation], Any], Future]
+        ] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.target_rtf = float(realtime_factor)
+        self.paused = False
+        self.fall_reason: str | None = None
+        self._rtf = 0.0
+        self._rtf_mark = (time.monotonic(), 0.0)
+        self._anchor = (time.monotonic(), 0.0)
+        self.step_count = 0
+        self._last_publish = 0.0
+        self.reset()
+
+    # --- public, thread-safe ----------------------------------------------------
+    @property
+    def snapshot(self) -> StateSnapshot:
+        """The newest published state (never blocks)."""
+        return self._snapshot
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(
+            target=self._run, name="simulation", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self, timeout: float = 3.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def submit(self, command: Callable[[Simulation], T], timeout: float = 5.0) -> T:
+        """Run ``command(sim)`` in the simulation thread; return its result.
+
+        A command validates first and mutates after, so one that raises changes
+        nothing. Without a running thread the command runs here and now.
+        """
+        if not self.running:
+            return command(self)
+        future: Future = Future()
+        self._commands.put((command, future))
+        return future.result(timeout)
+
+    # --- commands (run in the simulation thread) -------------------------------
+    def reset(self) -> None:
+        """Back to the start pose, at rest, time 0; keeps pause and pacing."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.map.write_mj(self.q0, None, self.data.qpos, self.data.qvel)
+        mujoco.mj_forward(self.model, self.data)
+        self.controller.reset(self.q0)
+        self.fall_reason = None
+        self.step_count = 0
+        self._tau[:] = 0.0
+        self._reanchor()
+        self._publish()
+
+    def set_paused(self, paused: bool) -> None:
+        self.paused = paused
+        self._reanchor()
+        self._publish()
+
+    def set_realtime_factor(self, factor: float) -> None:
+        if not math.isfinite(factor) or factor < 0 or factor > 100:
+            raise CommandError(
+                f"realtime_factor must be a number in [0, 100] (0 = as fast as "
+                f"possible), got {factor}"
+            )
+        self.target_rtf = float(factor)
+        self._reanchor()
+
+    def step(self, n: int = 1) -> None:
+        """Advance n ticks synchronously (tests, headless runs; not while running)."""
+        for _ in range(n):
+            self._tick(publish=False)
+        self._publish()
+
+    # --- the loop ---------------------------------------------------------------
+    def _run(self) -> None:
+        log.info(
+            "Simulation thread started (target real-time factor %.2f)", self.target_rtf
+        )
+        self._reanchor()
+        while not self._stop.is_set():
+            self._drain_commands()
+            if self.paused:
+                self._measure_rtf()
+                time.sleep(0.005)
+                continue
+            self._tick()
+            self._pace()
+        self._drain_commands()
+        log.info("Simulation thread stopped at t = %.3f s", self.data.time)
+
+    def _drain_commands(self) -> None:
+        while True:
+            try:
+                command, future = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                result = command(self)
+            except Exception as exc:  # handed back to the caller, loop goes on
+                future.set_exception(exc)
+            else:
+                self._publish()  # the caller reads the state its command made
+                future.set_result(result)
+
+    def _tick(self, publish: bool = True) -> None:
+        m, d = self.model, self.data
+        self.map.q_pin(d.qpos, self._q)
+        self.map.v_pin(d.qpos, d.qvel, self._v)
+        self._tau[:] = self.controller.compute(self._q, self._v)
+        self.map.ctrl_from_tau(self._tau, d.ctrl)
+        mujoco.mj_step(m, d)
+        self.step_count += 1
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            log.error("Non-finite state at t = %.3f s: resetting", d.time)
+            self.reset()
+            return
+        self._check_fall()
+        if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
+            self._publish()
+
+    def _check_fall(self) -> None:
+        if self.fall_reason is not None:
+            return
+        height = self.data.qpos[self.map.root_qadr + 2]
+        if height < FALL_HEIGHT_RATIO * self.q0[2]:
+            self.fall_reason = (
+                f"base height {height:.2f} m < {FALL_HEIGHT_RATIO * self.q0[2]:.2f} m"
+            )
+        else:
+            quat = self.data.qpos[self.map.root_qadr + 3 : self.map.root_qadr + 7]
+            # z axis of the base in the world: cos(tilt) = R[2, 2].
+            cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
+            if tilt > FALL_TILT_DEG:
+                self.fall_reason = f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
+        if self.fall_reason is not None:
+            log.warning(
+                "Robot fell at t = %.2f s: %s", self.data.time, self.fall_reason
+            )
+
+    def _reanchor(self) -> None:
+        self._anchor = (time.monotonic(), self.data.time)
+
+    def _pace(self) -> None:
+        self._measure_rtf()
+        if self.target_rtf <= 0:
+            return
+        wall0, sim0 = self._anchor
+        ahead = (self.data.time - sim0) / self.target_rtf - (time.monotonic() - wall0)
+        if ahead > MAX_SLEEP_AHEAD:
+            time.sleep(ahead)
+        elif ahead < -MAX_LATENESS:
+            self._reanchor()
+
+    def _measure_rtf(self) -> None:
+        now = time.monotonic()
+        wall, sim = self._rtf_mark
+        if now - wall >= RTF_WINDOW:
+            self._rtf = max(0.0, (self.data.time - sim) / (now - wall))
+            self._rtf_mark = (now, self.data.time)
+
+    # --- publishing ---------------------------------------------------------------
+    def _status(self) -> Status:
+        if self.fall_reason is not None:
+            return "fallen"
+        return "paused" if self.paused else "standing"
+
+    def _foot_wrenches(self) -> dict[str, FloatArray]:
+        """Ground wrench on each foot at its sole frame, world axes, from F/T data.
+
+        MuJoCo's force/torque sensor gives the wrench the parent link exerts on the
+        foot's subtree, in the site frame. In statics the ground wrench on the foot
+        is minus that, minus the foot's own weight (moment taken at the sole).
+        """
+        m, d = self.model, self.data
+        out = {}
+        for foot, (site, fadr, tadr, body) in self._foot_ids.items():
+            rot = d.site_xmat[site].reshape(3, 3)
+            force = -rot @ d.sensordata[fadr : fadr + 3]
+            moment = -rot @ d.sensordata[tadr : tadr + 3]
+            # Remove the foot's weight (0, 0, -w) acting at its CoM c: moment
+            # about the sole p is (c - p) x (0, 0, -w) = w (-(c_y - p_y), c_x - p_x, 0).
+            weight = m.body_subtreemass[body] * GRAVITY
+            lever = d.subtree_com[body] - d.site_xpos[site]
+            force[2] += weight
+            moment[0] -= weight * lever[1]
+            moment[1] += weight * lever[0]
+            out[foot] = frozen_copy(np.concatenate([force, moment]))
+        return out
+
+    def _publish(self) -> None:
+        d = self.data
+        r = self.map.root_qadr
+        self._snapshot = StateSnapshot(
+            time=float(d.time),
+            step=self.step_count,
+            status=self._status(),
+            fall_reason=self.fall_reason,
+            realtime_factor=self._rtf,
+            target_realtime_factor=self.target_rtf,
+            scenario=self.scenario,
+            variant=self.models.variant,
+            base_position=frozen_copy(d.qpos[r : r + 3]),
+            base_quat_wxyz=frozen_copy(d.qpos[r + 3 : r + 7]),
+            com=frozen_copy(d.subtree_com[1]),
+            com_velocity=frozen_copy(self.dynamics.com_velocity),
+            joint_names=self.map.joint_names,
+            joint_angles=frozen_copy(d.qpos[self.map.mj_qadr]),
+            joint_torques=frozen_copy(self._tau),
+            body_names=self.body_names,
+            body_xpos=frozen_copy(d.xpos),
+            body_xquat=frozen_copy(d.xquat),
+            foot_wrenches=self._foot_wrenches(),
+            controller=self.controller.info(),
+            wall_time=time.monotonic(),
+        )
+        self._last_publish = self._snapshot.wall_time

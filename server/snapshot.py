@@ -1,0 +1,67 @@
+"""The immutable state snapshot the simulation thread publishes every tick.
+
+Readers (the viser streaming thread, the API) take the newest snapshot by reading
+one attribute — an atomic reference swap under the GIL — and never hold a lock
+across a frame. Arrays in a snapshot are read-only copies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+Status = Literal["standing", "fallen", "paused"]
+
+
+def frozen_copy(array: npt.ArrayLike) -> FloatArray:
+    """A read-only float copy of ``array``."""
+    out = np.array(array, dtype=float)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class StateSnapshot:
+    """Everything a reader may know about the simulation at one instant."""
+
+    time: float
+    """Simulation time [s]."""
+    step: int
+    """Physics steps since the last reset."""
+    status: Status
+    fall_reason: str | None
+    realtime_factor: float
+    """Measured simulated seconds per wall-clock second (recent window)."""
+    target_realtime_factor: float
+    """Requested pacing; 0 means as fast as possible."""
+    scenario: str
+    variant: str
+    base_position: FloatArray
+    """(3,) [m] world."""
+    base_quat_wxyz: FloatArray
+    """(4,) unit quaternion, world-from-base."""
+    com: FloatArray
+    """(3,) [m] world."""
+    com_velocity: FloatArray
+    """(3,) [m/s] world."""
+    joint_names: tuple[str, ...]
+    joint_angles: FloatArray
+    """(n,) [rad], order of ``joint_names``."""
+    joint_torques: FloatArray
+    """(n,) [N·m] commanded, order of ``joint_names``."""
+    body_names: tuple[str, ...]
+    body_xpos: FloatArray
+    """(nbody, 3) [m] world positions of all MuJoCo bodies (viewer)."""
+    body_xquat: FloatArray
+    """(nbody, 4) w-x-y-z world orientations of all MuJoCo bodies (viewer)."""
+    foot_wrenches: dict[str, FloatArray] = field(default_factory=dict)
+    """Foot name -> (6,) measured wrench on the robot at the sole frame
+    (force [N], moment [N·m]) in world axes, from the F/T sensors."""
+    controller: dict[str, Any] = field(default_factory=dict)
+    """Controller mode and diagnostics (JSON-ready)."""
+    wall_time: float = 0.0
+    """time.monotonic() at publication [s]."""
