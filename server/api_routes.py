@@ -11,8 +11,9 @@ import logging
 import math
 from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Body, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -20,7 +21,10 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from server.analysis_routes import router as analysis_router
+from server.balance_controller import MODES
 from server.errors import BalanceLabError
+from server.external_forces import BODY_ALIASES
 from server.simulation import Simulation
 from server.snapshot import StateSnapshot
 
@@ -48,6 +52,39 @@ class StrictModel(BaseModel):
 
 class EmptyBody(StrictModel):
     """No fields; an empty JSON object or no body at all."""
+
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+
+
+class ControllerSettings(StrictModel):
+    mode: Literal["giwc", "com_compliance"] | None = Field(
+        default=None, description="giwc (the paper) or com_compliance (ref. [5])"
+    )
+    gains: dict[str, FiniteFloat] = Field(
+        default_factory=dict,
+        description="gain name -> value; names as in GET /api/controller",
+    )
+
+
+class ForceRequest(StrictModel):
+    body: str = Field(
+        description=(
+            "robot link or alias (left_hand, right_hand, left_foot, right_foot, "
+            "torso, pelvis)"
+        )
+    )
+    force: Vector3 = Field(description="[N] world axes; |force| <= 2500 N")
+    point: Vector3 | None = Field(
+        default=None, description="[m] application point in the body frame"
+    )
+    duration: FiniteFloat | None = Field(
+        default=None,
+        gt=0,
+        le=3600,
+        description="[s] of simulated time; null = until cleared",
+    )
 
 
 class SimulationSettings(StrictModel):
@@ -79,6 +116,8 @@ def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
         ),
         "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
         "controller": _jsonable(snap.controller),
+        "com_desired": _jsonable(snap.controller.get("com_desired")),
+        "forces": list(snap.forces),
     }
 
 
@@ -135,6 +174,7 @@ def create_app(sim: Simulation, viser_port: int | None = None) -> FastAPI:
         )
 
     app.include_router(_simulation_router(sim))
+    app.include_router(analysis_router)
     _mount_web(app)
     return app
 
@@ -177,6 +217,57 @@ def _simulation_router(sim: Simulation) -> APIRouter:
     def resume(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
         """Continue after a pause."""
         return run(lambda s: s.set_paused(False))
+
+    @router.get("/controller")
+    def controller() -> dict[str, Any]:
+        """Controller mode, the valid modes and the current gains (with names)."""
+        ctrl = sim.balance_controller
+        return {
+            "mode": ctrl.mode,
+            "modes": list(MODES),
+            "active": sim.controller is ctrl,
+            "gains": asdict(ctrl.gains),
+            "k_b": ctrl.k_b,
+        }
+
+    @router.post("/controller")
+    def set_controller(body: ControllerSettings) -> dict[str, Any]:
+        """Switch mode (no reset) and/or change gains; all-or-nothing."""
+        ctrl = sim.balance_controller
+        ctrl.gains.updated(body.gains)  # validate before touching anything
+
+        def command(s: Simulation) -> None:
+            if body.gains:
+                ctrl.set_gains(body.gains)
+            if body.mode is not None:
+                ctrl.set_mode(body.mode)
+
+        sim.submit(command)
+        return controller()
+
+    @router.get("/bodies")
+    def bodies() -> dict[str, Any]:
+        """Names accepted by POST /api/forces."""
+        return {"aliases": BODY_ALIASES, "links": sim.robot_bodies}
+
+    @router.get("/forces")
+    def forces() -> dict[str, Any]:
+        """Active external forces."""
+        return {"forces": list(sim.snapshot.forces)}
+
+    @router.post("/forces")
+    def add_force(body: ForceRequest) -> dict[str, Any]:
+        """Apply a force to a robot link; a refused request changes nothing."""
+        sim.submit(
+            lambda s: s.add_force(body.body, body.force, body.point, body.duration)
+        )
+        return {"forces": list(sim.snapshot.forces)}
+
+    @router.delete("/forces")
+    def clear_forces() -> dict[str, Any]:
+        """Remove all external forces."""
+        sim.submit(lambda s: s.clear_forces())
+        return {"forces": []}
 
     @router.post("/simulation")
     def settings(body: SimulationSettings) -> dict[str, Any]:

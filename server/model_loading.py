@@ -86,6 +86,8 @@ class RobotConfig:
     base_link: str
     hip_link: str
     torso_link: str
+    joint_friction: bool
+    """Keep the URDF's Coulomb joint friction in the simulation."""
     end_effectors: tuple[EndEffectorConfig, ...]
     variants: dict[str, VariantConfig]
 
@@ -132,6 +134,7 @@ def load_robot_config(path: Path = ROBOT_CONFIG_PATH) -> RobotConfig:
         "base_link",
         "hip_link",
         "torso_link",
+        "joint_friction",
     }
     _check_keys(robot, robot_keys, f"{path} [robot]")
     missing = robot_keys - set(robot)
@@ -288,6 +291,9 @@ def build_mujoco_spec(
     if base is None:
         raise ModelError(f"Base link '{config.base_link}' not in URDF")
     base.add_freejoint(name=ROOT_JOINT)
+    if not config.joint_friction:
+        for joint in robot.joints:
+            joint.frictionloss = 0.0
     for geom in robot.geoms:
         if geom.contype or geom.conaffinity:
             geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY

@@ -1,8 +1,9 @@
 """The controller's view of the robot dynamics (paper §II-A, eq. 1–3), via Pinocchio.
 
-One :meth:`RobotDynamics.update` per control tick computes everything the
-controllers read: mass matrix M, nonlinear effects, gravity torques, total mass, the
-CoM and its Jacobian, and the pose and Jacobian of every end-effector frame.
+One :meth:`RobotDynamics.update` per control tick computes what the balancing
+controller reads — the CoM, its velocity and Jacobian, and the pose, Jacobian and
+twist of every end-effector frame — and nothing more (eq. 7 needs no mass matrix).
+Gravity torques, M and the nonlinear effects are computed on request.
 
 Frames: end-effector Jacobians are ``LOCAL_WORLD_ALIGNED`` — the twist of the frame
 origin with axes parallel to the world — so a wrench (force, moment at the frame
@@ -39,32 +40,34 @@ class RobotDynamics:
         self.q = pin.neutral(model)
         self.v = np.zeros(self.nv)
         self.gravity = np.zeros(self.nv)
-        """Generalized gravity forces g(q) (nv,) [N, N·m]."""
+        """Generalized gravity forces g(q) (nv,) [N, N·m], after compute_gravity()."""
 
     def update(self, q: FloatArray, v: FloatArray) -> None:
-        """Compute all terms at (q (nq,), v (nv,)) in Pinocchio's convention."""
+        """Kinematics, Jacobians and CoM at (q (nq,), v (nv,)), Pinocchio convention."""
         self.q[:] = q
         self.v[:] = v
-        pin.computeAllTerms(self.model, self.data, q, v)  # M, nle, com, Jcom, joint J
-        pin.updateFramePlacements(self.model, self.data)
-        self.gravity[:] = pin.computeGeneralizedGravity(self.model, self.data, q)
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        pin.centerOfMass(model, data, q, v, False)  # com[0], vcom[0]
+        pin.jacobianCenterOfMass(model, data, q, False)  # Jcom
         for name, fid in self._frame_ids.items():
             self._jacobians[name][:] = pin.getFrameJacobian(
                 self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
             )
 
-    # --- read-only accessors (valid after update) -----------------------------
-    @property
+    def compute_gravity(self) -> FloatArray:
+        """g(q) (nv,) at the last update's configuration."""
+        self.gravity[:] = pin.computeGeneralizedGravity(self.model, self.data, self.q)
+        return self.gravity
+
     def mass_matrix(self) -> FloatArray:
-        """M(q) (nv, nv), symmetric."""
-        m = self.data.M
+        """M(q) (nv, nv), symmetric, at the last update's configuration."""
+        m = pin.crba(self.model, self.data, self.q)
         return np.triu(m) + np.triu(m, 1).T
 
-    @property
-    def nonlinear_effects(self) -> FloatArray:
-        """C(q, v) v + g(q) (nv,)."""
-        return self.data.nle
-
+    # --- read-only accessors (valid after update) -----------------------------
     @property
     def com(self) -> FloatArray:
         """CoM position x_c in the world (3,) [m]."""
@@ -91,6 +94,22 @@ class RobotDynamics:
     def frame_jacobian(self, name: str) -> FloatArray:
         """LOCAL_WORLD_ALIGNED Jacobian of an end-effector frame (6, nv)."""
         return self._jacobians[name]
+
+    def joint_jacobian_com_coordinates(
+        self, name: str, out: FloatArray | None = None
+    ) -> FloatArray:
+        """J̄ (6, n): the frame's twist per joint velocity at fixed CoM-frame twist.
+
+        In CoM coordinates (v_c = (ẋ_c, ω_hip), q̇) a frame moves as
+        ``v = Ad v_c + J̄ q̇`` (paper eq. 2, J = [Ad  J̄]). Holding v_c fixed, the
+        robot's rigid motion is fixed, so J̄ = J_q − [J_com,q; 0]: only the linear
+        rows change, by the CoM's own joint Jacobian. Used by eq. (7).
+        """
+        jbar = np.array(self._jacobians[name][:, 6:]) if out is None else out
+        if out is not None:
+            jbar[:] = self._jacobians[name][:, 6:]
+        jbar[:3] -= self.data.Jcom[:, 6:]
+        return jbar
 
     def frame_velocity(self, name: str) -> FloatArray:
         """Twist (linear, angular) of the frame origin in world axes (6,)."""

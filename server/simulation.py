@@ -27,7 +27,14 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from server.balance_controller import BalanceController, EndEffector
 from server.errors import CommandError
+from server.external_forces import (
+    ExternalForce,
+    apply_forces,
+    make_force,
+    robot_body_names,
+)
 from server.model_loading import RobotModels, start_configuration
 from server.robot_dynamics import RobotDynamics
 from server.snapshot import StateSnapshot, Status, frozen_copy
@@ -40,8 +47,9 @@ FloatArray = npt.NDArray[np.float64]
 
 FALL_HEIGHT_RATIO = 0.6
 """Fallen when the base is below this share of its start height."""
-FALL_TILT_DEG = 40.0
-"""Fallen when the base tilts more than this from upright [deg]."""
+FALL_TILT_DEG = 60.0
+"""Fallen when the base tilts more than this from upright [deg] (a bowing pelvis
+recovers from 40°; lying robots are caught by the floor-contact test first)."""
 MAX_SLEEP_AHEAD = 0.002
 """Sleep only when this far ahead of the pacing target [s]."""
 MAX_LATENESS = 0.1
@@ -63,6 +71,7 @@ class Simulation:
         models: RobotModels,
         realtime_factor: float = 1.0,
         scenario: str = "standing",
+        controller: str = "balance",
     ) -> None:
         if not math.isfinite(realtime_factor) or realtime_factor < 0:
             raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
@@ -80,8 +89,45 @@ class Simulation:
         self.effort_limits = self.model.actuator_ctrlrange[
             self.map.mj_actuator, 1
         ].copy()
-        self.controller = StandingController(
+        self.standing_controller = StandingController(
             self.dynamics, self.map.joint_names, self.feet, self.effort_limits
+        )
+        self.balance_controller = BalanceController(
+            self.dynamics,
+            self.map.joint_names,
+            [
+                EndEffector(ee.name, ee.half_extents, ee.kind)
+                for ee in models.config.end_effectors
+            ],
+            self.effort_limits,
+        )
+        self.controller: BalanceController | StandingController = (
+            self.balance_controller
+            if controller == "balance"
+            else self.standing_controller
+        )
+        self.initial_balancing: tuple[str, ...] = self.feet
+        self.initial_interacting: tuple[str, ...] = tuple(
+            ee.name for ee in models.config.end_effectors if ee.kind == "hand"
+        )
+        base_body = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_BODY, models.config.base_link
+        )
+        self.base_body = base_body
+        self.robot_bodies = robot_body_names(self.model, base_body)
+        self.forces: list[ExternalForce] = []
+        robot_body = np.zeros(self.model.nbody, dtype=bool)
+        for name in self.robot_bodies:
+            robot_body[
+                mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
+            ] = True
+        foot_links = {models.config.end_effector(f).link for f in self.feet}
+        self._robot_geom = robot_body[self.model.geom_bodyid]
+        self._foot_geom = np.array(
+            [self.model.body(b).name in foot_links for b in self.model.geom_bodyid]
+        )
+        self._floor_geom = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"
         )
         self.q0 = start_configuration(models.config, models.pin_model)
         self.body_names = tuple(
@@ -159,7 +205,14 @@ class Simulation:
         mujoco.mj_resetData(self.model, self.data)
         self.map.write_mj(self.q0, None, self.data.qpos, self.data.qvel)
         mujoco.mj_forward(self.model, self.data)
-        self.controller.reset(self.q0)
+        self.forces = []
+        self.data.xfrc_applied[:] = 0.0
+        if isinstance(self.controller, BalanceController):
+            self.controller.reset(
+                self.q0, self.initial_balancing, self.initial_interacting
+            )
+        else:
+            self.controller.reset(self.q0)
         self.fall_reason = None
         self.step_count = 0
         self._tau[:] = 0.0
@@ -179,6 +232,44 @@ class Simulation:
             )
         self.target_rtf = float(factor)
         self._reanchor()
+
+    def add_force(
+        self,
+        body: str,
+        force: object,
+        point: object | None = None,
+        duration: float | None = None,
+        source: str = "api",
+        replace_same_source: bool = False,
+    ) -> ExternalForce:
+        """Validate and add an external force (see server/external_forces.py)."""
+        ext = make_force(
+            self.model,
+            self.robot_bodies,
+            body,
+            force,
+            point,
+            duration,
+            self.data.time,
+            source,
+        )
+        if replace_same_source:
+            self.forces = [f for f in self.forces if f.source != source]
+        self.forces = [*self.forces, ext]
+        return ext
+
+    def clear_forces(self, source: str | None = None) -> None:
+        self.forces = (
+            [] if source is None else [f for f in self.forces if f.source != source]
+        )
+        self.data.xfrc_applied[:] = 0.0
+
+    def _expire_forces(self) -> None:
+        now = self.data.time
+        kept = [f for f in self.forces if f.expires_at is None or f.expires_at > now]
+        if len(kept) != len(self.forces):
+            self.forces = kept
+            self.data.xfrc_applied[:] = 0.0
 
     def step(self, n: int = 1) -> None:
         """Advance n ticks synchronously (tests, headless runs; not while running)."""
@@ -225,6 +316,9 @@ class Simulation:
         self.map.v_pin(d.qpos, d.qvel, self._v)
         self._tau[:] = self.controller.compute(self._q, self._v)
         self.map.ctrl_from_tau(self._tau, d.ctrl)
+        if self.forces:
+            self._expire_forces()
+            apply_forces(m, d, self.forces)
         mujoco.mj_step(m, d)
         self.step_count += 1
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
@@ -236,24 +330,35 @@ class Simulation:
             self._publish()
 
     def _check_fall(self) -> None:
+        """Fallen: a link other than a foot touches the floor, the base sinks below
+        FALL_HEIGHT_RATIO of its start height, or it tilts past FALL_TILT_DEG."""
         if self.fall_reason is not None:
             return
-        height = self.data.qpos[self.map.root_qadr + 2]
-        if height < FALL_HEIGHT_RATIO * self.q0[2]:
+        d = self.data
+        for i in range(d.ncon):
+            contact = d.contact[i]
+            g1, g2 = contact.geom[0], contact.geom[1]
+            other = (
+                g2 if g1 == self._floor_geom else g1 if g2 == self._floor_geom else -1
+            )
+            if other >= 0 and self._robot_geom[other] and not self._foot_geom[other]:
+                body = self.model.body(self.model.geom_bodyid[other]).name
+                self.fall_reason = f"{body} touches the floor"
+                break
+        height = d.qpos[self.map.root_qadr + 2]
+        if self.fall_reason is None and height < FALL_HEIGHT_RATIO * self.q0[2]:
             self.fall_reason = (
                 f"base height {height:.2f} m < {FALL_HEIGHT_RATIO * self.q0[2]:.2f} m"
             )
-        else:
-            quat = self.data.qpos[self.map.root_qadr + 3 : self.map.root_qadr + 7]
+        if self.fall_reason is None:
+            quat = d.qpos[self.map.root_qadr + 3 : self.map.root_qadr + 7]
             # z axis of the base in the world: cos(tilt) = R[2, 2].
             cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
             tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
             if tilt > FALL_TILT_DEG:
                 self.fall_reason = f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
         if self.fall_reason is not None:
-            log.warning(
-                "Robot fell at t = %.2f s: %s", self.data.time, self.fall_reason
-            )
+            log.warning("Robot fell at t = %.2f s: %s", d.time, self.fall_reason)
 
     def _reanchor(self) -> None:
         self._anchor = (time.monotonic(), self.data.time)
@@ -329,6 +434,7 @@ class Simulation:
             body_xquat=frozen_copy(d.xquat),
             foot_wrenches=self._foot_wrenches(),
             controller=self.controller.info(),
+            forces=tuple(f.as_json(d.time) for f in self.forces),
             wall_time=time.monotonic(),
         )
         self._last_publish = self._snapshot.wall_time

@@ -63,5 +63,7 @@ class StateSnapshot:
     (force [N], moment [N·m]) in world axes, from the F/T sensors."""
     controller: dict[str, Any] = field(default_factory=dict)
     """Controller mode and diagnostics (JSON-ready)."""
+    forces: tuple[dict[str, Any], ...] = ()
+    """Active external forces (JSON-ready)."""
     wall_time: float = 0.0
     """time.monotonic() at publication [s]."""

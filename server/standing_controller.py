@@ -69,7 +69,7 @@ class StandingController:
         dyn.update(q, v)
         for k, foot in enumerate(self.feet):
             self._jc[6 * k : 6 * k + 6] = dyn.frame_jacobian(foot)
-        g = dyn.gravity
+        g = dyn.compute_gravity()
         # Contact wrenches that carry the base: J_c,baseᵀ F = g_base, min-norm
         # F = A ᵀ (A Aᵀ)⁻¹ g_base with A = J_c,baseᵀ (6, 6k).
         a = self._jc[:, :6].T

@@ -12,7 +12,7 @@ import httpx
 import pytest
 import uvicorn
 
-from server.app import BalanceLab, LabConfig
+from server.app import LabConfig
 from server.model_loading import RobotModels, load_models
 
 
@@ -32,6 +32,8 @@ class RunningLab:
     """A BalanceLab with uvicorn serving its API in a background thread."""
 
     def __init__(self, config: LabConfig) -> None:
+        from server.app import BalanceLab
+
         self.lab = BalanceLab(config)
         self.config = config
         self.api_url = f"http://127.0.0.1:{config.api_port}"

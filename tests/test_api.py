@@ -107,3 +107,141 @@ def test_landing_page_and_docs(running_lab: RunningLab) -> None:
     assert httpx.get(f"{running_lab.api_url}/docs").status_code == 200
     schema = httpx.get(f"{running_lab.api_url}/openapi.json").json()
     assert "/api/state" in schema["paths"] and "/api/reset" in schema["paths"]
+
+
+def test_state_reports_the_controller(running_lab: RunningLab) -> None:
+    ctrl = get_state(running_lab)["controller"]
+    assert ctrl["mode"] in ("giwc", "com_compliance")
+    assert ctrl["qp_status"] == "ok"
+    assert ctrl["potential"] > 0 and ctrl["margin"] > 0
+    assert 0 < ctrl["tick_us"] < 1e5
+
+
+def test_controller_mode_and_gains(running_lab: RunningLab) -> None:
+    api = running_lab.api_url
+    info = httpx.get(f"{api}/api/controller").json()
+    assert set(info["modes"]) == {"giwc", "com_compliance"}
+    assert "com_stiffness_xy" in info["gains"]
+    reply = httpx.post(
+        f"{api}/api/controller",
+        json={"mode": "com_compliance", "gains": {"com_damping_xy": 650.0}},
+    )
+    assert reply.status_code == 200, reply.text
+    assert reply.json()["mode"] == "com_compliance"
+    assert reply.json()["gains"]["com_damping_xy"] == 650.0
+    time.sleep(0.1)
+    state = get_state(running_lab)
+    assert state["controller"]["mode"] == "com_compliance"
+    assert state["com_desired"] is not None and len(state["com_desired"]) == 3
+    assert state["status"] == "standing"  # switched without a reset
+    httpx.post(
+        f"{api}/api/controller",
+        json={"mode": "giwc", "gains": {"com_damping_xy": 600.0}},
+    )
+
+
+@pytest.mark.parametrize(
+    ("payload", "needle"),
+    [
+        ({"mode": "magic"}, "mode"),
+        ({"gains": {"warp": 1.0}}, "valid gains"),
+        ({"gains": {"com_stiffness_xy": -5.0}}, "com_stiffness_xy"),
+        ({"gains": {"com_stiffness_xy": 1e9}}, "com_stiffness_xy"),
+    ],
+)
+def test_bad_controller_settings_change_nothing(
+    running_lab: RunningLab, payload, needle
+) -> None:
+    api = running_lab.api_url
+    before = httpx.get(f"{api}/api/controller").json()
+    reply = httpx.post(f"{api}/api/controller", json=payload)
+    assert reply.status_code == 422 and needle in reply.json()["detail"]
+    assert httpx.get(f"{api}/api/controller").json() == before
+
+
+def test_external_force_lifecycle(running_lab: RunningLab) -> None:
+    api = running_lab.api_url
+    reply = httpx.post(
+        f"{api}/api/forces", json={"body": "right_hand", "force": [20, 0, 0]}
+    )
+    assert reply.status_code == 200, reply.text
+    forces = get_state(running_lab)["forces"]
+    assert (
+        len(forces) == 1
+        and forces[0]["body"] == "right_hand"
+        and forces[0]["force"] == [20, 0, 0]
+    )
+    reply = httpx.post(
+        f"{api}/api/forces",
+        json={
+            "body": "torso",
+            "force": [0, 30, 0],
+            "point": [0, 0, 0.1],
+            "duration": 0.2,
+        },
+    )
+    assert reply.status_code == 200
+    assert len(get_state(running_lab)["forces"]) == 2
+    time.sleep(0.8)  # the 0.2 s push expires in simulated time
+    assert [f["body"] for f in get_state(running_lab)["forces"]] == ["right_hand"]
+    assert httpx.delete(f"{api}/api/forces").status_code == 200
+    assert get_state(running_lab)["forces"] == []
+    assert "left_hand" in httpx.get(f"{api}/api/bodies").json()["aliases"]
+
+
+@pytest.mark.parametrize(
+    ("payload", "needle"),
+    [
+        ({"body": "tail", "force": [1, 0, 0]}, "valid"),
+        ({"body": "torso", "force": [1, 0]}, "force"),
+        ({"body": "torso", "force": [5000, 0, 0]}, "limit"),
+        ({"body": "torso", "force": [1, 0, 0], "duration": -1}, "duration"),
+        ({"body": "torso", "force": [1, 0, 0], "point": [0, 0, 9]}, "point"),
+        ({"body": "torso", "force": [1, 0, 0], "color": "red"}, "allowed fields"),
+    ],
+)
+def test_bad_forces_are_refused(running_lab: RunningLab, payload, needle) -> None:
+    api = running_lab.api_url
+    before = get_state(running_lab)["forces"]
+    reply = httpx.post(f"{api}/api/forces", json=payload)
+    assert reply.status_code == 422, reply.text
+    assert needle in reply.json()["detail"]
+    assert get_state(running_lab)["forces"] == before
+
+
+def test_nan_force_is_refused(running_lab: RunningLab) -> None:
+    reply = httpx.post(
+        f"{running_lab.api_url}/api/forces",
+        content=b'{"body": "torso", "force": [NaN, 0, 0]}',
+        headers={"content-type": "application/json"},
+    )
+    assert reply.status_code == 422
+    assert get_state(running_lab)["forces"] == []
+
+
+def test_analysis_route_is_served(running_lab: RunningLab) -> None:
+    """The GIWC analysis endpoint is part of the running app (tested in depth in
+    tests/test_analysis_api.py): two feet, the CoM above their centre, feasible."""
+    foot = {
+        "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+        "half_extents": [0.105, 0.065],
+        "friction": 0.7,
+        "min_normal_force": 50.0,
+        "max_normal_force": None,
+    }
+    body = {
+        "contacts": [
+            {"name": "left", "position": [0, 0.085, 0], **foot},
+            {"name": "right", "position": [0, -0.085, 0], **foot},
+        ],
+        "mass": 90.0,
+        "com": [0.0, 0.0, 0.88],
+        "interaction_wrenches": [],
+    }
+    reply = httpx.post(f"{running_lab.api_url}/api/analysis/equilibrium", json=body)
+    assert reply.status_code == 200, reply.text
+    data = reply.json()
+    assert data["feasible"] is True and data["margin"] > 0
+    assert (
+        abs(data["optimal_com_xy"][0]) < 1e-6 and abs(data["optimal_com_xy"][1]) < 1e-6
+    )

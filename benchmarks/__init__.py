@@ -1,0 +1,1 @@
+"""Speed measurements of the balance lab (``make bench``); never pass/fail."""

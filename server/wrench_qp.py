@@ -1,0 +1,270 @@
+"""The wrench-distribution QP of the balancing controller (paper eq. 4–6), with piqp.
+
+Find the balancing wrenches F_bal — one (force, moment) per balancing contact, ON the
+robot, at the contact point, in world axes — closest to a default distribution:
+
+    min_F  ½ (F − F_def)ᵀ Q (F − F_def)                                (4)
+    s.t.   Σ_k Ad_kᵀ F_k = w_des                    (at the CoM)        (5)
+           A_k F_k ≤ b_k                            (contact model)     (6)
+
+where ``Ad_kᵀ F_k = (f_k, m_k + (p_k − x_c) × f_k)`` moves a contact wrench to the
+CoM and ``w_des = F_c − m g0 − Ad_intᵀ F_int`` is what the contacts must provide (the
+caller forms it).
+
+The default distribution F_def is the Q-weighted minimum-norm solution of (5),
+F_def = Q⁻¹Gᵀ(GQ⁻¹Gᵀ)⁻¹ w_des (G the grasp matrix). Its linear cost term
+−Q F_def = −Gᵀλ lies in the range of Gᵀ, so on the feasible set of (5) it only adds
+the constant −λᵀw_des: minimizing (4) is the same as minimizing ½ FᵀQF. The solver
+therefore gets c = 0 for F and no 6 × 6 solve per tick.
+
+**Infeasible ticks.** No solver returns usable forces for an infeasible QP
+(DESIGN.md), so when piqp reports the hard problem infeasible (or fails), the tick
+solves the relaxed problem: (5) becomes ``Σ Ad_kᵀ F_k + s⁺ − s⁻ = w_des`` with
+s⁺, s⁻ ≥ 0 and the cost gains ρᵀ(s⁺ + s⁻) — an exact L1 penalty: with ρ large it
+reproduces the hard solution whenever that exists, and otherwise keeps the contact
+wrenches valid while meeting (5) as well as possible. The result says which one ran
+(``ok`` / ``relaxed``) and the slack norm. If even that fails, F_def is returned
+(``failed``).
+
+The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
+:meth:`solve` calls ``update`` with the new equality matrix and right-hand side, then
+``solve``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+import piqp
+
+FloatArray = npt.NDArray[np.float64]
+QPStatus = Literal["ok", "relaxed", "failed", "no_contacts"]
+
+_SOLVED = piqp.PIQP_SOLVED
+SLACK_TOLERANCE = 1e-3
+"""Slack norm [N, N·m] above which eq. (5) is reported as relaxed."""
+
+
+@dataclass(frozen=True)
+class ContactConstraint:
+    """One balancing contact as the QP sees it."""
+
+    name: str
+    position: FloatArray
+    """(3,) contact point p_k in the world [m]."""
+    a_world: FloatArray
+    """(r, 6) rows of the contact model on (force, moment at p_k) in world axes."""
+    b: FloatArray
+    """(r,) right-hand side [N, N·m]."""
+
+
+@dataclass(frozen=True)
+class QPResult:
+    forces: FloatArray
+    """(ψ, 6) balancing wrenches on the robot at the contact points, world axes."""
+    status: QPStatus
+    slack_norm: float
+    """‖s⁺ − s⁻‖ [N, N·m]: how much of eq. (5) could not be met."""
+    solve_us: float
+    """Wall time of update + solve [µs]."""
+    iterations: int
+
+
+@dataclass(frozen=True)
+class QPWeights:
+    """Q of eq. (4) per contact (diagonal) and the slack weight ρ."""
+
+    force: float = 1.0
+    """Weight on force deviations [1/N²]."""
+    moment: float = 10.0
+    """Weight on moment deviations [1/(N·m)²]: prefer redistributing forces."""
+    slack_force_xy: float = 1e5
+    """ρ on the horizontal force rows of eq. (5): the cheapest to give up (the CoM
+    then accelerates less than asked)."""
+    slack: float = 1e5
+    """ρ on the vertical force and the moment rows: giving those up tips the robot."""
+
+
+class WrenchDistributionQP:
+    """Eq. (4)–(6) for a fixed set of balancing contacts, persistent solvers.
+
+    Two piqp solvers live as long as the contact set: the hard problem (4)–(6),
+    solved every tick, and the relaxed one (L1 slack on eq. 5), solved only on the
+    ticks where piqp reports the hard one infeasible or fails. A feasible tick costs
+    one small QP (6ψ variables); an infeasible one costs both.
+    """
+
+    def __init__(self, weights: QPWeights = QPWeights()) -> None:
+        self.weights = weights
+        self.contacts: tuple[ContactConstraint, ...] = ()
+        self._hard: piqp.DenseSolver | None = None
+        self._relaxed: piqp.DenseSolver | None = None
+
+    @property
+    def num_contacts(self) -> int:
+        return len(self.contacts)
+
+    def set_contacts(self, contacts: Sequence[ContactConstraint]) -> None:
+        """New contact set: rebuild the problems and ``setup`` fresh solvers."""
+        self.contacts = tuple(contacts)
+        psi = len(self.contacts)
+        if psi == 0:
+            self._hard = self._relaxed = None
+            return
+        w = self.weights
+        nf = 6 * psi
+        q_diag = np.tile([w.force] * 3 + [w.moment] * 3, psi)
+        self._q_diag = q_diag
+        rows = sum(c.a_world.shape[0] for c in self.contacts)
+        g_f = np.zeros((rows, nf))
+        h_u = np.zeros(rows)
+        r = 0
+        for k, contact in enumerate(self.contacts):
+            nr = contact.a_world.shape[0]
+            g_f[r : r + nr, 6 * k : 6 * k + 6] = contact.a_world
+            h_u[r : r + nr] = contact.b
+            r += nr
+        h_l = np.full(rows, -np.inf)
+        self._positions = np.array([c.position for c in self.contacts])
+        self._grasp = np.zeros((6, nf))
+        for k in range(psi):
+            self._grasp[:, 6 * k : 6 * k + 6] = np.eye(6)
+        # entries of [r]× (row, col within the force block, component of r, sign)
+        pattern = [
+            (3, 1, 2, -1),
+            (3, 2, 1, 1),
+            (4, 0, 2, 1),
+            (4, 2, 0, -1),
+            (5, 0, 1, -1),
+            (5, 1, 0, 1),
+        ]
+        self._skew_rows = np.tile([p[0] for p in pattern], psi)
+        self._skew_cols = np.concatenate(
+            [[6 * k + p[1] for p in pattern] for k in range(psi)]
+        )
+        self._skew_comp = np.array([p[2] for p in pattern])
+        self._skew_sign = np.tile([float(p[3]) for p in pattern], psi)
+        self._b = np.zeros(6)
+
+        # hard problem: x = F
+        self._a_hard = np.asfortranarray(self._grasp.copy())
+        self._hard = _solver(
+            np.diag(q_diag), np.zeros(nf), self._a_hard, self._b, g_f, h_l, h_u, None
+        )
+        # relaxed problem: x = (F, s⁺, s⁻), G F + s⁺ − s⁻ = w_des, s ≥ 0
+        n = nf + 12
+        p = np.zeros((n, n))
+        p[:nf, :nf] = np.diag(q_diag)
+        c = np.zeros(n)
+        slack_weights = np.array([w.slack_force_xy] * 2 + [w.slack] * 4)
+        c[nf:] = np.tile(slack_weights, 2)
+        self._a_relaxed = np.zeros((6, n), order="F")
+        self._a_relaxed[:, :nf] = self._grasp
+        self._a_relaxed[:, nf : nf + 6] = np.eye(6)
+        self._a_relaxed[:, nf + 6 :] = -np.eye(6)
+        g = np.zeros((rows, n))
+        g[:, :nf] = g_f
+        x_l = np.full(n, -np.inf)
+        x_l[nf:] = 0.0
+        self._relaxed = _solver(p, c, self._a_relaxed, self._b, g, h_l, h_u, x_l)
+
+    def grasp_matrix(self, com: FloatArray) -> FloatArray:
+        """[Ad_1ᵀ … Ad_ψᵀ] (6, 6ψ): contact wrenches -> total wrench at the CoM.
+
+        Only the [r_k]× blocks (moment of f_k about the CoM, r_k = p_k − x_c) depend
+        on the CoM; they are written through precomputed indices.
+        """
+        r = self._positions - com  # (ψ, 3)
+        self._grasp[self._skew_rows, self._skew_cols] = (
+            r[:, self._skew_comp].ravel() * self._skew_sign
+        )
+        return self._grasp
+
+    def default_distribution(
+        self, grasp: FloatArray, wrench_at_com: FloatArray
+    ) -> FloatArray:
+        """F_def (6ψ,): the Q-weighted minimum-norm solution of eq. (5)."""
+        q_inv_gt = grasp.T / self._q_diag[:, None]
+        return q_inv_gt @ np.linalg.solve(grasp @ q_inv_gt, wrench_at_com)
+
+    def solve(self, com: FloatArray, wrench_at_com: FloatArray) -> QPResult:
+        """Balancing wrenches for CoM x_c (3,) [m], w_des (6,) [N, N·m] at the CoM."""
+        psi = self.num_contacts
+        if self._hard is None or self._relaxed is None:
+            return QPResult(
+                np.zeros((0, 6)),
+                "no_contacts",
+                float(np.linalg.norm(wrench_at_com)),
+                0.0,
+                0,
+            )
+        nf = 6 * psi
+        start = time.perf_counter()
+        grasp = self.grasp_matrix(com)
+        self._a_hard[:] = grasp
+        self._b[:] = wrench_at_com
+        hard = self._hard
+        hard.update(A=self._a_hard, b=self._b)
+        status = hard.solve()
+        result = hard.result
+        x = result.x
+        iterations = int(result.info.iter)
+        if status == _SOLVED and math.isfinite(float(x.sum())):
+            elapsed = (time.perf_counter() - start) * 1e6
+            return QPResult(x.reshape(psi, 6).copy(), "ok", 0.0, elapsed, iterations)
+        relaxed = self._relaxed
+        self._a_relaxed[:, :nf] = grasp
+        relaxed.update(A=self._a_relaxed, b=self._b)
+        status = relaxed.solve()
+        result = relaxed.result
+        x = result.x
+        iterations += int(result.info.iter)
+        elapsed = (time.perf_counter() - start) * 1e6
+        if status != _SOLVED or not math.isfinite(float(x.sum())):
+            # Last resort: the default distribution itself, which at least meets (5).
+            f_def = self.default_distribution(grasp, wrench_at_com)
+            return QPResult(
+                f_def.reshape(psi, 6).copy(), "failed", math.nan, elapsed, iterations
+            )
+        slack = x[nf : nf + 6] - x[nf + 6 :]
+        slack_norm = math.sqrt(float(slack @ slack))
+        status_text: QPStatus = "ok" if slack_norm <= SLACK_TOLERANCE else "relaxed"
+        return QPResult(
+            x[:nf].reshape(psi, 6).copy(), status_text, slack_norm, elapsed, iterations
+        )
+
+
+def _solver(
+    p: FloatArray,
+    c: FloatArray,
+    a: FloatArray,
+    b: FloatArray,
+    g: FloatArray,
+    h_l: FloatArray,
+    h_u: FloatArray,
+    x_l: FloatArray | None,
+) -> piqp.DenseSolver:
+    solver = piqp.DenseSolver()
+    solver.settings.verbose = False
+    solver.settings.preconditioner_reuse_on_update = True
+    solver.settings.max_iter = 60
+    # The duality-gap test adds ~3 interior-point iterations for a 1e-5 N gain.
+    solver.settings.check_duality_gap = False
+    solver.setup(
+        np.asfortranarray(p),
+        c,
+        np.asfortranarray(a),
+        b,
+        np.asfortranarray(g),
+        h_l,
+        h_u,
+        x_l,
+        None,
+    )
+    return solver

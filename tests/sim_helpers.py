@@ -1,0 +1,53 @@
+"""Helpers for the simulation tests: ramped forces, tilt, quick headless runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from server.model_loading import RobotModels
+from server.simulation import Simulation
+
+HANDS = ("left_hand", "right_hand")
+
+
+def tilt_deg(quat_wxyz: np.ndarray) -> float:
+    """Angle between the base's z axis and the world's [deg]."""
+    cos_tilt = 1.0 - 2.0 * (quat_wxyz[1] ** 2 + quat_wxyz[2] ** 2)
+    return math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
+
+
+def new_sim(models: RobotModels, mode: str = "giwc") -> Simulation:
+    sim = Simulation(models, realtime_factor=0.0)
+    sim.balance_controller.set_mode(mode)
+    return sim
+
+
+def ramp_hand_force(sim: Simulation, total_force_x: float, ramp_s: float = 1.0) -> None:
+    """Ramp a horizontal force, shared by both hands, from 0 to total_force_x [N]."""
+    steps = max(1, int(ramp_s / 0.01))
+    for k in range(1, steps + 1):
+        for hand in HANDS:
+            sim.add_force(
+                hand,
+                [0.5 * total_force_x * k / steps, 0.0, 0.0],
+                point=[0.0, 0.0, -0.05],  # at the hand frame (models/talos.toml)
+                source=hand,
+                replace_same_source=True,
+            )
+        sim.step(10)
+
+
+def holds_hand_force(
+    models: RobotModels, mode: str, force_x: float, hold_s: float = 10.0
+) -> bool:
+    """Does the robot stand with a steady hand force for hold_s seconds?"""
+    sim = new_sim(models, mode)
+    sim.step(300)
+    ramp_hand_force(sim, force_x)
+    for _ in range(int(hold_s / 0.5)):
+        sim.step(500)
+        if sim.snapshot.status != "standing":
+            return False
+    return True
