@@ -9,9 +9,10 @@ import sys
 
 import uvicorn
 
-from server.app import SCENARIOS, BalanceLab, LabConfig
+from server.app import BalanceLab, LabConfig
 from server.errors import BalanceLabError
 from server.model_loading import load_robot_config
+from server.scenario_loading import DEFAULT_SCENARIO, scenario_names
 
 
 def parse_args(argv: list[str] | None = None) -> LabConfig:
@@ -45,8 +46,8 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
     )
     parser.add_argument(
         "--scenario",
-        default="standing",
-        choices=SCENARIOS,
+        default=DEFAULT_SCENARIO,
+        choices=scenario_names(),
         help="scenario to load (default standing)",
     )
     parser.add_argument(

@@ -23,8 +23,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.analysis_routes import router as analysis_router
 from server.balance_controller import MODES
-from server.errors import BalanceLabError
+from server.errors import BalanceLabError, CommandError
 from server.external_forces import BODY_ALIASES
+from server.scenario_loading import load_scenario, scenario_names
 from server.simulation import Simulation
 from server.snapshot import StateSnapshot
 
@@ -87,6 +88,26 @@ class ForceRequest(StrictModel):
     )
 
 
+class SwitchRequest(StrictModel):
+    configuration: list[str] = Field(
+        min_length=1,
+        max_length=4,
+        description='the new balancing end-effectors, e.g. ["left_foot", "right_hand"]',
+    )
+
+
+class MoveRequest(StrictModel):
+    end_effector: str = Field(
+        description="an interaction end-effector, e.g. right_hand"
+    )
+    target: Vector3 = Field(description="[m] world position of its compliance target")
+    duration: FiniteFloat = Field(gt=0, le=600, description="[s] of simulated time")
+
+
+class ScenarioRequest(StrictModel):
+    name: str = Field(max_length=64, description="a name from GET /api/scenarios")
+
+
 class SimulationSettings(StrictModel):
     realtime_factor: float = Field(
         ge=0.0, le=100.0, allow_inf_nan=False, description="0 = as fast as possible"
@@ -140,7 +161,9 @@ def _validation_message(exc: RequestValidationError) -> str:
     return "; ".join(parts)
 
 
-def create_app(sim: Simulation, viser_port: int | None = None) -> FastAPI:
+def create_app(
+    sim: Simulation, viser_port: int | None = None, lab: Any | None = None
+) -> FastAPI:
     """The FastAPI app bound to one running simulation."""
     app = FastAPI(
         title="Humanoid balance lab",
@@ -174,6 +197,7 @@ def create_app(sim: Simulation, viser_port: int | None = None) -> FastAPI:
         )
 
     app.include_router(_simulation_router(sim))
+    app.include_router(_scenario_router(sim, lab))
     app.include_router(analysis_router)
     _mount_web(app)
     return app
@@ -273,6 +297,61 @@ def _simulation_router(sim: Simulation) -> APIRouter:
     def settings(body: SimulationSettings) -> dict[str, Any]:
         """``realtime_factor`` in [0, 100]; 0 = as fast as possible."""
         return run(lambda s: s.set_realtime_factor(body.realtime_factor))
+
+    return router
+
+
+def _scenario_router(sim: Simulation, lab: Any | None) -> APIRouter:
+    router = APIRouter(prefix="/api", tags=["contacts and scenarios"])
+
+    @router.get("/contacts")
+    def contacts() -> dict[str, Any]:
+        """End-effectors in contact, the active configuration, and every candidate
+        configuration with whether it is reachable now (and why not)."""
+        return _jsonable(sim.submit(lambda s: s.contact_state()))
+
+    @router.post("/contacts/switch")
+    def switch(body: SwitchRequest) -> dict[str, Any]:
+        """Start a contact switch (Algorithm 1); refused with a reason if impossible."""
+        return _jsonable(
+            sim.submit(lambda s: s.start_contact_switch(body.configuration))
+        )
+
+    @router.post("/end_effectors/move")
+    def move(body: MoveRequest) -> dict[str, Any]:
+        """Move an interaction end-effector's compliance target along a line."""
+        sim.submit(
+            lambda s: s.move_end_effector(body.end_effector, body.target, body.duration)
+        )
+        return {"ok": True}
+
+    @router.get("/scenarios")
+    def scenarios() -> dict[str, Any]:
+        """The scenario names (files in scenarios/) and their descriptions."""
+        out = []
+        for name in scenario_names():
+            try:
+                spec = load_scenario(name)
+                out.append(
+                    {
+                        "name": name,
+                        "description": spec.description,
+                        "variant": spec.variant,
+                        "duration": spec.duration,
+                    }
+                )
+            except BalanceLabError as exc:
+                out.append({"name": name, "error": str(exc)})
+        return {"current": sim.scenario, "scenarios": out}
+
+    @router.post("/scenario")
+    def set_scenario(body: ScenarioRequest) -> dict[str, Any]:
+        """Load a scenario by name (never a path); resets the simulation."""
+        load_scenario(body.name)  # validate before touching anything
+        if lab is None:
+            raise CommandError("scenario loading needs the full lab (python -m server)")
+        lab.load_scenario(body.name)
+        return snapshot_json(sim.snapshot)
 
     return router
 

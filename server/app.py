@@ -13,15 +13,12 @@ from dataclasses import dataclass
 import viser
 
 from server.api_routes import create_app
-from server.errors import CommandError
 from server.model_loading import load_models
+from server.scenario_loading import load_scenario
 from server.simulation import Simulation
 from server.viser_scene import SceneView
 
 log = logging.getLogger(__name__)
-
-SCENARIOS = ("standing",)
-"""Scenarios the command line accepts (more come with scenarios/*.toml)."""
 
 
 @dataclass(frozen=True)
@@ -42,19 +39,25 @@ class BalanceLab:
     """The running lab: simulation + viser + the FastAPI app (served by the caller)."""
 
     def __init__(self, config: LabConfig) -> None:
-        if config.scenario not in SCENARIOS:
-            raise CommandError(
-                f"Unknown scenario '{config.scenario}'; "
-                f"available: {', '.join(SCENARIOS)}"
-            )
         self.config = config
-        models = load_models(config.variant)
-        self.sim = Simulation(models, config.realtime_factor, config.scenario)
+        scenario = load_scenario(config.scenario)
+        variant = config.variant if config.variant != "talos" else scenario.variant
+        models = load_models(variant, scenario.objects)
+        self.sim = Simulation(models, config.realtime_factor, scenario)
         self.viser = viser.ViserServer(
             host=config.host, port=config.viser_port, verbose=False
         )
         self.view = SceneView(self.viser, self.sim)
-        self.app = create_app(self.sim, viser_port=config.viser_port)
+        self.app = create_app(self.sim, viser_port=config.viser_port, lab=self)
+
+    def load_scenario(self, name: str) -> None:
+        """Switch the running lab to scenario ``name`` (validated first)."""
+        scenario = load_scenario(name)
+        models = load_models(scenario.variant, scenario.objects)
+        self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
+        rebind = getattr(self.view, "rebind", None)
+        if rebind is not None:
+            rebind(self.sim)
 
     def start(self) -> None:
         self.sim.start()

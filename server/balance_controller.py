@@ -40,8 +40,9 @@ import numpy.typing as npt
 import pinocchio as pin
 
 from server.contact_model import Contact
+from server.contact_switching import ContactSwitch
 from server.errors import CommandError
-from server.giwc import BalancePotential, compute_giwc
+from server.giwc import BalancePotential, compute_giwc, stance_normalization
 from server.robot_dynamics import RobotDynamics
 from server.wrench_qp import ContactConstraint, WrenchDistributionQP
 
@@ -175,6 +176,16 @@ class BalanceController:
         self._f_int = np.zeros((len(self.ee), 6))
         self._f_c = np.zeros(6)
         self._projector = np.zeros((0, self.n))
+        self.switch: ContactSwitch | None = None
+        self.last_switch: ContactSwitch | None = None
+        self._switch_union: tuple[str, ...] = ()
+        self._switch_joining = np.zeros(0, dtype=bool)
+        self._switch_target: tuple[list[Contact], BalancePotential] | None = None
+        self._last_contacts: tuple[str, ...] = ()
+        self.surface_normals: dict[str, FloatArray] = {}
+        """End-effector -> measured contact normal into the robot (from MuJoCo)."""
+        self.candidates: dict[tuple[str, ...], BalancePotential] = {}
+        """Potentials of candidate configurations (for display and switching)."""
         self._ticks_since_projector = 0
         self._fallback_target: FloatArray | None = None
 
@@ -192,8 +203,93 @@ class BalanceController:
             self.ee[name].target_rotation = self.dyn.frame_rotation(name).copy()
         self.set_contact_configuration(balancing, interacting)
 
+    def make_contacts(self, names: Sequence[str]) -> list[Contact]:
+        """Contact models (eq. 6) of end-effectors at their current frame poses."""
+        unknown = sorted(set(names) - set(self.ee))
+        if unknown:
+            raise CommandError(
+                f"Unknown end-effector(s) {unknown}; valid: {', '.join(self.ee)}"
+            )
+        contacts = []
+        feet = [n for n in names if self.ee[n].kind == "foot"]
+        poses = regularized_ground_poses(
+            {
+                n: (
+                    self.dyn.frame_position(n).copy(),
+                    self.dyn.frame_rotation(n).copy(),
+                )
+                for n in feet
+            }
+        )
+        for name in names:
+            params = FOOT_CONTACT if self.ee[name].kind == "foot" else HAND_CONTACT
+            position = self.dyn.frame_position(name).copy()
+            rotation = self.dyn.frame_rotation(name).copy()
+            if name in poses:
+                position, rotation = poses[name]
+            elif self.ee[name].kind == "hand" and name in self.surface_normals:
+                rotation = frame_from_normal(self.surface_normals[name], rotation)
+            contacts.append(
+                Contact(
+                    name=name,
+                    position=position,
+                    rotation=rotation,
+                    half_extents=self.ee[name].half_extents,
+                    friction=params.friction,
+                    min_normal_force=params.min_normal_force,
+                    max_normal_force=params.max_normal_force,
+                )
+            )
+        return contacts
+
+    def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
+        """H (eq. 13) on the GIWC (eq. 8) of these contacts.
+
+        The GIWC is computed in the stance's own heading (feet axis-aligned) and
+        rotated back: exact, since the normalized GIWC turns with the stance, and
+        it keeps cdd's floating point away from almost-axis-aligned generators, on
+        which it drops faces (a sole yawed by 0.02° lost 6 of its 16).
+        """
+        feet = [
+            c for c in contacts if c.name in self.ee and self.ee[c.name].kind == "foot"
+        ]
+        yaw = 0.0
+        if feet:
+            yaws = [math.atan2(c.rotation[1, 0], c.rotation[0, 0]) for c in feet]
+            yaw = math.atan2(float(np.mean(np.sin(yaws))), float(np.mean(np.cos(yaws))))
+        if abs(yaw) < 1e-12:
+            return BalancePotential(compute_giwc(contacts, method="fast"), self.mass)
+        ref, length = stance_normalization(contacts)
+        rot = _yaw_matrix(-yaw)
+        canonical = [
+            replace(
+                c,
+                position=ref + rot @ (c.position - ref),
+                rotation=_clean_rotation(rot @ c.rotation),
+            )
+            for c in contacts
+        ]
+        giwc = compute_giwc(
+            canonical, method="fast", reference_point=ref, characteristic_length=length
+        )
+        # with R = Rz(yaw), A_world = A blockdiag(Rᵀ, Rᵀ)
+        back = _yaw_matrix(yaw)
+        a = np.hstack([giwc.A[:, :3] @ back.T, giwc.A[:, 3:] @ back.T])
+        a.flags.writeable = False
+        giwc = replace(
+            giwc,
+            A=a,
+            contact_names=tuple(c.name for c in contacts),
+            summands=(),
+            inner_generators=None,
+        )
+        return BalancePotential(giwc, self.mass)
+
     def set_contact_configuration(
-        self, balancing: Sequence[str], interacting: Sequence[str]
+        self,
+        balancing: Sequence[str],
+        interacting: Sequence[str],
+        prepared: tuple[list[Contact], BalancePotential] | None = None,
     ) -> None:
         """New balancing set: contacts at the current frame poses, GIWC, QP setup."""
         unknown = sorted((set(balancing) | set(interacting)) - set(self.ee))
@@ -203,42 +299,95 @@ class BalanceController:
             )
         if not balancing:
             raise CommandError("At least one balancing end-effector is needed")
-        contacts = []
-        for name in balancing:
-            params = FOOT_CONTACT if self.ee[name].kind == "foot" else HAND_CONTACT
-            rotation = self.dyn.frame_rotation(name).copy()
-            if self.ee[name].kind == "foot":
-                rotation = surface_aligned(rotation)
-            contacts.append(
-                Contact(
-                    name=name,
-                    position=self.dyn.frame_position(name).copy(),
-                    rotation=rotation,
-                    half_extents=self.ee[name].half_extents,
-                    friction=params.friction,
-                    min_normal_force=params.min_normal_force,
-                    max_normal_force=params.max_normal_force,
-                )
-            )
-        giwc = compute_giwc(contacts, method="fast")
-        potential = BalancePotential(giwc, self.mass)
-        optimum = potential.argmin()
-        hessian = potential.hessian(optimum.com_xy)
-        k_b = self.gains.com_stiffness_xy / max(
-            float(np.linalg.eigvalsh(hessian)[-1]), 1e-12
-        )
+        if prepared is None:
+            contacts = self.make_contacts(balancing)
+            potential = self.potential_of(contacts)
+        else:
+            contacts, potential = prepared
+        k_b = _gradient_gain(potential, self.gains.com_stiffness_xy)
         self.qp.set_contacts([_qp_constraint(c) for c in contacts])
         self.balancing = tuple(balancing)
         self.interacting = tuple(n for n in interacting if n not in balancing)
         self.contacts = tuple(contacts)
         self.potential = potential
         self.k_b = k_b
+        self.switch = None
         log.info(
             "Contact configuration %s (%d GIWC faces), interaction %s",
             self.balancing,
-            giwc.A.shape[0],
+            potential.giwc.A.shape[0],
             self.interacting,
         )
+
+    def start_switch(
+        self,
+        target: Sequence[str],
+        target_potential: BalancePotential,
+        target_contacts: Sequence[Contact],
+        dt: float,
+    ) -> ContactSwitch:
+        """Begin Algorithm 1 from the current balancing set to ``target``.
+
+        Raises CommandError (and changes nothing) if a switch is running or the
+        target configuration has no feasible CoM under the current interaction.
+        """
+        if self.switch is not None:
+            raise CommandError(
+                f"A switch to {list(self.switch.target)} is in progress "
+                f"(phase {self.switch.phase})"
+            )
+        target = tuple(target)
+        if set(target) == set(self.balancing):
+            raise CommandError(f"Already balancing on {list(self.balancing)}")
+        assert self.potential is not None
+        w_int = self.potential.interaction_wrench_at_origin
+        com_xy = self.dyn.com[:2].copy()
+        source_opt = self.potential.argmin(com_xy)
+        target_potential.update_interaction_wrench_at_origin(w_int)
+        target_opt = target_potential.argmin(com_xy)
+        if not target_opt.feasible or target_opt.com_xy is None:
+            raise CommandError(
+                f"No CoM position balances the robot on {list(target)} under the "
+                "current interaction forces"
+            )
+        if not source_opt.feasible or source_opt.com_xy is None:
+            raise CommandError("The current configuration has no feasible CoM")
+        union = tuple(dict.fromkeys((*self.balancing, *target)))
+        union_contacts = {c.name: c for c in (*self.contacts, *target_contacts)}
+        switch = ContactSwitch(
+            source=self.balancing,
+            target=target,
+            w_opt_source=self.potential.balancing_wrench(source_opt.com_xy),
+            w_opt_target=target_potential.balancing_wrench(target_opt.com_xy),
+            com_opt_source=source_opt.com_xy,
+            com_opt_target=target_opt.com_xy,
+            weight=self.mass * GRAVITY,
+            dt=dt,
+        )
+        self.qp.set_contacts([_qp_constraint(union_contacts[n]) for n in union])
+        self._switch_joining = np.array([n not in self.balancing for n in union])
+        self.qp.set_shares(
+            np.array([switch.contact_shares()[n] for n in union]), self._switch_joining
+        )
+        self._switch_target = (list(target_contacts), target_potential)
+        self._switch_union = union
+        # a joining end-effector stops being an interaction compliance: it balances
+        self.interacting = tuple(n for n in self.interacting if n not in union)
+        self.switch = switch
+        log.info("Contact switch %s -> %s started", list(self.balancing), list(target))
+        return switch
+
+    def _finish_switch(self) -> None:
+        switch = self.switch
+        assert switch is not None
+        freed = [n for n in switch.source if n not in switch.target]
+        for name in freed:  # a freed end-effector holds where it is, then can move
+            self.ee[name].target_position = self.dyn.frame_position(name).copy()
+            self.ee[name].target_rotation = self.dyn.frame_rotation(name).copy()
+        interacting = [n for n in (*self.interacting, *freed) if n not in switch.target]
+        self.set_contact_configuration(switch.target, interacting, self._switch_target)
+        self.last_switch = switch
+        log.info("Contact switch to %s done", list(switch.target))
 
     def set_mode(self, mode: str) -> None:
         if mode not in MODES:
@@ -250,11 +399,7 @@ class BalanceController:
     def set_gains(self, changes: dict[str, float]) -> None:
         gains = self.gains.updated(changes)
         if "com_stiffness_xy" in changes and self.potential is not None:
-            optimum = self.potential.argmin()
-            hessian = self.potential.hessian(optimum.com_xy)
-            self.k_b = gains.com_stiffness_xy / max(
-                float(np.linalg.eigvalsh(hessian)[-1]), 1e-12
-            )
+            self.k_b = _gradient_gain(self.potential, gains.com_stiffness_xy)
         self.gains = gains
 
     # --- the tick ---------------------------------------------------------------
@@ -308,7 +453,19 @@ class BalanceController:
         assert pot is not None
         pot.update_interaction_wrench_at_origin(w_int_at_origin)
         h, grad, feasible = pot.evaluate(com[:2])
-        if self.mode == "giwc":
+        switch = self.switch
+        if switch is not None:  # Algorithm 1, eq. (17)-(18)
+            f_xy = switch.com_force(
+                pot.balancing_wrench(com[:2]),
+                com_vel[:2],
+                g.com_stiffness_xy,
+                g.com_damping_xy,
+            )
+            shares = switch.contact_shares()
+            self.qp.set_shares(
+                np.array([shares[n] for n in self._switch_union]), self._switch_joining
+            )
+        elif self.mode == "giwc":
             if feasible:
                 self._fallback_target = None
                 f_xy = -self.k_b * grad - g.com_damping_xy * com_vel[:2]  # eq. (15)
@@ -340,9 +497,10 @@ class BalanceController:
 
         # 5. torques, eq. (7), + null-space posture + joint damping
         jbar = self._jbar
-        for k, name in enumerate(self.balancing):
+        qp_contacts = self._switch_union if switch is not None else self.balancing
+        for k, name in enumerate(qp_contacts):
             dyn.joint_jacobian_com_coordinates(name, out=jbar[6 * k : 6 * k + 6])
-        nb = 6 * len(self.balancing)
+        nb = 6 * len(qp_contacts)
         for j, name in enumerate(self.interacting):
             dyn.joint_jacobian_com_coordinates(
                 name, out=jbar[nb + 6 * j : nb + 6 * j + 6]
@@ -374,7 +532,10 @@ class BalanceController:
         t4 = time.perf_counter()
 
         self._last = (result, h, feasible, w_des, (t0, t1, t2, t3, t4))
+        self._last_contacts = qp_contacts
         self._info = None
+        if switch is not None and switch.phase == "done":
+            self._finish_switch()
         return self.tau
 
     def _outside_giwc_force(
@@ -399,6 +560,17 @@ class BalanceController:
             g.com_stiffness_xy * (self._fallback_target - com[:2])
             - g.com_damping_xy * com_vel[:2]
         )
+
+    def _candidate_values(self, com_xy: FloatArray) -> dict[str, float]:
+        """H of every candidate configuration at the current CoM (Fig. 8)."""
+        if self.potential is None:
+            return {}
+        w_int = self.potential.interaction_wrench_at_origin
+        out = {}
+        for names, cand in self.candidates.items():
+            cand.update_interaction_wrench_at_origin(w_int)
+            out["+".join(names)] = cand.evaluate(com_xy).value
+        return out
 
     def info(self) -> dict[str, Any]:
         """Mode and diagnostics of the last tick (JSON-ready; built on demand)."""
@@ -430,8 +602,10 @@ class BalanceController:
             else None,
             "k_b": self.k_b,
             "contact_wrenches": {
-                n: result.forces[k].tolist() for k, n in enumerate(self.balancing)
+                n: result.forces[k].tolist() for k, n in enumerate(self._last_contacts)
             },
+            "switch": self.switch.as_json() if self.switch is not None else None,
+            "candidate_potentials": self._candidate_values(com_xy),
             "interaction_wrenches": {
                 n: self._f_int[j].tolist() for j, n in enumerate(self.interacting)
             },
@@ -468,6 +642,64 @@ def surface_aligned(rotation: FloatArray) -> FloatArray:
     x /= np.linalg.norm(x)
     z = np.array([0.0, 0.0, 1.0])
     return np.column_stack([x, cross3(z, x), z])
+
+
+def frame_from_normal(normal: FloatArray, reference: FloatArray) -> FloatArray:
+    """A contact frame whose z is the surface normal (into the robot) and whose x is
+    the reference frame's x projected on the surface."""
+    z = normal / np.linalg.norm(normal)
+    x = reference[:, 0] - (reference[:, 0] @ z) * z
+    if np.linalg.norm(x) < 1e-6:
+        x = reference[:, 1] - (reference[:, 1] @ z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, cross3(z, x), z])
+
+
+def _yaw_matrix(yaw: float) -> FloatArray:
+    c, s_ = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _clean_rotation(rotation: FloatArray) -> FloatArray:
+    """Zero the round-off left in an almost axis-aligned rotation, re-orthonormalize."""
+    r = np.where(np.abs(rotation) < 1e-9, 0.0, rotation)
+    u, _, vt = np.linalg.svd(r)
+    return u @ vt
+
+
+SAME_YAW = np.radians(1.0)
+"""Feet whose yaws differ by less than this get the mean yaw [rad]."""
+SAME_HEIGHT = 0.002
+"""Feet whose heights differ by less than this get the mean height [m]."""
+
+
+def regularized_ground_poses(
+    poses: dict[str, tuple[FloatArray, FloatArray]],
+) -> dict[str, tuple[FloatArray, FloatArray]]:
+    """Contact frames of soles on the floor, free of near-degeneracies.
+
+    Each sole frame takes the floor's normal (:func:`surface_aligned`). Feet whose
+    yaws differ by under 1° take their mean yaw, and heights within 2 mm their mean:
+    a 0.04° relative yaw splits every GIWC face into near-duplicates that bias
+    H = Σ 1/d_i (DESIGN.md) and defeat floating-point cdd, for a modelling change
+    far below what the sole's friction pyramid resolves.
+    """
+    out = {n: (p.copy(), surface_aligned(r)) for n, (p, r) in poses.items()}
+    flat = [n for n, (_, r) in out.items() if abs(r[2, 2] - 1.0) < 1e-12]
+    if len(flat) < 2:
+        return out
+    yaws = np.array([math.atan2(out[n][1][1, 0], out[n][1][0, 0]) for n in flat])
+    mean_yaw = math.atan2(np.sin(yaws).mean(), np.cos(yaws).mean())
+    if np.abs(np.angle(np.exp(1j * (yaws - mean_yaw)))).max() < SAME_YAW:
+        c, s_ = math.cos(mean_yaw), math.sin(mean_yaw)
+        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        for n in flat:
+            out[n] = (out[n][0], rot.copy())
+    heights = np.array([out[n][0][2] for n in flat])
+    if heights.max() - heights.min() < SAME_HEIGHT:
+        for n in flat:
+            out[n][0][2] = heights.mean()
+    return out
 
 
 def _gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:

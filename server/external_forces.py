@@ -49,6 +49,19 @@ class ExternalForce:
     expires_at: float | None
     """Simulation time [s] when it stops, or None for until cleared."""
     source: str = "api"
+    start_time: float = 0.0
+    """Simulation time [s] when it was applied."""
+    ramp: float = 0.0
+    """Linear ramp-in (and, with a duration, ramp-out) time [s]; 0 = a step."""
+
+    def scale(self, now: float) -> float:
+        """Ramp factor in [0, 1] at simulation time ``now``."""
+        if self.ramp <= 0.0:
+            return 1.0
+        s = (now - self.start_time) / self.ramp
+        if self.expires_at is not None:
+            s = min(s, (self.expires_at - now) / self.ramp)
+        return max(0.0, min(1.0, s))
 
     def as_json(self, now: float) -> dict[str, object]:
         remaining = None if self.expires_at is None else max(0.0, self.expires_at - now)
@@ -82,6 +95,7 @@ def make_force(
     duration: float | None,
     now: float,
     source: str = "api",
+    ramp: float = 0.0,
 ) -> ExternalForce:
     """Validate a force request; raise CommandError naming what is valid."""
     link = BODY_ALIASES.get(body, body)
@@ -112,9 +126,10 @@ def make_force(
                 f"got {duration!r}"
             )
     body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, link)
-    return ExternalForce(
-        body, body_id, f, p, None if duration is None else now + float(duration), source
-    )
+    if not (isinstance(ramp, int | float) and math.isfinite(ramp) and 0 <= ramp <= 60):
+        raise CommandError(f"ramp must be in [0, 60] s, got {ramp!r}")
+    expires = None if duration is None else now + float(duration)
+    return ExternalForce(body, body_id, f, p, expires, source, now, float(ramp))
 
 
 def _finite_vector(value: object, name: str) -> FloatArray:
@@ -128,7 +143,7 @@ def _finite_vector(value: object, name: str) -> FloatArray:
 
 
 def apply_forces(
-    model: mujoco.MjModel, data: mujoco.MjData, forces: list[ExternalForce]
+    model: mujoco.MjModel, data: mujoco.MjData, forces: list[ExternalForce], now: float
 ) -> None:
     """Write the forces into ``data.xfrc_applied`` (cleared first)."""
     data.xfrc_applied[:] = 0.0
@@ -137,8 +152,8 @@ def apply_forces(
         rot = data.xmat[b].reshape(3, 3)
         point_world = data.xpos[b] + rot @ ext.point
         lever = point_world - data.xipos[b]
-        data.xfrc_applied[b, :3] += ext.force
-        f = ext.force
+        f = ext.force * ext.scale(now)
+        data.xfrc_applied[b, :3] += f
         data.xfrc_applied[b, 3] += lever[1] * f[2] - lever[2] * f[1]
         data.xfrc_applied[b, 4] += lever[2] * f[0] - lever[0] * f[2]
         data.xfrc_applied[b, 5] += lever[0] * f[1] - lever[1] * f[0]

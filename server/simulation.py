@@ -14,12 +14,13 @@ racing to catch up.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any, TypeVar
 
@@ -27,8 +28,8 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from server.balance_controller import BalanceController, EndEffector
-from server.errors import CommandError
+from server.balance_controller import BalanceController, BalanceGains, EndEffector
+from server.errors import BalanceLabError, CommandError
 from server.external_forces import (
     ExternalForce,
     apply_forces,
@@ -37,6 +38,7 @@ from server.external_forces import (
 )
 from server.model_loading import RobotModels, start_configuration
 from server.robot_dynamics import RobotDynamics
+from server.scenario_loading import Event, Scenario
 from server.snapshot import StateSnapshot, Status, frozen_copy
 from server.standing_controller import StandingController
 from server.state_mapping import StateMap
@@ -75,11 +77,36 @@ class Simulation:
     ) -> None:
         if not math.isfinite(realtime_factor) or realtime_factor < 0:
             raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
+        self._controller_kind = controller
+        self._commands: queue.SimpleQueue[
+            tuple[Callable[[Simulation], Any], Future]
+        ] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.target_rtf = float(realtime_factor)
+        self.paused = False
+        self.fall_reason: str | None = None
+        self._rtf = 0.0
+        self._rtf_mark = (time.monotonic(), 0.0)
+        self._anchor = (time.monotonic(), 0.0)
+        self.step_count = 0
+        self._last_publish = 0.0
+        self.scene_version = 0
+        """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
+        self._build(models, scenario)
+        self.reset()
+
+    def _build(self, models: RobotModels, scenario: str | Scenario) -> None:
+        """Everything that depends on the compiled model (run before reset)."""
+        self.scenario_spec: Scenario | None = (
+            scenario if isinstance(scenario, Scenario) else None
+        )
+        self.scenario = scenario.name if isinstance(scenario, Scenario) else scenario
+        controller = self._controller_kind
         self.models = models
         self.model = models.mj_model
         self.data = mujoco.MjData(self.model)
         self.map = StateMap(self.model, models.pin_model)
-        self.scenario = scenario
         self.dt = float(self.model.opt.timestep)
         ee_names = tuple(ee.name for ee in models.config.end_effectors)
         self.feet = tuple(
@@ -110,6 +137,9 @@ class Simulation:
         self.initial_interacting: tuple[str, ...] = tuple(
             ee.name for ee in models.config.end_effectors if ee.kind == "hand"
         )
+        if self.scenario_spec is not None:
+            self.initial_balancing = self.scenario_spec.balancing
+            self.initial_interacting = self.scenario_spec.interacting
         base_body = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_BODY, models.config.base_link
         )
@@ -126,6 +156,15 @@ class Simulation:
         self._foot_geom = np.array(
             [self.model.body(b).name in foot_links for b in self.model.geom_bodyid]
         )
+        self._ee_of_geom: dict[int, str] = {}
+        for ee in models.config.end_effectors:
+            root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, ee.link)
+            for g in range(self.model.ngeom):
+                b = int(self.model.geom_bodyid[g])
+                while b > 0 and b != root:
+                    b = int(self.model.body_parentid[b])
+                if b == root and self._robot_geom[g]:
+                    self._ee_of_geom[g] = ee.name
         self._floor_geom = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"
         )
@@ -147,20 +186,6 @@ class Simulation:
         self._q = np.zeros(self.map.nq)
         self._v = np.zeros(self.map.nv)
         self._tau = np.zeros(self.map.n_joints)
-        self._commands: queue.SimpleQueue[
-            tuple[Callable[[Simulation], Any], Future]
-        ] = queue.SimpleQueue()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.target_rtf = float(realtime_factor)
-        self.paused = False
-        self.fall_reason: str | None = None
-        self._rtf = 0.0
-        self._rtf_mark = (time.monotonic(), 0.0)
-        self._anchor = (time.monotonic(), 0.0)
-        self.step_count = 0
-        self._last_publish = 0.0
-        self.reset()
 
     # --- public, thread-safe ----------------------------------------------------
     @property
@@ -208,11 +233,24 @@ class Simulation:
         self.forces = []
         self.data.xfrc_applied[:] = 0.0
         if isinstance(self.controller, BalanceController):
+            spec = self.scenario_spec
+            if spec is not None:
+                self.balance_controller.mode = spec.mode  # type: ignore[assignment]
+                self.balance_controller.gains = BalanceGains().updated(spec.gains)
             self.controller.reset(
                 self.q0, self.initial_balancing, self.initial_interacting
             )
         else:
             self.controller.reset(self.q0)
+        self._next_event = 0
+        self._moves: dict[str, tuple[FloatArray, FloatArray, float, float]] = {}
+        self._move_start: dict[str, FloatArray] = {
+            name: ee.target_position.copy()
+            for name, ee in self.balance_controller.ee.items()
+        }
+        self._in_contact_cache: tuple[int, tuple[str, ...]] = (-1, ())
+        self._candidate_key: tuple[str, ...] | None = None
+        self.event_log: list[str] = []
         self.fall_reason = None
         self.step_count = 0
         self._tau[:] = 0.0
@@ -241,6 +279,7 @@ class Simulation:
         duration: float | None = None,
         source: str = "api",
         replace_same_source: bool = False,
+        ramp: float = 0.0,
     ) -> ExternalForce:
         """Validate and add an external force (see server/external_forces.py)."""
         ext = make_force(
@@ -252,6 +291,7 @@ class Simulation:
             duration,
             self.data.time,
             source,
+            ramp,
         )
         if replace_same_source:
             self.forces = [f for f in self.forces if f.source != source]
@@ -270,6 +310,225 @@ class Simulation:
         if len(kept) != len(self.forces):
             self.forces = kept
             self.data.xfrc_applied[:] = 0.0
+
+    # --- scenarios, moves, contacts ------------------------------------------------
+    def load(self, models: RobotModels, scenario: Scenario) -> None:
+        """Replace the scene (robot variant, objects) and scenario; then reset."""
+        self._build(models, scenario)
+        self.scene_version += 1
+        self.reset()
+
+    def move_end_effector(self, name: str, target: object, duration: float) -> None:
+        """Move an interaction end-effector's compliance target to ``target`` [m]
+        (world) along a smooth straight line in ``duration`` [s]."""
+        ctrl = self.balance_controller
+        if name not in ctrl.ee:
+            raise CommandError(
+                f"Unknown end-effector '{name}'; valid: {', '.join(ctrl.ee)}"
+            )
+        if name not in ctrl.interacting:
+            raise CommandError(
+                f"'{name}' is balancing; only interaction end-effectors "
+                f"({', '.join(ctrl.interacting) or 'none'}) can move"
+            )
+        goal = np.asarray(target, dtype=float)
+        if (
+            goal.shape != (3,)
+            or not np.all(np.isfinite(goal))
+            or np.abs(goal).max() > 5.0
+        ):
+            raise CommandError(
+                f"target must be 3 finite numbers within 5 m, got {target!r}"
+            )
+        if not (math.isfinite(duration) and 0 < duration <= 600):
+            raise CommandError(f"duration must be in (0, 600] s, got {duration!r}")
+        start = ctrl.ee[name].target_position.copy()
+        self._moves[name] = (start, goal, self.data.time, float(duration))
+
+    def _advance_moves(self) -> None:
+        now = self.data.time
+        done = []
+        for name, (start, goal, t0, duration) in self._moves.items():
+            s = min(1.0, max(0.0, (now - t0) / duration))
+            s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
+            self.balance_controller.ee[name].target_position[:] = start + s * (
+                goal - start
+            )
+            if now - t0 >= duration:
+                done.append(name)
+        for name in done:
+            del self._moves[name]
+
+    def _run_events(self) -> None:
+        spec = self.scenario_spec
+        assert spec is not None
+        while (
+            self._next_event < len(spec.events)
+            and spec.events[self._next_event].time <= self.data.time + 1e-9
+        ):
+            event = spec.events[self._next_event]
+            self._next_event += 1
+            try:
+                self._apply_event(event)
+                self.event_log.append(
+                    f"{self.data.time:.3f} {event.action} {event.params}"
+                )
+            except BalanceLabError as exc:  # a scenario event must never stop the loop
+                log.warning("Scenario event at t = %.2f s refused: %s", event.time, exc)
+                self.event_log.append(
+                    f"{self.data.time:.3f} {event.action} refused: {exc}"
+                )
+
+    def _apply_event(self, event: Event) -> None:
+        p = event.params
+        if event.action == "force":
+            self.add_force(
+                p["body"],
+                p["force"],
+                p.get("point"),
+                p.get("duration"),
+                source=f"scenario:{p['body']}",
+                replace_same_source=True,
+                ramp=p.get("ramp", 0.0),
+            )
+        elif event.action == "clear_forces":
+            self.clear_forces()
+        elif event.action == "move":
+            name = p["end_effector"]
+            goal = (
+                np.array(p["target"])
+                if "target" in p
+                else self._move_start[name] + np.array(p["offset"])
+            )
+            self.move_end_effector(name, goal, p["duration"])
+        elif event.action == "switch":
+            self.start_contact_switch(p["configuration"])
+        elif event.action == "mode":
+            self.balance_controller.set_mode(p["mode"])
+
+    def end_effectors_in_contact(self) -> tuple[str, ...]:
+        """End-effectors whose links touch something that is not the robot."""
+        if self._in_contact_cache[0] == self.step_count:
+            return self._in_contact_cache[1]
+        d = self.data
+        touching = set()
+        normals: dict[str, FloatArray] = {}
+        for i in range(d.ncon):
+            con = d.contact[i]
+            g1, g2 = con.geom[0], con.geom[1]
+            for mine, other, sign in ((g1, g2, -1.0), (g2, g1, 1.0)):
+                if self._robot_geom[mine] and not self._robot_geom[other]:
+                    ee = self._ee_of_geom.get(int(mine))
+                    if ee is not None:
+                        touching.add(ee)
+                        # MuJoCo's normal points from geom 1 to geom 2: flip it so
+                        # it points from the environment into the robot.
+                        normals[ee] = (
+                            normals.get(ee, np.zeros(3)) + sign * con.frame[:3]
+                        )
+        self.balance_controller.surface_normals = {
+            n: v / np.linalg.norm(v)
+            for n, v in normals.items()
+            if np.linalg.norm(v) > 0
+        }
+        order = tuple(n for n in self.balance_controller.ee if n in touching)
+        self._in_contact_cache = (self.step_count, order)
+        return order
+
+    def refresh_candidates(self) -> None:
+        """Potentials of every configuration the in-contact end-effectors allow."""
+        in_contact = self.end_effectors_in_contact()
+        ctrl = self.balance_controller
+        key = tuple(sorted(set(in_contact) | set(ctrl.balancing)))
+        if key == self._candidate_key:
+            return
+        self._candidate_key = key
+        candidates: dict[tuple[str, ...], Any] = {}
+        names = [n for n in ctrl.ee if n in key]
+        for r in range(1, len(names) + 1):
+            for combo in itertools.combinations(names, r):
+                if not any(ctrl.ee[n].kind == "foot" for n in combo):
+                    continue
+                try:
+                    candidates[combo] = ctrl.potential_of(ctrl.make_contacts(combo))
+                except BalanceLabError:
+                    continue
+        ctrl.candidates = candidates
+
+    def contact_state(self) -> dict[str, Any]:
+        """What GET /api/contacts reports (run in the simulation thread)."""
+        ctrl = self.balance_controller
+        in_contact = self.end_effectors_in_contact()
+        self.refresh_candidates()
+        w_int = (
+            ctrl.potential.interaction_wrench_at_origin
+            if ctrl.potential
+            else np.zeros(6)
+        )
+        com_xy = self.dynamics.com[:2].copy()
+        reachable = []
+        for combo, cand in ctrl.candidates.items():
+            entry: dict[str, Any] = {"configuration": list(combo)}
+            missing = [
+                n for n in combo if n not in in_contact and n not in ctrl.balancing
+            ]
+            cand.update_interaction_wrench_at_origin(w_int)
+            optimum = cand.argmin(com_xy)
+            if set(combo) == set(ctrl.balancing):
+                entry.update(reachable=False, reason="active configuration")
+            elif missing:
+                entry.update(
+                    reachable=False, reason=f"not in contact: {', '.join(missing)}"
+                )
+            elif not optimum.feasible:
+                entry.update(
+                    reachable=False, reason="no feasible CoM under the current forces"
+                )
+            elif ctrl.switch is not None:
+                entry.update(reachable=False, reason="a switch is in progress")
+            else:
+                entry.update(reachable=True, reason=None)
+            entry["potential"] = cand.evaluate(com_xy).value
+            entry["optimal_com_xy"] = (
+                optimum.com_xy.tolist() if optimum.com_xy is not None else None
+            )
+            reachable.append(entry)
+        return {
+            "in_contact": list(in_contact),
+            "active": list(ctrl.balancing),
+            "interacting": list(ctrl.interacting),
+            "switch": ctrl.switch.as_json() if ctrl.switch is not None else None,
+            "configurations": reachable,
+        }
+
+    def start_contact_switch(self, configuration: Sequence[str]) -> dict[str, Any]:
+        """Validate and start Algorithm 1 towards ``configuration``."""
+        ctrl = self.balance_controller
+        target = tuple(configuration)
+        unknown = sorted(set(target) - set(ctrl.ee))
+        if unknown:
+            raise CommandError(
+                f"Unknown end-effector(s) {unknown}; valid: {', '.join(ctrl.ee)}"
+            )
+        if not target or len(set(target)) != len(target):
+            raise CommandError(
+                "configuration must list distinct end-effectors, at least one"
+            )
+        if not any(ctrl.ee[n].kind == "foot" for n in target):
+            raise CommandError("configuration needs at least one foot")
+        in_contact = self.end_effectors_in_contact()
+        missing = [n for n in target if n not in in_contact]
+        if missing:
+            raise CommandError(
+                f"Not in contact now: {', '.join(missing)} "
+                f"(in contact: {', '.join(in_contact) or 'none'})"
+            )
+        order = tuple(n for n in ctrl.ee if n in target)
+        contacts = ctrl.make_contacts(order)
+        potential = ctrl.potential_of(contacts)
+        ctrl.start_switch(order, potential, contacts, self.dt)
+        self.refresh_candidates()
+        return ctrl.switch.as_json() if ctrl.switch is not None else {}
 
     def step(self, n: int = 1) -> None:
         """Advance n ticks synchronously (tests, headless runs; not while running)."""
@@ -312,13 +571,17 @@ class Simulation:
 
     def _tick(self, publish: bool = True) -> None:
         m, d = self.model, self.data
+        if self.scenario_spec is not None:
+            self._run_events()
+        if self._moves:
+            self._advance_moves()
         self.map.q_pin(d.qpos, self._q)
         self.map.v_pin(d.qpos, d.qvel, self._v)
         self._tau[:] = self.controller.compute(self._q, self._v)
         self.map.ctrl_from_tau(self._tau, d.ctrl)
         if self.forces:
             self._expire_forces()
-            apply_forces(m, d, self.forces)
+            apply_forces(m, d, self.forces, d.time)
         mujoco.mj_step(m, d)
         self.step_count += 1
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):

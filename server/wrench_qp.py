@@ -131,6 +131,14 @@ class WrenchDistributionQP:
             h_u[r : r + nr] = contact.b
             r += nr
         h_l = np.full(rows, -np.inf)
+        self._h_u_base = h_u.copy()
+        self._h_u = h_u
+        self._row_ranges = []
+        r = 0
+        for contact in self.contacts:
+            self._row_ranges.append((r, r + contact.a_world.shape[0]))
+            r += contact.a_world.shape[0]
+        self._shares = np.ones(psi)
         self._positions = np.array([c.position for c in self.contacts])
         self._grasp = np.zeros((6, nf))
         for k in range(psi):
@@ -173,6 +181,35 @@ class WrenchDistributionQP:
         x_l = np.full(n, -np.inf)
         x_l[nf:] = 0.0
         self._relaxed = _solver(p, c, self._a_relaxed, self._b, g, h_l, h_u, x_l)
+        self._p_hard = np.asfortranarray(np.diag(q_diag))
+        self._p_relaxed = np.asfortranarray(p)
+
+    def set_shares(
+        self, shares: FloatArray, keep_min: FloatArray | None = None
+    ) -> None:
+        """Scale contact k's wrench set by shares[k] ∈ (0, 1], its weight by 1/share².
+
+        Used while switching contacts (server/contact_switching.py): a contact with a
+        small share can carry little and costs much, so load moves off it smoothly.
+        """
+        shares = np.asarray(shares, dtype=float)
+        if np.array_equal(shares, self._shares) or self._hard is None:
+            return
+        # keep_min[k]: contact k is joining: it keeps its wrench set (and so its
+        # minimum normal force: a hand keeps pressing) and only its weight changes
+        self._shares = shares.copy()
+        for k, (r0, r1) in enumerate(self._row_ranges):
+            base = self._h_u_base[r0:r1]
+            scaled = base * shares[k]
+            if keep_min is not None and keep_min[k]:
+                scaled = base  # a joining contact keeps its set; only its weight grows
+            self._h_u[r0:r1] = scaled
+        diag = self._q_diag / np.repeat(shares, 6) ** 2
+        nf = 6 * self.num_contacts
+        self._p_hard[np.diag_indices(nf)] = diag
+        self._p_relaxed[np.arange(nf), np.arange(nf)] = diag
+        self._hard.update(P=self._p_hard, h_u=self._h_u)
+        self._relaxed.update(P=self._p_relaxed, h_u=self._h_u)
 
     def grasp_matrix(self, com: FloatArray) -> FloatArray:
         """[Ad_1ᵀ … Ad_ψᵀ] (6, 6ψ): contact wrenches -> total wrench at the CoM.

@@ -245,3 +245,46 @@ def test_analysis_route_is_served(running_lab: RunningLab) -> None:
     assert (
         abs(data["optimal_com_xy"][0]) < 1e-6 and abs(data["optimal_com_xy"][1]) < 1e-6
     )
+
+
+def test_contacts_and_refused_switch(running_lab: RunningLab) -> None:
+    api = running_lab.api_url
+    state = httpx.get(f"{api}/api/contacts", timeout=30).json()
+    assert state["in_contact"] == ["left_foot", "right_foot"]
+    assert state["active"] == ["left_foot", "right_foot"]
+    assert any(c["configuration"] == ["left_foot"] for c in state["configurations"])
+    reply = httpx.post(
+        f"{api}/api/contacts/switch",
+        json={"configuration": ["left_foot", "right_hand"]},
+    )
+    assert reply.status_code == 422 and "Not in contact" in reply.json()["detail"]
+    reply = httpx.post(
+        f"{api}/api/contacts/switch", json={"configuration": ["left_knee"]}
+    )
+    assert reply.status_code == 422 and "valid" in reply.json()["detail"]
+    assert httpx.get(f"{api}/api/contacts", timeout=30).json()["switch"] is None
+
+
+@pytest.mark.parametrize("name", ["../standing", "/etc/passwd", "moonwalk"])
+def test_scenario_names_that_look_like_paths_are_refused(
+    running_lab: RunningLab, name
+) -> None:
+    before = get_state(running_lab)
+    reply = httpx.post(f"{running_lab.api_url}/api/scenario", json={"name": name})
+    assert reply.status_code == 422 and "available" in reply.json()["detail"]
+    assert get_state(running_lab)["scenario"] == before["scenario"]
+
+
+def test_scenario_list_and_load(running_lab: RunningLab) -> None:
+    api = running_lab.api_url
+    listing = httpx.get(f"{api}/api/scenarios").json()
+    names = [s["name"] for s in listing["scenarios"]]
+    assert "standing" in names and "contact_switching" in names
+    reply = httpx.post(
+        f"{api}/api/scenario", json={"name": "contact_switching"}, timeout=60
+    )
+    assert reply.status_code == 200, reply.text
+    assert reply.json()["scenario"] == "contact_switching"
+    assert get_state(running_lab)["time"] < 1.0
+    reply = httpx.post(f"{api}/api/scenario", json={"name": "standing"}, timeout=60)
+    assert reply.status_code == 200
