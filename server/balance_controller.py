@@ -276,12 +276,16 @@ class BalanceController:
         back = _yaw_matrix(yaw)
         a = np.hstack([giwc.A[:, :3] @ back.T, giwc.A[:, 3:] @ back.T])
         a.flags.writeable = False
+        # keep only what is rotated back: the H-rep (summands/generators stay in the
+        # canonical frame, so they are dropped rather than left inconsistent)
+        names = {f.name for f in fields(giwc)}
+        extra = {k: None for k in ("vrep", "inner_generators") if k in names}
         giwc = replace(
             giwc,
             A=a,
             contact_names=tuple(c.name for c in contacts),
             summands=(),
-            inner_generators=None,
+            **extra,
         )
         return BalancePotential(giwc, self.mass)
 

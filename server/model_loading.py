@@ -278,6 +278,9 @@ class SceneObject:
     friction: float = 0.8
     fixed: bool = False
     rgba: tuple[float, float, float, float] = (0.55, 0.42, 0.3, 1.0)
+    floor_friction: float | None = None
+    """Friction with the floor, if it differs from ``friction`` (MuJoCo would take
+    the larger of the two geoms' values; an explicit contact pair sets it)."""
 
 
 def build_mujoco_spec(
@@ -367,6 +370,17 @@ def _add_object(scene: mujoco.MjSpec, obj: SceneObject) -> None:
     )
     if not obj.fixed:
         geom.mass = obj.mass
+    if obj.floor_friction is not None:
+        mu = obj.floor_friction
+        # the explicit pair replaces the automatic floor contact (which would use
+        # the larger friction of the two geoms): exclude world-object pairs
+        scene.add_exclude(bodyname1="world", bodyname2=obj.name)
+        scene.add_pair(
+            geomname1="floor",
+            geomname2=geom.name,
+            condim=3,
+            friction=[mu, mu, 0.005, 0.0001, 0.0001],
+        )
 
 
 def srdf_pose(

@@ -37,6 +37,7 @@ class RobotDynamics:
         self.end_effectors = end_effectors
         self._frame_ids = {name: model.getFrameId(name) for name in end_effectors}
         self._jacobians = {name: np.zeros((6, self.nv)) for name in end_effectors}
+        self._com_velocity = np.zeros(3)
         self.q = pin.neutral(model)
         self.v = np.zeros(self.nv)
         self.gravity = np.zeros(self.nv)
@@ -47,11 +48,10 @@ class RobotDynamics:
         self.q[:] = q
         self.v[:] = v
         model, data = self.model, self.data
-        pin.forwardKinematics(model, data, q, v)
-        pin.computeJointJacobians(model, data, q)
+        pin.computeJointJacobians(model, data, q)  # forward kinematics + joint J
         pin.updateFramePlacements(model, data)
-        pin.centerOfMass(model, data, q, v, False)  # com[0], vcom[0]
-        pin.jacobianCenterOfMass(model, data, q, False)  # Jcom
+        pin.jacobianCenterOfMass(model, data, q, False)  # com[0], Jcom
+        np.dot(data.Jcom, v, out=self._com_velocity)
         for name, fid in self._frame_ids.items():
             self._jacobians[name][:] = pin.getFrameJacobian(
                 self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -75,8 +75,8 @@ class RobotDynamics:
 
     @property
     def com_velocity(self) -> FloatArray:
-        """CoM velocity (3,) [m/s]."""
-        return self.data.vcom[0]
+        """CoM velocity (3,) [m/s] = J_com v."""
+        return self._com_velocity
 
     @property
     def com_jacobian(self) -> FloatArray:

@@ -22,6 +22,8 @@ configuration, the controller mode and gains, and timed events::
 
 Actions: ``force`` (body, force [N], point [m, body frame], duration [s], ramp [s]),
 ``clear_forces``, ``move`` (end_effector, target | offset, duration), ``switch``
+(configuration), ``mode`` (mode). ``[posture]`` overrides start joint angles [rad]
+(e.g. ``arm_left_4_joint = -1.2``). Actions recap: ``switch``
 (configuration: the new balancing end-effectors), ``mode`` (mode). Unknown keys and
 bad values are errors that name what is allowed; names are file stems only, never
 paths.
@@ -73,6 +75,8 @@ class Scenario:
     interacting: tuple[str, ...]
     objects: tuple[SceneObject, ...]
     events: tuple[Event, ...]
+    posture: dict[str, float] = field(default_factory=dict)
+    """Joint name -> start angle [rad] replacing the SRDF half-sitting value."""
 
 
 DEFAULT_SCENARIO = "standing"
@@ -85,8 +89,18 @@ _TOP_KEYS = {
     "contacts",
     "objects",
     "events",
+    "posture",
 }
-_OBJECT_KEYS = {"name", "size", "position", "mass", "friction", "fixed", "rgba"}
+_OBJECT_KEYS = {
+    "name",
+    "size",
+    "position",
+    "mass",
+    "friction",
+    "fixed",
+    "rgba",
+    "floor_friction",
+}
 _ACTION_KEYS = {
     "force": ({"body", "force"}, {"point", "duration", "ramp"}),
     "clear_forces": (set(), set()),
@@ -283,6 +297,13 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
             params["mode"] = ev["mode"]
         events.append(Event(t, action, params))
     events.sort(key=lambda e: e.time)
+    posture_raw = raw.get("posture", {})
+    if not isinstance(posture_raw, dict):
+        raise ScenarioError(f"{where}.posture must be a table of joint angles")
+    posture = {
+        str(k): _number(v, f"{where}.posture.{k}", -math.pi, math.pi)
+        for k, v in posture_raw.items()
+    }
     return Scenario(
         name=name,
         description=str(raw["description"]),
@@ -294,4 +315,5 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
         interacting=interacting,
         objects=tuple(objects),
         events=tuple(events),
+        posture=posture,
     )

@@ -52,6 +52,8 @@ FALL_HEIGHT_RATIO = 0.6
 FALL_TILT_DEG = 60.0
 """Fallen when the base tilts more than this from upright [deg] (a bowing pelvis
 recovers from 40°; lying robots are caught by the floor-contact test first)."""
+FALL_CHECK_PERIOD = 10
+"""Ticks between fall checks (a fall takes hundreds of ms; the check scans contacts)."""
 MAX_SLEEP_AHEAD = 0.002
 """Sleep only when this far ahead of the pacing target [s]."""
 MAX_LATENESS = 0.1
@@ -169,6 +171,25 @@ class Simulation:
             self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"
         )
         self.q0 = start_configuration(models.config, models.pin_model)
+        if self.scenario_spec is not None:
+            pm = models.pin_model
+            for joint, angle in self.scenario_spec.posture.items():
+                if not pm.existJointName(joint) or joint in ("universe", "root_joint"):
+                    raise CommandError(
+                        f"posture: unknown joint '{joint}'; "
+                        f"valid: {', '.join(self.map.joint_names)}"
+                    )
+                jid = pm.getJointId(joint)
+                lo, hi = (
+                    pm.lowerPositionLimit[pm.idx_qs[jid]],
+                    pm.upperPositionLimit[pm.idx_qs[jid]],
+                )
+                if not lo <= angle <= hi:
+                    raise CommandError(
+                        f"posture: {joint} = {angle} outside its limits "
+                        f"[{lo:.3f}, {hi:.3f}]"
+                    )
+                self.q0[pm.idx_qs[jid]] = angle
         self.body_names = tuple(
             self.model.body(i).name for i in range(self.model.nbody)
         )
@@ -588,7 +609,8 @@ class Simulation:
             log.error("Non-finite state at t = %.3f s: resetting", d.time)
             self.reset()
             return
-        self._check_fall()
+        if self.step_count % FALL_CHECK_PERIOD == 0:
+            self._check_fall()
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
 

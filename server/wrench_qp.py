@@ -143,21 +143,18 @@ class WrenchDistributionQP:
         self._grasp = np.zeros((6, nf))
         for k in range(psi):
             self._grasp[:, 6 * k : 6 * k + 6] = np.eye(6)
-        # entries of [r]× (row, col within the force block, component of r, sign)
-        pattern = [
-            (3, 1, 2, -1),
-            (3, 2, 1, 1),
-            (4, 0, 2, 1),
-            (4, 2, 0, -1),
-            (5, 0, 1, -1),
-            (5, 1, 0, 1),
-        ]
-        self._skew_rows = np.tile([p[0] for p in pattern], psi)
-        self._skew_cols = np.concatenate(
-            [[6 * k + p[1] for p in pattern] for k in range(psi)]
-        )
-        self._skew_comp = np.array([p[2] for p in pattern])
-        self._skew_sign = np.tile([float(p[3]) for p in pattern], psi)
+        self._force_selector = np.zeros((3, nf))
+        for k, position in enumerate(self._positions):
+            self._force_selector[:, 6 * k : 6 * k + 3] = np.eye(3)
+            px, py, pz = position
+            self._grasp[3:, 6 * k : 6 * k + 3] = [
+                [0, -pz, py],
+                [pz, 0, -px],
+                [-py, px, 0],
+            ]
+        self._moment_rows_at_origin = self._grasp[3:].copy()
+        self._moment_shift = np.zeros((3, nf))
+        self._skew_com = np.zeros((3, 3))
         self._b = np.zeros(6)
 
         # hard problem: x = F
@@ -214,12 +211,16 @@ class WrenchDistributionQP:
     def grasp_matrix(self, com: FloatArray) -> FloatArray:
         """[Ad_1ᵀ … Ad_ψᵀ] (6, 6ψ): contact wrenches -> total wrench at the CoM.
 
-        Only the [r_k]× blocks (moment of f_k about the CoM, r_k = p_k − x_c) depend
-        on the CoM; they are written through precomputed indices.
+        The moment rows are [p_k − x_c]× = [p_k]× − [x_c]× on each force block, so
+        G(x_c) = G(0) − [x_c]× S with S (3, 6ψ) selecting the force components.
         """
-        r = self._positions - com  # (ψ, 3)
-        self._grasp[self._skew_rows, self._skew_cols] = (
-            r[:, self._skew_comp].ravel() * self._skew_sign
+        x, y, z = com
+        skew = self._skew_com
+        skew[0, 1], skew[0, 2], skew[1, 0] = -z, y, z
+        skew[1, 2], skew[2, 0], skew[2, 1] = -x, -y, x
+        np.dot(skew, self._force_selector, out=self._moment_shift)
+        np.subtract(
+            self._moment_rows_at_origin, self._moment_shift, out=self._grasp[3:]
         )
         return self._grasp
 

@@ -1,0 +1,92 @@
+"""The paper's experiments as headless scenario runs, with the paper's figures of merit.
+
+Oracles: the directions the paper reports (CoM back while holding the box, forward
+and out of the feet's support polygon while pushing the table), the ZMP inside the
+feet's support polygon, and the statics of the box (the hands' commanded forces carry
+its weight).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from server.run_scenario import run
+from server.scenario_loading import load_scenario
+from tests.browser import ARTIFACTS
+
+BOX_WEIGHT_TOLERANCE = 0.15  # hand compliances settle within ~10 % by the release
+ZMP_MARGIN = 0.002  # [m] sensor noise allowance at the polygon's edge
+
+
+def column(rows: list[dict], key: str) -> np.ndarray:
+    return np.array(
+        [float(r[key]) if r[key] not in ("", None) else math.nan for r in rows]
+    )
+
+
+def inside_feet_polygon(
+    x: np.ndarray, y: np.ndarray, back: float, front: float
+) -> bool:
+    ok = np.isnan(x) | ((x >= back - ZMP_MARGIN) & (x <= front + ZMP_MARGIN))
+    return bool(ok.all())
+
+
+@pytest.fixture(scope="module")
+def box_run():
+    return run("box_carry", ARTIFACTS / "experiments")
+
+
+@pytest.fixture(scope="module")
+def table_run():
+    return run("table_push", ARTIFACTS / "experiments")
+
+
+def test_box_carry_moves_the_com_back_and_never_falls(box_run) -> None:
+    csv_path, png_path, rows = box_run
+    assert csv_path.is_file() and png_path.stat().st_size > 10_000
+    with csv_path.open() as fh:
+        assert len(list(csv.DictReader(fh))) == len(rows)
+    assert all(r["status"] == "standing" for r in rows)
+    t = column(rows, "time")
+    com_x = column(rows, "com_x")
+    before = com_x[(t > 5.0) & (t < 6.4)].mean()
+    held = com_x[(t > 17.0) & (t < 19.4)].mean()
+    after = com_x[t > 24.0].mean()
+    print(
+        f"box_carry CoM x: before {before:.4f}, holding {held:.4f}, after {after:.4f} m"
+    )
+    assert held < before - 0.005  # the CoM shifts backwards (Fig. 5c)
+    assert after > held + 0.003  # and comes back once the box is given back
+
+
+def test_box_weight_is_carried_by_the_hand_compliances(box_run) -> None:
+    _, _, rows = box_run
+    t = column(rows, "time")
+    lift = column(rows, "right_hand_fz") + column(rows, "left_hand_fz")
+    spec = load_scenario("box_carry")
+    weight = -sum(e.params["force"][2] for e in spec.events if e.action == "force")
+    assert lift[(t > 18.0) & (t < 19.4)].mean() == pytest.approx(
+        weight, rel=BOX_WEIGHT_TOLERANCE
+    )
+
+
+def test_table_push_moves_the_com_out_of_the_support_polygon(table_run) -> None:
+    _, _, rows = table_run
+    assert all(r["status"] == "standing" for r in rows)
+    spec = load_scenario("table_push")
+    assert spec.objects[0].mass == 50.0
+    com_x = column(rows, "com_x")
+    # feet: sole centres at x = -0.0088 m, half-length 0.105 m
+    front = -0.0088 + 0.105
+    print(
+        f"table_push: max CoM x {np.nanmax(com_x):.3f} m, polygon front {front:.3f} m"
+    )
+    assert np.nanmax(com_x) > front + 0.02  # the CoM leaves the polygon (Fig. 6e)
+    push = np.maximum(column(rows, "right_hand_fx"), column(rows, "left_hand_fx"))
+    assert 40.0 < np.nanmax(push) < 100.0  # the paper's range: 60.8 and 79.5 N
+    zx, zy = column(rows, "zmp_x"), column(rows, "zmp_y")
+    assert inside_feet_polygon(zx, zy, -0.0088 - 0.105, front)
