@@ -1,9 +1,22 @@
 """The browser view: TALOS and its world in viser, streamed from the snapshots.
 
+:class:`SceneView` owns the scene and one streaming thread. It composes the
+robot meshes (here), the control panel (server/gui_panel.py), the overlays
+(server/overlays.py), drag-to-push (server/drag_push.py) and the live plots
+(server/live_plots.py).
+
 Performance rules (viser's): scene nodes are created once — one mesh handle per
 MuJoCo body, all the body's visual geoms merged — and only their poses change,
-grouped in one ``server.atomic()`` per frame, at ``STREAM_HZ``. The streaming
-thread only reads :attr:`Simulation.snapshot`; it never touches MuJoCo data.
+grouped in one ``server.atomic()`` per frame, at :data:`STREAM_HZ`; a body whose
+pose moved less than :data:`POSE_TOLERANCE` is not resent. Overlays update at
+:data:`OVERLAY_HZ`, plots at their own rate, the status at :data:`STATUS_HZ`. The
+streaming thread only reads :attr:`Simulation.snapshot` and immutable controller
+objects; it never touches MuJoCo data, and all viewers share its output (no
+per-viewer work).
+
+:meth:`SceneView.rebind` switches the view to another :class:`Simulation` (scenario
+loading builds a new one with other scene objects): the body meshes are rebuilt,
+the GUI stays.
 """
 
 from __future__ import annotations
@@ -19,7 +32,18 @@ import numpy.typing as npt
 import trimesh
 import viser
 
+from server import external_forces
+from server.drag_push import DragPush
+from server.gui_panel import ControlPanel
+from server.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
 from server.model_loading import COLLISION_GROUP, VISUAL_GROUP
+from server.overlays import (
+    DEFAULT_ROBOT_OPACITY,
+    Frame,
+    Overlays,
+    SiteTable,
+    derive_frame,
+)
 from server.simulation import Simulation
 
 log = logging.getLogger(__name__)
@@ -27,6 +51,17 @@ FloatArray = npt.NDArray[np.float64]
 
 STREAM_HZ = 40.0
 """Pose streaming rate [Hz] (viser recommends 30–60)."""
+OVERLAY_HZ = 20.0
+"""Overlay refresh rate [Hz]."""
+STATUS_HZ = 4.0
+"""Status panel refresh rate [Hz]."""
+POSE_TOLERANCE = (2e-4, 5e-4)
+"""A body is resent when it moved more than 0.2 mm or its quaternion changed by
+more than 5e-4 (≈ 0.06°): a still robot costs (almost) no bandwidth."""
+CAMERA_POSITION = (2.75, -2.45, 2.0)
+CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
+CAMERA_FOV = 0.85
+"""Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +73,7 @@ class BodyMesh:
     vertices: FloatArray
     faces: npt.NDArray[np.int32]
     color: tuple[int, int, int]
+    in_robot: bool
 
 
 def _geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
@@ -114,6 +150,7 @@ def body_meshes(model: mujoco.MjModel, robot_root: int) -> list[BodyMesh]:
                 np.asarray(merged.vertices, dtype=np.float32),
                 np.asarray(merged.faces, dtype=np.int32),
                 tuple(int(255 * c) for c in rgb),
+                in_robot,
             )
         )
     return out
@@ -127,21 +164,83 @@ def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
     return False
 
 
+def static_world_boxes(
+    model: mujoco.MjModel,
+) -> list[tuple[str, FloatArray, FloatArray, tuple[int, int, int]]]:
+    """Fixed boxes of the world body (walls, fixed tables): name, size, pos, colour."""
+    out = []
+    for g in range(
+        model.body_geomadr[0], model.body_geomadr[0] + model.body_geomnum[0]
+    ):
+        if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
+            continue
+        rgb = np.clip(_geom_color(model, g)[:3], 0, 1)
+        out.append(
+            (
+                model.geom(g).name or f"geom{g}",
+                2 * model.geom_size[g].copy(),
+                model.geom_pos[g].copy(),
+                tuple(int(255 * c) for c in rgb),
+            )
+        )
+    return out
+
+
+class PoseWriter:
+    """Writes body poses to viser mesh handles, fast.
+
+    viser's public ``position`` / ``wxyz`` setters cost ≈ 60 µs each (a cast and
+    an ``np.allclose`` against the old value); with ~50 moving bodies at 40 Hz that
+    is a fifth of a core. The caller already sends only bodies that moved, so this
+    queues viser's own pose messages directly (≈ 14 µs) and keeps the handle's
+    state in step. If a viser release changes those internals, it falls back to
+    the public setters.
+    """
+
+    def __init__(self) -> None:
+        try:
+            from viser import _messages
+
+            self._position_message = _messages.SetPositionMessage
+            self._orientation_message = _messages.SetOrientationMessage
+            self.fast = True
+        except (ImportError, AttributeError):
+            self.fast = False
+
+    def write(
+        self, handle: viser.SceneNodeHandle, position: FloatArray, wxyz: FloatArray
+    ) -> None:
+        if self.fast:
+            try:
+                impl = handle._impl
+                queue = impl.api._queue_scene_message
+                p = (float(position[0]), float(position[1]), float(position[2]))
+                q = (float(wxyz[0]), float(wxyz[1]), float(wxyz[2]), float(wxyz[3]))
+                impl.position[:] = p
+                impl.wxyz[:] = q
+                queue(self._position_message(impl.name, p))
+                queue(self._orientation_message(impl.name, q))
+                return
+            except (AttributeError, TypeError):
+                log.warning("viser internals changed: using its public pose setters")
+                self.fast = False
+        handle.position = position
+        handle.wxyz = wxyz
+
+
 class SceneView:
-    """Builds the viser scene once and streams poses and status from snapshots."""
+    """Builds the viser scene once and streams poses, overlays, plots and status."""
 
     def __init__(self, server: viser.ViserServer, sim: Simulation) -> None:
         self.server = server
         self.sim = sim
-        model = sim.model
-        robot_root = mujoco.mj_name2id(
-            model, mujoco.mjtObj.mjOBJ_BODY, sim.models.config.base_link
-        )
+        self._lock = threading.RLock()
+        """Held while a frame is pushed and while rebinding (never across frames)."""
         server.scene.set_up_direction("+z")
         server.scene.add_box(
             "/floor/plane",
             dimensions=(8.0, 8.0, 0.01),
-            color=(214, 219, 225),
+            color=(222, 226, 231),
             position=(0, 0, -0.0051),
         )
         server.scene.add_grid(
@@ -152,35 +251,123 @@ class SceneView:
             section_size=1.0,
             position=(0, 0, 0.0),
         )
-        self._bodies = body_meshes(model, robot_root)
+        self.overlays = Overlays(server)
+        self.robot_opacity = DEFAULT_ROBOT_OPACITY
+        self.overlays.on_robot_opacity = self.set_robot_opacity
+        self.plots = LivePlots(server)
+        self.drag = DragPush(
+            server, lambda: self.sim, lambda: self.overlays.newtons_per_metre
+        )
+        self.panel = ControlPanel(
+            server,
+            lambda: self.sim,
+            self.overlays.build_gui,
+            self._build_plots,
+            self.drag,
+        )
+        self._poses = PoseWriter()
         self._handles: list[tuple[int, viser.MeshHandle]] = []
+        self._static: list[viser.SceneNodeHandle] = []
+        self._scene_version = getattr(sim, "scene_version", 0)
+        self._build_bodies()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames_sent = 0
+        self.last_frame: Frame | None = None
+        self.frame_seconds = 0.0
+        """Wall time of the last full iteration of the stream loop [s]."""
+        self.busy_seconds = 0.0
+        """CPU time the streaming thread has used so far [s] (benchmarks)."""
+        server.on_client_connect(self._on_connect)
+
+    def _build_plots(self, folder: viser.GuiFolderHandle) -> None:
+        self.plots.set_container(folder)
+        self.plots.build_gui()
+
+    # -- bodies --
+
+    def _build_bodies(self) -> None:
+        """One mesh node per body of the current model; drag bindings on the robot."""
+        sim = self.sim
+        model = sim.model
+        robot_root = mujoco.mj_name2id(
+            model, mujoco.mjtObj.mjOBJ_BODY, sim.models.config.base_link
+        )
+        self._bodies = body_meshes(model, robot_root)
+        drag_targets = {}
         for body in self._bodies:
-            handle = server.scene.add_mesh_simple(
-                f"/robot/{body.name}",
+            handle = self.server.scene.add_mesh_simple(
+                f"/robot/{body.name}" if body.in_robot else f"/objects/{body.name}",
                 vertices=body.vertices,
                 faces=body.faces,
                 color=body.color,
                 flat_shading=False,
+                opacity=self.robot_opacity if body.in_robot else None,
             )
             self._handles.append((body.body_id, handle))
-        self._build_status_panel()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.frames_sent = 0
-        server.on_client_connect(self._on_connect)
+            if body.in_robot:
+                drag_targets[body.name] = (handle, body.body_id)
+        for name, size, pos, colour in static_world_boxes(model):
+            self._static.append(
+                self.server.scene.add_box(
+                    f"/objects/static/{name}",
+                    dimensions=tuple(size),
+                    color=colour,
+                    position=pos,
+                )
+            )
+        self.drag.attach(drag_targets)
+        nb = model.nbody
+        self._sent_pos = np.full((nb, 3), np.inf)
+        self._sent_quat = np.full((nb, 4), np.inf)
+        self._sites = SiteTable.from_model(model, dict(external_forces.BODY_ALIASES))
+
+    def set_robot_opacity(self, opacity: float) -> None:
+        """Robot meshes' opacity in (0, 1] (1 = opaque)."""
+        self.robot_opacity = opacity
+        with self._lock, self.server.atomic():
+            for body, (_, handle) in zip(self._bodies, self._handles, strict=True):
+                if body.in_robot:
+                    handle.opacity = None if opacity >= 1.0 else opacity
+
+    def _remove_bodies(self) -> None:
+        for _, handle in self._handles:
+            handle.remove()
+        for handle in self._static:
+            handle.remove()
+        self._handles = []
+        self._static = []
+
+    def rebind(self, sim: Simulation) -> None:
+        """Show ``sim`` instead of the current simulation: new meshes, same GUI.
+
+        Also right after ``sim`` reloaded its model in place (``scene_version``
+        changed); a call for what is already shown does nothing.
+        """
+        version = getattr(sim, "scene_version", 0)
+        if sim is self.sim and version == self._scene_version and self._handles:
+            return
+        self.drag.cancel()
+        with self._lock:
+            self.sim = sim
+            self._remove_bodies()
+            self._build_bodies()
+            self._scene_version = version
+            self.overlays.set_stance((), None, 1.0)
+            self.plots.clear()
+        log.info("3-D view rebound to scenario '%s'", sim.scenario)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        client.camera.position = (2.1, -1.7, 1.35)
-        client.camera.look_at = (0.0, 0.0, 0.75)
+        client.camera.position = CAMERA_POSITION
+        client.camera.look_at = CAMERA_LOOK_AT
         client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.fov = CAMERA_FOV
 
-    def _build_status_panel(self) -> None:
-        gui = self.server.gui
-        with gui.add_folder("Status"):
-            self._status_html = gui.add_html("starting…")
+    # -- the streaming thread --
 
     def start(self) -> None:
         self._stop.clear()
+        self.drag.start()
         self._thread = threading.Thread(
             target=self._run, name="viser-stream", daemon=True
         )
@@ -188,23 +375,24 @@ class SceneView:
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        self.drag.stop(timeout)
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
 
     def _run(self) -> None:
         period = 1.0 / STREAM_HZ
-        last_status = 0.0
+        last = {"overlay": 0.0, "status": 0.0, "sample": 0.0, "push": 0.0}
         next_frame = time.monotonic()
         while not self._stop.is_set():
+            start = time.monotonic()
             try:
-                self.push_frame()
-                now = time.monotonic()
-                if now - last_status > 0.25:
-                    self._update_status()
-                    last_status = now
+                with self._lock, self.server.atomic():
+                    self._iteration(start, last)
             except Exception:  # a viewer hiccup must never stop the stream
                 log.exception("Streaming a frame failed")
+            self.frame_seconds = time.monotonic() - start
+            self.busy_seconds = time.thread_time()
             next_frame += period
             delay = next_frame - time.monotonic()
             if delay > 0:
@@ -212,38 +400,58 @@ class SceneView:
             else:
                 next_frame = time.monotonic()
 
+    def _iteration(self, now: float, last: dict[str, float]) -> None:
+        if getattr(self.sim, "scene_version", 0) != self._scene_version:
+            self.rebind(self.sim)  # the simulation reloaded its model in place
+        self.push_frame()
+        frame = None
+        if now - last["overlay"] >= 1.0 / OVERLAY_HZ:
+            frame = self.update_overlays()
+            last["overlay"] = now
+        if frame is not None and now - last["sample"] >= 1.0 / SAMPLE_HZ:
+            self.plots.sample(
+                frame, self.sim.snapshot.controller.get("candidate_potentials")
+            )
+            last["sample"] = now
+        if now - last["push"] >= 1.0 / PUSH_HZ:
+            self.plots.push()
+            last["push"] = now
+        if now - last["status"] >= 1.0 / STATUS_HZ:
+            self.panel.update_status(self.sim.snapshot, self.last_frame)
+            last["status"] = now
+
     def push_frame(self) -> None:
-        """Send the newest snapshot's body poses, in one atomic update."""
+        """Send the body poses that changed since they were last sent (one batch)."""
         snap = self.sim.snapshot
+        pos, quat = snap.body_xpos, snap.body_xquat
+        if len(pos) != len(self._sent_pos):
+            return  # a model change is being rebound
+        moved = (np.abs(pos - self._sent_pos).max(axis=1) > POSE_TOLERANCE[0]) | (
+            np.abs(quat - self._sent_quat).max(axis=1) > POSE_TOLERANCE[1]
+        )
         with self.server.atomic():
             for body_id, handle in self._handles:
-                handle.position = snap.body_xpos[body_id]
-                handle.wxyz = snap.body_xquat[body_id]
+                if moved[body_id]:
+                    self._poses.write(handle, pos[body_id], quat[body_id])
+        self._sent_pos[moved] = pos[moved]
+        self._sent_quat[moved] = quat[moved]
         self.frames_sent += 1
 
-    def _update_status(self) -> None:
-        snap = self.sim.snapshot
-        colour = {"standing": "#1a7f37", "fallen": "#cf222e", "paused": "#9a6700"}[
-            snap.status
-        ]
-        target = snap.target_realtime_factor
-        reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
-        target_text = "max" if target == 0 else f"{target:g}"
-        rows = [
-            ("sim time", f"{snap.time:.2f} s"),
-            (
-                "real-time factor",
-                f"{snap.realtime_factor:.2f} (target {target_text})",
-            ),
-            ("controller", str(snap.controller.get("mode", "?"))),
-        ]
-        table = "".join(
-            f"<tr><td style='padding-right:0.8em;color:#57606a'>{k}</td>"
-            f"<td><code>{v}</code></td></tr>"
-            for k, v in rows
+    def update_overlays(self) -> Frame | None:
+        """Derive this instant's overlay quantities and move the overlay nodes."""
+        sim = self.sim
+        snap = sim.snapshot
+        if len(snap.body_xpos) != len(self._sent_pos):
+            return None
+        ctrl = sim.balance_controller
+        potential = ctrl.potential
+        self.overlays.set_stance(
+            tuple(ctrl.contacts),
+            potential.giwc if potential is not None else None,
+            ctrl.mass,
         )
-        self._status_html.content = (
-            f"<div style='font-size:0.85em'>"
-            f"<b style='color:{colour}'>● {snap.status.upper()}</b>"
-            f"{reason}<table>{table}</table></div>"
-        )
+        frame = derive_frame(snap, self._sites, self.overlays.stance, float(ctrl.k_b))
+        with self.server.atomic():
+            self.overlays.update(frame)
+        self.last_frame = frame
+        return frame

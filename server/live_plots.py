@@ -1,0 +1,208 @@
+"""Live plots in the GUI: short rolling windows (uPlot through viser).
+
+viser's ``add_uplot`` resends the whole arrays on every update, so the windows are
+short (:data:`WINDOW` seconds sampled at :data:`SAMPLE_HZ`) and pushed at
+:data:`PUSH_HZ`. Plotted, like the paper's figures 5–7: H (and one line per
+candidate contact configuration once the controller reports
+``candidate_potentials``), CoM x/y, measured ZMP x/y, and the force on each hand
+(the commanded interaction force F_int on the robot, what the paper plots).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+
+from server.overlays import Frame
+
+WINDOW = 10.0
+"""Plotted time span [s of simulated time]."""
+SAMPLE_HZ = 10.0
+"""Samples per second of wall time (at most)."""
+PUSH_HZ = 5.0
+"""Plot refreshes per second."""
+H_CAP_RATIO = 4.0
+"""H above this multiple of its first finite sample is drawn at the cap (∞ too)."""
+PALETTE = ("#1f6feb", "#cf222e", "#2da44e", "#8250df", "#fb8500", "#0a7e6e")
+HANDS = ("left_hand", "right_hand")
+
+
+@dataclass(frozen=True)
+class PlotSpec:
+    key: str
+    title: str
+    labels: tuple[str, ...]
+
+
+class RollingSeries:
+    """Time plus named channels over the last :data:`WINDOW` seconds."""
+
+    def __init__(self, labels: Sequence[str], window: float = WINDOW) -> None:
+        self.labels = tuple(labels)
+        self.window = window
+        self.t: deque[float] = deque()
+        self.values: dict[str, deque[float]] = {k: deque() for k in self.labels}
+
+    def append(self, t: float, values: dict[str, float]) -> None:
+        if self.t and t < self.t[-1]:  # simulation reset: start over
+            self.clear()
+        self.t.append(t)
+        for k in self.labels:
+            self.values[k].append(float(values.get(k, math.nan)))
+        while self.t and self.t[0] < t - self.window:
+            self.t.popleft()
+            for k in self.labels:
+                self.values[k].popleft()
+
+    def clear(self) -> None:
+        self.t.clear()
+        for q in self.values.values():
+            q.clear()
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """(t, channel…) as float64 arrays; NaN replaced by the previous value."""
+        out = [np.array(self.t, dtype=np.float64)]
+        for k in self.labels:
+            arr = np.array(self.values[k], dtype=np.float64)
+            if arr.size and not np.all(np.isfinite(arr)):
+                arr = _fill_gaps(arr)
+            out.append(arr)
+        return tuple(out)
+
+
+def _fill_gaps(arr: np.ndarray) -> np.ndarray:
+    """Non-finite entries take the last finite value (0 before the first)."""
+    out = arr.copy()
+    last = 0.0
+    for i, x in enumerate(out):
+        if math.isfinite(x):
+            last = x
+        else:
+            out[i] = last
+    return out
+
+
+def _series(labels: Sequence[str]) -> tuple[uplot.Series, ...]:
+    return (
+        uplot.Series(label="t [s]"),
+        *(
+            uplot.Series(label=name, stroke=PALETTE[i % len(PALETTE)], width=2)
+            for i, name in enumerate(labels)
+        ),
+    )
+
+
+class LivePlots:
+    """Rolling buffers and their uPlot handles."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        self._folder: viser.GuiFolderHandle | None = None
+        self._handles: dict[str, viser.GuiUplotHandle] = {}
+        self._buffers: dict[str, RollingSeries] = {}
+        self._titles: dict[str, str] = {}
+        self._h_cap = math.inf
+        self._candidates: tuple[str, ...] = ()
+        self.pushes = 0
+
+    def build_gui(self) -> None:
+        """The plots, in the current GUI container."""
+        specs = (
+            PlotSpec("h", "Balance potential H [1/N]", ("H",)),
+            PlotSpec("com", "CoM position [m]", ("x", "y")),
+            PlotSpec("zmp", "Measured ZMP [m]", ("x", "y")),
+            PlotSpec("right_hand", "Force on the right hand [N]", ("x", "y", "z")),
+            PlotSpec("left_hand", "Force on the left hand [N]", ("x", "y", "z")),
+        )
+        for spec in specs:
+            self._add_plot(spec.key, spec.title, spec.labels)
+        self.server.gui.add_markdown(
+            "<small>Last 10 s. Hand forces: the interaction force F_int the "
+            "controller commands (on the robot). H is drawn at its cap when "
+            "infinite (CoM outside the feasible region).</small>"
+        )
+
+    def _add_plot(
+        self, key: str, title: str, labels: Sequence[str], order: float | None = None
+    ) -> None:
+        buffer = RollingSeries(labels)
+        self._buffers[key] = buffer
+        self._titles[key] = title
+        self._handles[key] = self.server.gui.add_uplot(
+            data=tuple(np.zeros(1) for _ in range(len(labels) + 1)),
+            series=_series(labels),
+            title=title,
+            scales={"x": uplot.Scale(time=False, auto=True)},
+            legend=uplot.Legend(show=True),
+            height=150,
+            order=order,
+        )
+
+    def clear(self) -> None:
+        for buffer in self._buffers.values():
+            buffer.clear()
+        self._h_cap = math.inf
+
+    def sample(self, frame: Frame, candidates: dict[str, float] | None = None) -> None:
+        """Append one sample of ``frame`` (and candidate potentials, name -> H)."""
+        if not self._buffers:
+            return
+        t = frame.time
+        h = frame.potential
+        if math.isfinite(h) and not math.isfinite(self._h_cap):
+            self._h_cap = H_CAP_RATIO * max(h, 1e-9)
+        values = {"H": self._capped(h)}
+        if candidates:
+            names = tuple(sorted(candidates))
+            if names != self._candidates:
+                self._rebuild_h_plot(names)
+            values.update({f"H {n}": self._capped(v) for n, v in candidates.items()})
+        self._buffers["h"].append(t, values)
+        self._buffers["com"].append(t, {"x": frame.com[0], "y": frame.com[1]})
+        zmp = frame.zmp_measured
+        self._buffers["zmp"].append(
+            t, {"x": zmp[0], "y": zmp[1]} if zmp is not None else {}
+        )
+        for hand in HANDS:
+            f = frame.hand_force_by_name.get(hand)
+            self._buffers[hand].append(
+                t, {"x": f[0], "y": f[1], "z": f[2]} if f is not None else {}
+            )
+
+    def _capped(self, h: float) -> float:
+        if not math.isfinite(self._h_cap):
+            return h if math.isfinite(h) else math.nan
+        return min(h, self._h_cap) if not math.isnan(h) else math.nan
+
+    def _rebuild_h_plot(self, names: tuple[str, ...]) -> None:
+        """A new set of candidate configurations: one line each (re-created plot)."""
+        self._candidates = names
+        old = self._handles.pop("h")
+        order = old.order
+        old.remove()
+        labels = ("H", *(f"H {n}" for n in names))
+        with self._folder_context():
+            self._add_plot("h", self._titles["h"], labels, order=order)
+
+    def _folder_context(self) -> viser.GuiFolderHandle:
+        assert self._folder is not None, "set_container() before candidate lines"
+        return self._folder
+
+    def set_container(self, folder: viser.GuiFolderHandle) -> None:
+        """The container the plots live in (to re-create the H plot inside it)."""
+        self._folder = folder
+
+    def push(self) -> None:
+        """Send the windows to the browsers (whole arrays; keep them short)."""
+        for key, handle in self._handles.items():
+            data = self._buffers[key].arrays()
+            if len(data[0]) < 2:
+                continue
+            handle.data = data
+        self.pushes += 1
