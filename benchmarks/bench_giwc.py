@@ -9,8 +9,10 @@ Stances (TALOS-like: 90 kg, soles 0.21 × 0.13 m, μ = 0.7, feet f_min = 50 N):
 * 4 contacts: 2 feet + the wall hand + a hand on a table (f_min 10, f_max 150 N).
 
 Columns: the controller's ``fast`` GIWC against the exact routes measured in the
-same run — ``exact`` (Cayley embedding + cdd) and the naive route (all sums of the
-contacts' vertices + cdd, run in a child process and stopped after a timeout).
+same run — ``exact`` (the library's robust route: qhull-pruned vertex sums united
+with cdd's Cayley-embedding facets, every row verified) and the naive route (all sums
+of the contacts' vertices + cdd, run in a child process, stopped after a timeout;
+cdd alone may also miss facets).
 The gap of the conservative fast GIWC: the largest and mean depth of its faces
 inside the exact set (support function of the exact sum minus the fast offset, in
 normalized units [N]), and the share of LP-feasible random wrenches it rejects.
@@ -211,7 +213,7 @@ def main() -> None:
 
     print("## GIWC construction (medians, same run)\n")
     print(
-        "| stance | fast [ms] | budget [ms] | faces fast | exact Cayley [ms] "
+        "| stance | fast [ms] | budget [ms] | faces fast | exact [ms] "
         "| faces exact | naive exact [ms] | naive/fast | note |"
     )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---|")

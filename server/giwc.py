@@ -6,19 +6,26 @@ the Minkowski sum of the contacts' wrench sets (eq. 8), each mapped to the world
 redundant faces, in a **normalized wrench space** (below). Two routes:
 
 ``method="exact"``
-    The exact sum, by one cdd run on the Cayley embedding of the summands
-    (:func:`server.wrench_polyhedra.minkowski_sum_hrep`). Exact but combinatorial:
-    tens of ms for two feet, seconds for 3–4 contacts, thousands of faces.
+    The exact sum (:func:`server.wrench_polyhedra.minkowski_sum`, ``"robust"``):
+    extreme points of the sum pruned contact by contact with qhull, facets united
+    with cdd's Cayley-embedding rows, every row checked against the generators.
+    Exact but combinatorial: ~0.1–0.3 s for two feet, seconds for three contacts, a
+    minute for four, and thousands of faces. A reference, not for the control loop.
 ``method="fast"`` (what the controller uses)
-    A conservative inner approximation from one cone double description. A contact
-    with only a lower bound has ``P_i = C_i ∩ {f_z ≥ f_min}``; the shifted cone
-    ``c_i + C_i`` with ``c_i`` = f_min along the normal at the contact point lies
+    A conservative inner approximation from one convex hull of cone generators. A
+    contact with only a lower bound has ``P_i = C_i ∩ {f_z ≥ f_min}``; the shifted
+    cone ``c_i + C_i`` with ``c_i`` = f_min along the normal at the contact point lies
     inside ``P_i``, since every cone row is homogeneous with a non-positive f_z
     coefficient. A contact with an upper bound contributes ``c_i + conv(0, (f_max −
     f_min) R_i)`` with ``R_i`` the 4 edges of the friction pyramid **at the contact
     point** (a truncated point-contact pyramid: its small moment capacity is dropped
     to keep the face count — and the cost — low). The sum of these subsets is inside
-    the exact GIWC; the gap is measured in ``benchmarks/bench_giwc.py``.
+    the exact GIWC; a margin of :data:`FAST_MARGIN` (0.01 N) keeps it inside despite
+    round-off. The gap is measured in ``benchmarks/bench_giwc.py``.
+
+Both routes convert with joggled qhull and clean every row against the exact
+generators (:mod:`server.wrench_polyhedra`): pycddlib alone silently lost facets on
+near-degenerate stances (e.g. feet yawed by 1e-4 rad relative to each other).
 
 **Normalization (frame invariance, beyond the paper).** H = Σ 1/d_i depends on the
 moment point and on the length unit (DESIGN.md). We use ``ŵ = (f, τ_r / L)``:
@@ -45,6 +52,15 @@ checked against finite differences in the tests), ``∇²H = 2 Gᵀ diag(d^{−3
 (positive semi-definite: H is convex where all d_i > 0). Outside the GIWC H is +inf
 and ``feasible`` is False — never NaN.
 
+**Near-parallel faces (beyond the paper).** Near-degenerate stances (feet yawed
+1e-4 rad apart) have clusters of sliver faces whose number is decided by round-off;
+each would add a full 1/d_i to H, the duplicate-face bias of DESIGN.md in a softer
+form. So H weighs each face by ``w_i = 1 / Σ_j exp(−(‖a_i − a_j‖/θ)²)`` with
+θ = :data:`PARALLEL_FACE_SCALE` (1 mrad): ``H = Σ w_i/d_i``. A cluster of n nearly
+equal faces counts about once, an isolated face has w_i = 1 to machine precision
+(faces of a generic stance are ≫ θ apart), the weights vary smoothly with the
+stance (no threshold), and H stays convex. Every face decides feasibility and margin.
+
 Public API: :func:`compute_giwc` → :class:`Giwc`; :class:`BalancePotential`
 (``evaluate``, ``hessian``, ``margin``, ``face_distances``, ``balancing_wrench``,
 ``update_interaction``, ``update_interaction_wrench_at_origin``, ``argmin``);
@@ -57,6 +73,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal, NamedTuple
 
 import numpy as np
@@ -70,7 +87,7 @@ from server.wrench_polyhedra import (
     VRep,
     chebyshev_center,
     hrep_from_vrep,
-    minkowski_sum_hrep,
+    minkowski_sum,
     minkowski_sum_vrep,
     support_function,
     vrep_from_hrep,
@@ -81,8 +98,15 @@ GiwcMethod = Literal["fast", "exact"]
 
 GRAVITY = 9.81
 """g [m/s²]; gravity is g0 = (0, 0, −g) in the world (z up)."""
+FAST_MARGIN = 1e-2
+"""[N] (normalized units) taken off every offset of the fast GIWC. Facets thinner
+than 1e-6 of the generators' size (near-degenerate stances) cannot be resolved in
+floating point and may be dropped, which enlarges the set by at most ~1e-6 |ŵ|:
+the margin keeps the fast GIWC inside the exact one for wrenches up to 10 kN."""
+PARALLEL_FACE_SCALE = 1e-3
+"""θ [rad] of the near-parallel face weights of H (module docstring)."""
 MAX_BOUNDED_PRODUCT = 200
-"""Above this many point combinations, bounded summands go through the Cayley route."""
+"""Above this many point combinations, bounded summands are summed with pruning."""
 
 
 # --- normalization -------------------------------------------------------------------
@@ -141,8 +165,8 @@ class Giwc:
     contact_names: tuple[str, ...]
     summands: tuple[VRep, ...] = field(repr=False)
     """Exact per-contact wrench sets in normalized space (for support functions)."""
-    inner_generators: VRep | None = field(default=None, repr=False)
-    """Generators of the fast (inner) polyhedron; None for ``"exact"``."""
+    vrep: VRep | None = field(default=None, repr=False)
+    """Generators (points, rays, lines) of this polyhedron in normalized space."""
 
     @property
     def num_faces(self) -> int:
@@ -189,15 +213,33 @@ class Giwc:
         """
         return self.exact_support(self.A) - self.b
 
+    @cached_property
+    def potential_weights(self) -> FloatArray:
+        """(m,) weights w_i of the faces in H (module docstring), 1 for a face with
+        no near-parallel neighbour."""
+        return parallel_face_weights(self.A)
+
     def generators(self) -> VRep:
         """Vertices, rays and lines of this polyhedron in normalized space.
 
-        Direct for ``"fast"``; for ``"exact"`` an H→V conversion (slow for 3+
-        contacts: thousands of faces).
+        Kept from the construction; an H→V conversion (cdd) only for a Giwc built
+        by hand without them.
         """
-        if self.inner_generators is not None:
-            return self.inner_generators
+        if self.vrep is not None:
+            return self.vrep
         return vrep_from_hrep(HRep(self.A, self.b))
+
+
+def parallel_face_weights(
+    a: npt.ArrayLike, scale: float = PARALLEL_FACE_SCALE
+) -> FloatArray:
+    """(m,) ``w_i = 1 / Σ_j exp(−(‖a_i − a_j‖/scale)²)`` for unit rows ``a`` (m, 6)."""
+    a = np.asarray(a, dtype=float)
+    out = np.empty(len(a))
+    for start in range(0, len(a), 1024):  # blocks keep the m × m kernel small
+        chord2 = np.maximum(2.0 - 2.0 * (a[start : start + 1024] @ a.T), 0.0)
+        out[start : start + 1024] = 1.0 / np.exp(-chord2 / scale**2).sum(axis=1)
+    return out
 
 
 def _contact_to_normalized(c: Contact, ref: FloatArray, length: float) -> FloatArray:
@@ -247,7 +289,7 @@ def compute_giwc(
     Args:
         contacts: balancing contacts (distinct names).
         method: ``"fast"`` (conservative inner approximation, for the controller) or
-            ``"exact"`` (Cayley-embedding Minkowski sum).
+            ``"exact"`` (robust Minkowski sum, slow: a reference).
         reference_point: (3,) moment point r [m]; default: centroid of positions.
         characteristic_length: L [m]; default: RMS corner distance to r.
 
@@ -292,19 +334,21 @@ def compute_giwc(
     summands = tuple(
         c.generators_local.transformed(m) for c, m in zip(contacts, maps, strict=True)
     )
-    inner: VRep | None = None
+    generators: VRep | None
     if method == "exact":
-        hrep = minkowski_sum_hrep(summands, method="cayley")
+        hrep, generators = minkowski_sum(summands, method="robust")
     else:
         cone, bounded = _fast_summands(contacts, maps)
         count = math.prod(len(v.points) for v in bounded) if bounded else 1
         if count <= MAX_BOUNDED_PRODUCT:
-            inner = minkowski_sum_vrep([cone, *bounded])
-            hrep = hrep_from_vrep(inner, method="cdd")
+            generators = minkowski_sum_vrep([cone, *bounded])
+            hrep = hrep_from_vrep(generators, method="qhull")
         else:
-            hrep = minkowski_sum_hrep([cone, *bounded], method="cayley")
+            hrep, generators = minkowski_sum([cone, *bounded], method="robust")
     if len(hrep) == 0:
         raise GeometryError("the GIWC has no faces: contacts can exert any wrench?")
+    if method == "fast":
+        hrep = HRep(hrep.A, hrep.b - FAST_MARGIN)
     for arr in (hrep.A, hrep.b):
         arr.flags.writeable = False
     return Giwc(
@@ -315,7 +359,7 @@ def compute_giwc(
         method=method,
         contact_names=tuple(names),
         summands=summands,
-        inner_generators=inner,
+        vrep=generators,
     )
 
 
@@ -371,7 +415,7 @@ class PotentialEvaluation(NamedTuple):
     """H, ∇H and feasibility at one CoM position."""
 
     value: float
-    """H = Σ 1/d_i (eq. 13) [1/N]; +inf outside the GIWC."""
+    """H = Σ w_i/d_i (eq. 13, face weights w_i ≈ 1) [1/N]; +inf outside the GIWC."""
     gradient: FloatArray
     """(2,) ∂H/∂(x_c, y_c) (eq. 14) [1/(N·m)]. Outside: the gradient of the violation
     Σ max(0, −d_i) [N/m] (descending it leads back inside)."""
@@ -435,6 +479,8 @@ class BalancePotential:
         self._an = a @ self._n  # rows on physical wrenches at the origin
         # ∂d/∂x_c = A_τy mg/L, ∂d/∂y_c = −A_τx mg/L (from the gravity moment)
         self._G = np.ascontiguousarray(np.c_[a[:, 4], -a[:, 3]] * (weight / length))
+        self._w = giwc.potential_weights
+        self._Gw = np.ascontiguousarray(self._G * self._w[:, None])
         self._d0 = self._d0_base.copy()
         self._w_int = np.zeros(6)
         self.update_interaction(interaction_wrenches)
@@ -489,16 +535,17 @@ class BalancePotential:
             grad = -self._G[d <= 0.0].sum(axis=0)
             return PotentialEvaluation(math.inf, grad, False)
         inv = 1.0 / d
-        # eq. (14): ∂(1/d_i)/∂c = −G_i / d_i²
-        return PotentialEvaluation(float(inv.sum()), -((inv * inv) @ self._G), True)
+        # eq. (13)-(14) with face weights: ∂(w_i/d_i)/∂c = −w_i G_i / d_i²
+        return PotentialEvaluation(
+            float(inv @ self._w), -((inv * inv) @ self._Gw), True
+        )
 
     def hessian(self, com_xy: npt.ArrayLike) -> FloatArray:
-        """(2, 2) ∇²H = 2 Gᵀ diag(d⁻³) G [1/(N·m²)]; zeros outside the GIWC."""
+        """(2, 2) ∇²H = 2 Gᵀ diag(w d⁻³) G [1/(N·m²)]; zeros outside the GIWC."""
         d = self.face_distances(com_xy)
         if d.min() <= 0.0:
             return np.zeros((2, 2))
-        w = 2.0 / d**3
-        return (self._G * w[:, None]).T @ self._G
+        return (self._Gw * (2.0 / d**3)[:, None]).T @ self._G
 
     def balancing_wrench(self, com_xy: npt.ArrayLike) -> FloatArray:
         """(6,) w_bal (eq. 12) at the world origin [N, N·m] for the CoM at (x_c, y_c).

@@ -282,5 +282,5 @@ def potential_grid(
     d = potential.offsets[None, :] + pts @ potential.slopes.T
     inside = np.all(d > 0.0, axis=1)
     values = np.full(len(pts), np.inf)
-    values[inside] = (1.0 / d[inside]).sum(axis=1)
+    values[inside] = (1.0 / d[inside]) @ potential.giwc.potential_weights
     return xs, ys, values.reshape(gx.shape)

@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation
 from server.contact_model import Contact
 from server.errors import ContactError, GeometryError
 from server.giwc import (
+    FAST_MARGIN,
     GRAVITY,
     BalancePotential,
     Giwc,
@@ -34,7 +35,7 @@ TOL = {
     "step_relative": 1e-7,
     # relative push in/out of a face or along a ray: 100× the LP's resolution
     "push": 1e-6,
-    # unit normals of the same facet from two conversions (cdd/Cayley vs qhull)
+    # unit normals of the same facet from two conversions (library vs test's qhull)
     "normal": 1e-6,
     # facet offsets from two conversions, relative to the largest offset
     "offset_relative": 1e-6,
@@ -43,9 +44,15 @@ TOL = {
     # argmin position: Newton converges to ~1e-12 m; symmetry and the lever-arm rule
     # are exact, the issue allows 1 mm
     "argmin_m": 1e-3,
-    # invariance under translation / unit change: the same float computation in
-    # shifted coordinates, argmin to ~1e-9 of the stance size
-    "invariance_relative": 1e-6,
+    # invariance under translation / unit change / yaw, relative to L: the same
+    # computation in moved coordinates. H agrees to ~1e-9 even on near-degenerate
+    # stances (sliver faces decided by round-off), and a flat optimum moves by
+    # ~sqrt(1e-9)·L ≈ 3e-5 L; 1e-4 L is 17 µm for TALOS, far below the 1 mm rule
+    "invariance_relative": 1e-4,
+    # H itself under the same moves: sliver faces of near-degenerate stances come
+    # and go with round-off and shift H by up to ~1e-4 relative (weights absorb the
+    # rest); generic stances agree to ~1e-12
+    "potential_relative": 1e-3,
 }
 LP_OPTIONS = {
     "primal_feasibility_tolerance": 1e-10,
@@ -295,16 +302,69 @@ def test_exact_giwc_equals_qhull_hull_of_naive_minkowski_sum(name: str) -> None:
 @pytest.mark.parametrize(
     "name", ["two_feet_rotated", "feet_and_wall_hand", "four_contacts"]
 )
-def test_fast_giwc_cdd_and_qhull_routes_agree(name: str) -> None:
+def test_fast_giwc_equals_independent_qhull_and_cdd_routes(name: str) -> None:
     giwc = giwc_of(name, "fast")
-    gens = giwc.inner_generators
+    gens = giwc.vrep
     assert gens is not None
-    qh = hrep_from_vrep(gens, method="qhull")
-    assert_same_facets(giwc.A, giwc.b, qh.A, qh.b)
     a_q, b_q = qhull_hrep(
         gens.points, gens.rays / np.linalg.norm(gens.rays, axis=1, keepdims=True)
     )
-    assert_same_facets(giwc.A, giwc.b, a_q, b_q)
+    offsets = giwc.b + FAST_MARGIN  # the fast GIWC keeps a round-off margin inside
+    assert_same_facets(giwc.A, offsets, a_q, b_q)
+    # cdd agrees on these well-conditioned stances (not on near-degenerate ones,
+    # see test_near_degenerate_stances_convert_exactly)
+    dd = hrep_from_vrep(gens, method="cdd")
+    assert_same_facets(giwc.A, offsets, dd.A, dd.b)
+
+
+def vrep_lp_step(v: VRep, centre: np.ndarray, direction: np.ndarray) -> float:
+    """max t with centre + t·direction in conv(points) + cone(rays) (LP on weights)."""
+    n_p, n_r = len(v.points), len(v.rays)
+    a_eq = np.vstack(
+        [
+            np.c_[v.points.T, v.rays.T, -direction[:, None]],
+            np.r_[np.ones(n_p), np.zeros(n_r), 0.0],
+        ]
+    )
+    res = linprog(
+        np.r_[np.zeros(n_p + n_r), -1.0],
+        A_eq=a_eq,
+        b_eq=np.r_[centre, 1.0],
+        bounds=(0.0, None),
+        method="highs",
+        options=LP_OPTIONS,
+    )
+    return math.inf if res.status == 3 else float(res.x[-1])
+
+
+@pytest.mark.parametrize(
+    ("yaw", "relative"), [(0.3, 1e-4), (-0.2, 1e-6), (0.1, 0.0078), (0.0, 1e-8)]
+)
+def test_near_degenerate_stances_convert_exactly(yaw: float, relative: float) -> None:
+    """Feet yawed by ``relative`` to each other: cdd alone lost facets on such
+    stances (unbounded H-reps); the fast GIWC must match its generators up to its
+    safety margin, from inside."""
+    cs = [
+        foot("lf", [0.02, 0.11, 0], rot_z(yaw + relative)),
+        foot("rf", [0.0, -0.1, 0], rot_z(yaw)),
+    ]
+    giwc = compute_giwc(cs)
+    v = giwc.vrep
+    rng = np.random.default_rng(8)
+    centre = v.points.mean(axis=0) + v.rays.mean(axis=0) * 100.0
+    for _ in range(40):
+        u = rng.normal(size=6) * 300.0
+        t_v = vrep_lp_step(v, centre, u)
+        rate = giwc.A @ u
+        moving = rate > 1e-12
+        slack = giwc.b - giwc.A @ centre
+        t_h = float(np.min(slack[moving] / rate[moving])) if moving.any() else math.inf
+        if math.isinf(t_v):
+            assert math.isinf(t_h)
+        else:  # inside (conservative), and only by the 0.01 N margin
+            assert t_h <= t_v
+            on_boundary = centre + t_v * u
+            assert (giwc.b - giwc.A @ on_boundary).min() >= -FAST_MARGIN - 1e-6
 
 
 @pytest.mark.parametrize("name", ["two_feet_rotated", "feet_and_wall_hand"])
@@ -674,7 +734,9 @@ def test_translating_the_stance_translates_argmin(stance, shift: list[float]) ->
     assert np.allclose(
         other.com_xy, base.com_xy + t[:2], atol=TOL["invariance_relative"] * size
     )
-    assert math.isclose(other.potential, base.potential, rel_tol=1e-6)
+    assert math.isclose(
+        other.potential, base.potential, rel_tol=TOL["potential_relative"]
+    )
 
 
 @PROPERTY
@@ -689,7 +751,9 @@ def test_length_unit_and_yaw_do_not_move_argmin(stance, yaw: float) -> None:
     assert np.allclose(
         in_cm.com_xy / 100.0, base.com_xy, atol=TOL["invariance_relative"] * size
     )
-    assert math.isclose(in_cm.potential, base.potential, rel_tol=1e-6)
+    assert math.isclose(
+        in_cm.potential, base.potential, rel_tol=TOL["potential_relative"]
+    )
     cs_y, inter_y = moved(cs, inter, np.zeros(3), yaw=yaw)
     yawed = BalancePotential(compute_giwc(cs_y), MASS, inter_y).argmin()
     assert np.allclose(
@@ -729,5 +793,6 @@ def test_generators_of_giwc_are_inside_it() -> None:
     giwc = giwc_of("feet_and_wall_hand", "fast")
     gens = giwc.generators()
     assert isinstance(gens, VRep)
-    assert np.all(gens.points @ giwc.A.T <= giwc.b + 1e-9 * np.abs(giwc.b).max())
+    # on the faces of the un-margined polyhedron: at most FAST_MARGIN outside
+    assert np.all(gens.points @ giwc.A.T <= giwc.b + FAST_MARGIN * (1 + 1e-9))
     assert np.all(gens.rays @ giwc.A.T <= 1e-9)
