@@ -198,9 +198,8 @@ def merge_duplicate_rows(
     if len(a) == 0:
         return a, b
     # exact copies first (cheap), keeping the tightest offset of each
-    order = np.lexsort((b,))
-    _, first = np.unique(np.round(a[order], 12), axis=0, return_index=True)
-    keep = np.sort(order[first])
+    order = np.argsort(b, kind="stable")
+    keep = np.sort(order[_first_of_equal_rows(np.round(a[order], 12))])
     a, b = a[keep], b[keep]
     m = len(a)
     # coarse screen with dot products (they resolve distances only down to ~1e-8),
@@ -475,12 +474,19 @@ def _qhull_pruned(v: VRep) -> tuple[VRep, FloatArray | None]:
     return pruned, _cone_rows(hull, c, basis)[:, 1:]
 
 
+def _first_of_equal_rows(keys: FloatArray) -> npt.NDArray[np.intp]:
+    """Sorted indices of the first occurrence of each distinct row of ``keys``."""
+    keys = np.ascontiguousarray(keys + 0.0)  # + 0.0 turns −0.0 into 0.0
+    flat = keys.view(np.dtype((np.void, keys.dtype.itemsize * keys.shape[1])))
+    _, first = np.unique(flat.ravel(), return_index=True)
+    return np.sort(first)
+
+
 def _dedupe(a: FloatArray) -> FloatArray:
     """Unit rows without near-exact copies (qhull's triangulation pieces)."""
     norms = np.linalg.norm(a, axis=1)
     a = a[norms > 1e-12] / norms[norms > 1e-12, None]
-    _, first = np.unique(np.round(a, 10), axis=0, return_index=True)
-    return a[np.sort(first)]
+    return a[_first_of_equal_rows(np.round(a, 10))] if len(a) else a
 
 
 def _masked_gram(mask: FloatArray, vectors: FloatArray) -> FloatArray:
