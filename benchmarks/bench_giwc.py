@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import math
 import multiprocessing as mp
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -211,6 +212,8 @@ def main() -> None:
     lp_samples = 150 if args.quick else 500
     rng = np.random.default_rng(0)
 
+    load = os.getloadavg()[0]
+    print(f"(load average at start: {load:.2f} on {os.cpu_count()} cores)\n")
     print("## GIWC construction (medians, same run)\n")
     print(
         "| stance | fast [ms] | budget [ms] | faces fast | exact [ms] "

@@ -23,9 +23,9 @@ redundant faces, in a **normalized wrench space** (below). Two routes:
     the exact GIWC; a margin of :data:`FAST_MARGIN` (0.01 N) keeps it inside despite
     round-off. The gap is measured in ``benchmarks/bench_giwc.py``.
 
-Both routes convert with joggled qhull and clean every row against the exact
-generators (:mod:`server.wrench_polyhedra`): pycddlib alone silently lost facets on
-near-degenerate stances (e.g. feet yawed by 1e-4 rad relative to each other).
+Both routes convert with qhull and keep only rows verified against the exact
+generators (:mod:`server.wrench_polyhedra`): pycddlib's float double description
+alone silently lost facets on about half of random yawed stances.
 
 **Normalization (frame invariance, beyond the paper).** H = Σ 1/d_i depends on the
 moment point and on the length unit (DESIGN.md). We use ``ŵ = (f, τ_r / L)``:
@@ -47,9 +47,10 @@ invariant under yaw. ``ŵ = N w_o`` with ``N = [[I, 0], [−[r]×/L, I/L]]`` for
 the robot, static equilibrium (eq. 9) gives the balancing wrench at the origin
 ``w_bal = −Σ w_int + (0, 0, mg, mg y_c, −mg x_c, 0)`` (eq. 12 with g0 = (0, 0, −g));
 it is affine in (x_c, y_c): ``d(c) = d0 + G c`` with ``G`` (m, 2). Then
-``H = Σ 1/d_i`` (eq. 13), ``∇H = −Gᵀ d^{−2}`` (eq. 14, signs for this convention;
-checked against finite differences in the tests), ``∇²H = 2 Gᵀ diag(d^{−3}) G``
-(positive semi-definite: H is convex where all d_i > 0). Outside the GIWC H is +inf
+``H = Σ w_i/d_i`` (eq. 13, with the face weights w_i ≈ 1 below),
+``∇H = −Gᵀ (w d^{−2})`` (eq. 14, signs for this convention; checked against finite
+differences in the tests), ``∇²H = 2 Gᵀ diag(w d^{−3}) G`` (positive semi-definite:
+H is convex where all d_i > 0). Outside the GIWC H is +inf
 and ``feasible`` is False — never NaN.
 
 **Near-parallel faces (beyond the paper).** Near-degenerate stances (feet yawed
