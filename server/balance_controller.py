@@ -122,8 +122,10 @@ class ContactParameters:
 
 
 FOOT_CONTACT = ContactParameters(friction=0.7, min_normal_force=50.0)
+# TALOS's arms (elbow 17.9 N·m, wrists 3-6.6 N·m) saturate well before the paper's
+# 100 N hand threshold: a supporting hand is capped at 60 N, with friction 0.5.
 HAND_CONTACT = ContactParameters(
-    friction=0.7, min_normal_force=5.0, max_normal_force=100.0
+    friction=0.5, min_normal_force=5.0, max_normal_force=60.0
 )
 
 
@@ -344,7 +346,16 @@ class BalanceController:
         if set(target) == set(self.balancing):
             raise CommandError(f"Already balancing on {list(self.balancing)}")
         assert self.potential is not None
+        # The interaction wrenches that remain once joining end-effectors balance:
+        # their compliance wrenches leave w_int (they become part of w_bal).
         w_int = self.potential.interaction_wrench_at_origin
+        for j, name in enumerate(self.interacting):
+            if name in target:
+                f = self._f_int[j]
+                p = self.dyn.frame_position(name)
+                w_int[:3] -= f[:3]
+                w_int[3:] -= f[3:] + cross3(p, f[:3])
+        self.potential.update_interaction_wrench_at_origin(w_int)
         com_xy = self.dyn.com[:2].copy()
         source_opt = self.potential.argmin(com_xy)
         target_potential.update_interaction_wrench_at_origin(w_int)
@@ -497,6 +508,12 @@ class BalanceController:
         w_des = f_c - w_int_at_com
         w_des[2] += self.mass * GRAVITY
         result = self.qp.solve(com, w_des)
+        if switch is not None:
+            switch.leaving_load = sum(
+                float(result.forces[k, 2])
+                for k, name in enumerate(self._switch_union)
+                if name not in switch.target
+            )
         t3 = time.perf_counter()
 
         # 5. torques, eq. (7), + null-space posture + joint damping

@@ -20,9 +20,11 @@ to the threshold test of Algorithm 1.) We take k_cs = K_xy / (2 (m g)²): the
 switching law is exactly as stiff as the CoM compliance.
 
 Beyond the paper: during the switch the QP (eq. 4–6) balances on the union of both
-configurations. A contact that joins (in Υ2 only) has its wrench set scaled by α and
-its QP weight by 1/α², one that leaves (in Υ1 only) by (1 − α) and 1/(1 − α)²,
-so load moves smoothly onto and off them and the final handover to Υ2 has no jump.
+configurations. A contact that joins (in Υ2 only) keeps its wrench set and has its QP
+weight scaled by 1/α²; one that leaves (in Υ1 only) keeps full weight while the CoM
+moves (approach, blend) and is unloaded in the settle phase (wrench set and weight
+scaled by s and 1/s², s → 0 over UNLOAD_TIME), which ends only once it carries under
+2 % of m g — so the final handover to Υ2 has no jump.
 """
 
 from __future__ import annotations
@@ -39,11 +41,17 @@ Phase = Literal["approach", "blend", "settle", "done"]
 
 BLEND_DURATION = 3.0
 """Time for α to go from 0 to 1 [s]: ε_α = dt / BLEND_DURATION."""
-SETTLE_DISTANCE = 0.005
+SETTLE_DISTANCE = 0.01
 """ε_Hcs expressed as a CoM distance δ [m]: ε_Hcs = (m g δ)² [(N·m)²]."""
 MIN_SHARE = 1e-3
 """Smallest share of a joining/leaving contact's wrench set (keeps the QP regular)."""
-PHASE_TIMEOUT = 5.0
+PHASE_TIMEOUT = 3.0
+UNLOAD_TIME = 2.0
+"""Time over which a leaving contact's share goes to zero in the settle phase [s]."""
+UNLOADED_SHARE = 0.02
+"""The settle phase ends once the leaving contacts carry under 2 % of m g."""
+SETTLE_TIMEOUT = 10.0
+"""The settle phase ends after this long whatever the load [s]."""
 """A phase that has not converged after this long moves on anyway [s]."""
 
 
@@ -68,6 +76,8 @@ class ContactSwitch:
     h_cs: float = math.inf
     phase_time: float = 0.0
     union: tuple[str, ...] = field(default=())
+    leaving_load: float = 0.0
+    """Normal force the QP still puts on the leaving contacts [N] (set each tick)."""
 
     def __post_init__(self) -> None:
         self.union = tuple(dict.fromkeys((*self.source, *self.target)))
@@ -118,7 +128,11 @@ class ContactSwitch:
             if self.alpha >= 1.0:
                 self.phase, self.phase_time = "settle", 0.0
         elif self.phase == "settle":
-            if self.h_cs <= self.epsilon_h or self.phase_time > PHASE_TIMEOUT:
+            # Beyond Algorithm 1: the leaving contacts must also be (almost) unloaded,
+            # so that dropping them from the QP is no jump.
+            unloaded = self.leaving_load <= UNLOADED_SHARE * self.weight
+            converged = self.h_cs <= self.epsilon_h or self.phase_time > PHASE_TIMEOUT
+            if (converged and unloaded) or self.phase_time > SETTLE_TIMEOUT:
                 self.phase = "done"
 
     def contact_shares(self) -> dict[str, float]:
@@ -135,8 +149,14 @@ class ContactSwitch:
                 shares[name] = 1.0
             elif name in self.target:
                 shares[name] = max(MIN_SHARE, alpha)
+            elif self.phase == "settle":
+                # unload only once the CoM has moved (approach, blend): before, the
+                # leaving contact is what lets the CoM move at all
+                shares[name] = max(MIN_SHARE, 1.0 - self.phase_time / UNLOAD_TIME)
+            elif self.phase == "done":
+                shares[name] = MIN_SHARE
             else:
-                shares[name] = max(MIN_SHARE, 1.0 - alpha)
+                shares[name] = 1.0
         return shares
 
     def as_json(self) -> dict[str, object]:

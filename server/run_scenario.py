@@ -56,6 +56,7 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
     if mode is not None:
         sim.balance_controller.set_mode(mode)
     steps = max(1, round(SAMPLE_PERIOD / sim.dt))
+    feet_polygon = support_polygon(sim.balance_controller.make_contacts(sim.feet))
     rows: list[dict] = []
     while sim.data.time < spec.duration - 1e-9:
         sim.step(steps)
@@ -78,10 +79,17 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
             "switch_phase": (ctrl.get("switch") or {}).get("phase", ""),
         }
         for hand in HANDS:
+            # the force the hand exerts on the environment: the compliance's F_cmd =
+            # −F_int while it interacts, −(its QP contact wrench) while it balances
             w = ctrl.get("interaction_wrenches", {}).get(hand)
-            # the commanded compliance force F_cmd = −F_int (what the hand pushes with)
+            if w is None:
+                w = ctrl.get("contact_wrenches", {}).get(hand)
             for axis, k in zip("xyz", range(3), strict=True):
                 row[f"{hand}_f{axis}"] = -w[k] if w is not None else math.nan
+        for cname, w in ctrl.get("contact_wrenches", {}).items():
+            row[f"fz_cmd[{cname}]"] = w[2]
+        for foot, w in snap.foot_wrenches.items():
+            row[f"fz_meas[{foot}]"] = w[2]
         for cname, value in ctrl.get("candidate_potentials", {}).items():
             row[f"H[{cname}]"] = value
         rows.append(row)
@@ -92,7 +100,6 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
         writer = csv.DictWriter(fh, fieldnames=keys, restval="")
         writer.writeheader()
         writer.writerows(rows)
-    feet_polygon = support_polygon(sim.balance_controller.make_contacts(sim.feet))
     png_path = out / f"{name}.png"
     plot(name, spec.description, rows, feet_polygon, png_path)
     return csv_path, png_path, rows
@@ -118,7 +125,7 @@ def plot(
     ):
         for axis in "xyz":
             ax.plot(t, col(f"{hand}_f{axis}"), label=f"F{axis}")
-        ax.set_title(f"{label}: commanded compliance force")
+        ax.set_title(f"{label}: commanded force on the environment")
         ax.set_xlabel("t [s]")
         ax.set_ylabel("[N]")
         ax.legend(loc="best", fontsize=8)

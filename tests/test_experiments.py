@@ -90,3 +90,27 @@ def test_table_push_moves_the_com_out_of_the_support_polygon(table_run) -> None:
     assert 40.0 < np.nanmax(push) < 100.0  # the paper's range: 60.8 and 79.5 N
     zx, zy = column(rows, "zmp_x"), column(rows, "zmp_y")
     assert inside_feet_polygon(zx, zy, -0.0088 - 0.105, front)
+
+
+def test_contact_switching_ends_on_left_foot_and_right_hand() -> None:
+    """Algorithm 1 twice: Υ_ff → Υ_ffh → Υ_fh, the right foot unloaded, no fall."""
+    _, _, rows = run("contact_switching", ARTIFACTS / "experiments")
+    assert all(r["status"] == "standing" for r in rows)
+    balancing = [r["balancing"] for r in rows]
+    order = list(dict.fromkeys(balancing))
+    assert order == [
+        "left_foot+right_foot",
+        "left_foot+right_foot+right_hand",
+        "left_foot+right_hand",
+    ]
+    last = rows[-1]
+    assert (
+        abs(float(last["fz_meas[right_foot]"])) < 5.0
+    )  # the right foot carries nothing
+    weight = float(last["fz_meas[left_foot]"]) + float(last["fz_cmd[right_hand]"] or 0)
+    assert weight > 800.0
+    # the hand carries load in Υ_ffh and Υ_fh
+    hand = column(
+        [r for r in rows if "right_hand" in r["balancing"]], "fz_cmd[right_hand]"
+    )
+    assert np.nanmax(hand) > 20.0
