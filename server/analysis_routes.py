@@ -11,7 +11,7 @@ interaction wrenches (acting ON the robot) and returns:
   outside), ``gradient`` (∇H [1/(N·m)], null outside), ``optimal_com_xy``,
   ``optimal_potential``, ``num_faces``, ``static_com_polygon`` — from the GIWC
   (``method``: ``"fast"`` conservative inner approximation, the controller's; or
-  ``"exact"``, at most 3 contacts), in the normalized wrench space of
+  ``"exact"``, at most 2 contacts), in the normalized wrench space of
   :mod:`server.giwc` (``reference_point``, ``characteristic_length``).
 
 Bodies are strict: unknown fields, non-finite numbers, wrong shapes and values out
@@ -50,8 +50,8 @@ from server.support_areas import static_com_polygon
 log = logging.getLogger(__name__)
 
 MAX_CONTACTS = 8
-MAX_EXACT_CONTACTS = 3
-"""The exact GIWC of 3 contacts takes ~1 s; more would stall the request."""
+MAX_EXACT_CONTACTS = 2
+"""The exact GIWC takes ~0.1–0.5 s for 2 contacts and seconds for 3: refused."""
 MAX_INTERACTIONS = 16
 
 Coordinate = Annotated[float, Field(ge=-100.0, le=100.0, description="[m]")]

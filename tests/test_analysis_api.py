@@ -209,8 +209,8 @@ INVALID = [
     (body(interaction_wrenches=[{"point": [0, 0, 1]}]), "force"),
     (body(method="slow"), "method"),
     (
-        body(method="exact", contacts=[foot(f"c{i}", 0.3 * i) for i in range(4)]),
-        "at most 3",
+        body(method="exact", contacts=[foot(f"c{i}", 0.3 * i) for i in range(3)]),
+        "at most 2",
     ),
     (body(mass="heavy"), "mass"),
 ]
