@@ -34,9 +34,9 @@ def test_viser_page_renders_the_robot(running_lab: RunningLab) -> None:
         assert box and box["width"] > 400 and box["height"] > 300
         # page.screenshot with a clip: an element screenshot waits for the
         # continuously redrawn canvas to be "stable", which it never is.
-        png = page.screenshot(clip=box)
+        png = page.screenshot(clip=box, timeout=120_000)
         (ARTIFACTS / "viser_standing.png").write_bytes(png)
-        page.screenshot(path=str(ARTIFACTS / "viser_standing_page.png"))
+        page.screenshot(path=str(ARTIFACTS / "viser_standing_page.png"), timeout=120_000)
         pixels = np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
         assert pixels.std() > BLANK_STD, "the 3-D canvas is blank"
         # The status panel shows live simulation data.
