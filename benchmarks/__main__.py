@@ -23,7 +23,11 @@ def main(argv: list[str]) -> int:
             print(f"(skipped {name}: not present)\n")
             continue
         print(f"## {name.split('.')[-1]}\n")
-        module.main()
+        saved, sys.argv = sys.argv, [name]  # each benchmark parses its own options
+        try:
+            module.main()
+        finally:
+            sys.argv = saved
         print()
     return 0
 
