@@ -126,8 +126,11 @@ EXERCISES: tuple[Lesson, ...] = (
 2. In *External forces*, pick ``right_hand`` and move **Fx** to −80 N (the hand
    is pulled backwards): the blue CoM region and the level sets slide forward, and
    the CoM follows them. Beyond about −120 N the arm gives way and the robot falls.
-3. Shift-drag the torso sideways with about 100 N and watch the CoM sphere turn
-   yellow as the margin shrinks. Release: it turns green again.
+3. Shift-drag the torso gently sideways (40–60 N). The controller does not know
+   this push (it only knows the forces its hand compliances feel), so the CoM
+   region stays put while the CoM is pushed towards its edge: the margin shrinks and
+   the CoM sphere turns yellow. Release: it turns green again. Near 100 N the robot
+   falls.
 4. Press **Push from behind** (300 N for 0.1 s) in both controller modes.""",
     ),
     Lesson(

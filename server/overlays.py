@@ -76,7 +76,9 @@ WRENCH_MOMENT_TOLERANCE = 4.0
 SLICE_COM_TOLERANCE = 0.015
 """CoM displacement [m] that triggers a rebuild of the GIWC slice."""
 DEFAULT_NEWTONS_PER_METRE = 1000.0
-"""Default force-arrow scale [N/m]."""
+"""Default contact-force arrow scale [N/m] (a foot carries ≈ 440 N)."""
+DEFAULT_PUSH_NEWTONS_PER_METRE = 300.0
+"""Default push arrow scale [N/m] (pushes are tens to hundreds of N)."""
 MIN_ARROW_LENGTH = 0.01
 """Arrows shorter than this are not drawn [m]."""
 MAP_SCALE = 2.5
@@ -700,6 +702,7 @@ class _Twin:
         self.map.scale = MAP_MARKER_SCALE if marker else MAP_SCALE
         self.map_origin = np.zeros(3)
         """map_centre − MAP_SCALE stance_centre (world)."""
+        self.stance_centre = np.zeros(2)
 
     def handles(self) -> tuple[viser.SceneNodeHandle, viser.SceneNodeHandle]:
         return self.world, self.map
@@ -709,15 +712,19 @@ class _Twin:
             for key, value in props.items():
                 setattr(handle, key, value)
 
-    def place(self, point: FloatArray) -> None:
-        """Marker twins: put the marker at ``point`` (world)."""
+    def place(self, point: FloatArray) -> bool:
+        """Marker twins: put the marker at ``point`` (world); False when the point
+        is off the map (the map copy should then be hidden)."""
         self.world.position = _rounded(point)
         on_map = self.map_origin + MAP_SCALE * np.array([point[0], point[1], 0.0])
         on_map[2] = 0.012
         self.map.position = _rounded(on_map)
+        centre = self.map_origin[:2] + MAP_SCALE * self.stance_centre
+        return bool(np.abs(on_map[:2] - centre).max() <= MAP_SCALE * MAP_HALF_SIZE)
 
-    def set_map_frame(self, origin: FloatArray) -> None:
+    def set_map_frame(self, origin: FloatArray, stance_centre: FloatArray) -> None:
         self.map_origin = origin
+        self.stance_centre = np.asarray(stance_centre, dtype=float)[:2]
         if not self.marker:
             self.map.position = _rounded(origin)
 
@@ -728,6 +735,9 @@ class Overlays:
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
         self.newtons_per_metre = DEFAULT_NEWTONS_PER_METRE
+        """Scale of the contact-force arrows [N/m]."""
+        self.push_newtons_per_metre = DEFAULT_PUSH_NEWTONS_PER_METRE
+        """Scale of the push, drag and −k_b∇H arrows [N/m] (tens of N, not hundreds)."""
         self.visible = {spec.key: spec.visible for spec in SPECS}
         self.checkboxes: dict[str, viser.GuiCheckboxHandle] = {}
         self.on_robot_opacity: Callable[[float], None] | None = None
@@ -822,8 +832,20 @@ class Overlays:
         self._region_edge = self._twin(
             "com_region", "com_region/edge", lines(c["region_edge"], 2.5)
         )
+        # per-vertex colours from the start: viser's client does not recompile a
+        # line material that switches from one colour to per-vertex colours (the
+        # lines would turn white)
+        level_colours = np.broadcast_to(np.array(c["good"], np.uint8), (1, 2, 3))
         self._levels = self._twin(
-            "potential", "potential/levels", lines(c["good"], 2.0)
+            "potential",
+            "potential/levels",
+            lambda name: scene.add_line_segments(
+                name,
+                EMPTY_SEGMENTS,
+                colors=level_colours.copy(),
+                thickness=2.0,
+                thickness_units="screen",
+            ),
         )
         self._gradient = self._twin(
             "potential",
@@ -846,10 +868,11 @@ class Overlays:
         self._map_board = scene.add_box(
             "/overlays/map/board",
             dimensions=(side + 0.08, side + 0.08, 0.004),
-            color=(250, 250, 250),
+            color=(255, 255, 255),
             cast_shadow=False,
             receive_shadow=False,
         )
+        self._map_frame = lines((110, 119, 129), 1.5)("/overlays/map/frame")
         self._map_title = scene.add_label(
             "/overlays/map/title",
             f"Floor map, {MAP_SCALE:g} times magnified (top view)",
@@ -864,7 +887,13 @@ class Overlays:
             head_radius=0.016,
             head_length=0.04,
         )
-        self._add("floor_map", self._map_board, self._map_title, self._map_axes)
+        self._add(
+            "floor_map",
+            self._map_board,
+            self._map_frame,
+            self._map_title,
+            self._map_axes,
+        )
 
         # GIWC force slice
         self._slice_mesh = scene.add_mesh_simple(
@@ -992,18 +1021,30 @@ class Overlays:
                 self.set_visible(key, bool(event.target.value))
 
             box.on_update(on_toggle)
-        scale = gui.add_slider(
-            "Arrows: N per metre",
+        contact_scale = gui.add_slider(
+            "Contact arrows [N/m]",
             min=100.0,
             max=4000.0,
             step=50.0,
             initial_value=self.newtons_per_metre,
-            hint="Force-arrow scale: an arrow 1 m long is this many newtons.",
+            hint="Contact and hand forces: an arrow 1 m long is this many newtons.",
+        )
+        push_scale = gui.add_slider(
+            "Push arrows [N/m]",
+            min=50.0,
+            max=2000.0,
+            step=25.0,
+            initial_value=self.push_newtons_per_metre,
+            hint="Pushes, loads, shift-drag and −k_b∇H: newtons per metre of arrow.",
         )
 
-        @scale.on_update
+        @contact_scale.on_update
         def _(event: viser.GuiEvent) -> None:
             self.newtons_per_metre = float(event.target.value)
+
+        @push_scale.on_update
+        def _(event: viser.GuiEvent) -> None:
+            self.push_newtons_per_metre = float(event.target.value)
 
     def set_visible(self, key: str, visible: bool) -> None:
         """Show or hide one overlay (its nodes follow on the next frame)."""
@@ -1041,9 +1082,12 @@ class Overlays:
         map_centre = centre + MAP_OFFSET
         origin = map_centre - MAP_SCALE * centre
         for twin in self._twins:
-            twin.set_map_frame(origin)
+            twin.set_map_frame(origin, centre)
         self._map_board.position = _rounded(map_centre + [0, 0, 0.002])
         half = MAP_HALF_SIZE * MAP_SCALE
+        rim = half + 0.04
+        corners = map_centre[:2] + rim * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]])
+        self._map_frame.points = loop_segments(corners, 0.006).astype(np.float32)
         self._map_title.position = _rounded(map_centre + [half + 0.05, 0.0, 0.02])
         corner = map_centre + [-half + 0.05, -half + 0.05, 0.012]
         self._map_axes.points = np.array(
@@ -1070,7 +1114,7 @@ class Overlays:
         if v["potential"]:
             origin = np.array([frame.com[0], frame.com[1], 0.02])
             force = np.array([*frame.com_force_xy, 0.0])
-            segs = arrow_segments(origin, force, npm)
+            segs = arrow_segments(origin, force, self.push_newtons_per_metre)
             self._content(self._gradient.world, len(segs) > 0)
             self._content(self._gradient.map, len(segs) > 0)
             if len(segs):
@@ -1116,16 +1160,15 @@ class Overlays:
             self._com_shadow.set(color=colour)
             self._com_colour = colour
         ground = np.array([frame.com[0], frame.com[1], FLOOR_Z + 0.002])
-        self._com_shadow.place(ground)
+        self._content(self._com_shadow.map, self._com_shadow.place(ground))
         self._com_plumb.points = np.array(
             [[frame.com, ground]], dtype=np.float32
         ).round(3)
 
     def _place_disc(self, disc: _Twin, xy: FloatArray | None, z: float) -> None:
-        for h in disc.handles():
-            self._content(h, xy is not None)
-        if xy is not None:
-            disc.place(np.array([xy[0], xy[1], z]))
+        self._content(disc.world, xy is not None)
+        on_map = xy is not None and disc.place(np.array([xy[0], xy[1], z]))
+        self._content(disc.map, on_map)
 
     def _set_arrows(self, handle: viser.ArrowsHandle, segments: FloatArray) -> None:
         """Show ``segments`` (k, 2, 3); an empty set hides the handle."""
@@ -1134,7 +1177,7 @@ class Overlays:
             handle.points = np.round(segments, 3).astype(np.float32)
 
     def _update_external(self, frame: Frame) -> None:
-        npm = self.newtons_per_metre
+        npm = self.push_newtons_per_metre
         shown = [(p, f, s) for p, f, s in frame.external if s != "drag"]
         # pushes are drawn ending at the point they push (tail outside the body)
         tails = _as_array([p - f / npm for p, f, _ in shown], 3)

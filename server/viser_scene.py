@@ -58,6 +58,8 @@ STATUS_HZ = 4.0
 POSE_TOLERANCE = (2e-4, 5e-4)
 """A body is resent when it moved more than 0.2 mm or its quaternion changed by
 more than 5e-4 (≈ 0.06°): a still robot costs (almost) no bandwidth."""
+SKY_LIGHT = 2.0
+"""Hemisphere light intensity (with viser's default directional lights)."""
 CAMERA_POSITION = (2.75, -2.45, 2.0)
 CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
 CAMERA_FOV = 0.85
@@ -237,11 +239,21 @@ class SceneView:
         self._lock = threading.RLock()
         """Held while a frame is pushed and while rebinding (never across frames)."""
         server.scene.set_up_direction("+z")
+        # Image-based lighting (viser's default environment map) makes a frame ~10x
+        # slower in software WebGL and on weak GPUs; plain lights look as clear.
+        server.scene.configure_environment_map(None)
+        server.scene.add_light_hemisphere(
+            "/lights/sky",
+            sky_color=(255, 255, 255),
+            ground_color=(150, 150, 160),
+            intensity=SKY_LIGHT,
+        )
         server.scene.add_box(
             "/floor/plane",
             dimensions=(8.0, 8.0, 0.01),
-            color=(222, 226, 231),
+            color=(236, 239, 243),
             position=(0, 0, -0.0051),
+            cast_shadow=False,  # a floor shadowing itself turns grey in patches
         )
         server.scene.add_grid(
             "/floor/grid",
@@ -256,7 +268,7 @@ class SceneView:
         self.overlays.on_robot_opacity = self.set_robot_opacity
         self.plots = LivePlots(server)
         self.drag = DragPush(
-            server, lambda: self.sim, lambda: self.overlays.newtons_per_metre
+            server, lambda: self.sim, lambda: self.overlays.push_newtons_per_metre
         )
         self.panel = ControlPanel(
             server,
