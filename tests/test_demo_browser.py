@@ -1,0 +1,315 @@
+"""The interactive demo end to end: headless Chromium against a real lab.
+
+One lab and one browser page for the module (SwiftShader renders a few frames per
+second, so every page load costs seconds). Checks: the scene renders; the force
+controls and the presets change the forces the JSON API reports; a shift-drag on a
+link creates a drag force and plain drag orbits instead; two tabs show the same
+simulation; the overlay checkboxes hide and show their scene nodes (the viser
+server's node visibility; pixels only for "not blank" — every screenshot costs
+10–40 s here). Screenshots go to test-artifacts/; with BALANCE_LAB_SCREENSHOT=1 the
+overview also replaces web/screenshot.png (the landing page's picture).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+from tests.browser import ARTIFACTS, chromium_browser
+from tests.conftest import RunningLab
+
+pytestmark = pytest.mark.browser
+
+BLANK_STD = 4.0
+"""A canvas whose pixel standard deviation is below this is one flat colour."""
+WEB_SCREENSHOT = Path(__file__).resolve().parent.parent / "web" / "screenshot.png"
+VIEWPORT = {"width": 1280, "height": 800}
+"""The overview screenshot's size (a projector-like 16:10)."""
+SMALL_VIEWPORT = {"width": 800, "height": 520}
+"""The other tests run smaller: SwiftShader's cost grows with the pixel count."""
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def api(lab: RunningLab, method: str, path: str, **kwargs: Any) -> dict:
+    response = httpx.request(method, f"{lab.api_url}{path}", timeout=10.0, **kwargs)
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def crop(png: bytes, box: dict[str, float]) -> bytes:
+    image = Image.open(io.BytesIO(png))
+    left, top = int(box["x"]), int(box["y"])
+    image = image.crop((left, top, left + int(box["width"]), top + int(box["height"])))
+    out = io.BytesIO()
+    image.save(out, format="PNG")
+    return out.getvalue()
+
+
+def grey(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("L"), dtype=float)
+
+
+@contextmanager
+def paused(lab: RunningLab) -> Iterator[dict]:
+    """Simulation paused for the block: the page then redraws only on changes, so
+    SwiftShader keeps up with the clicks (commands still run while paused)."""
+    state = api(lab, "POST", "/api/pause")
+    try:
+        yield state
+    finally:
+        api(lab, "POST", "/api/resume")
+
+
+def settle(page: Any, ms: int = 2500) -> None:
+    """Let SwiftShader draw a few frames."""
+    page.wait_for_timeout(ms)
+
+
+def status_value(page: Any, key: str) -> str:
+    """The value cell of a row of the status table."""
+    return page.evaluate(
+        """key => {
+            for (const td of document.querySelectorAll('td')) {
+                if (td.textContent.trim() === key && td.nextElementSibling)
+                    return td.nextElementSibling.textContent.trim();
+            }
+            return null;
+        }""",
+        key,
+    )
+
+
+def number_input(page: Any, label: str) -> Any:
+    """The number box next to a viser slider or number field, by its label."""
+    target = page.locator("label", has_text=label).first.get_attribute("for")
+    row = page.locator(f"[id='{target}']").first
+    box = row.locator("xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]")
+    return box.locator("input:not([type=checkbox])").last
+
+
+def project(lab: RunningLab, page: Any, point: np.ndarray) -> tuple[float, float]:
+    """Page pixel of a world point, with the viewer's camera (pinhole, vertical
+    field of view)."""
+    client = next(iter(lab.lab.viser.get_clients().values()))
+    cam = client.camera
+    position = np.asarray(cam.position)
+    forward = np.asarray(cam.look_at) - position
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, np.asarray(cam.up_direction))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    d = point - position
+    box = page.locator("canvas").first.bounding_box()
+    tan = math.tan(cam.fov / 2)
+    aspect = box["width"] / box["height"]
+    x_ndc = (d @ right) / (d @ forward) / (tan * aspect)
+    y_ndc = (d @ up) / (d @ forward) / tan
+    return (
+        box["x"] + (x_ndc + 1) / 2 * box["width"],
+        box["y"] + (1 - y_ndc) / 2 * box["height"],
+    )
+
+
+@pytest.fixture(scope="module")
+def page(running_lab: RunningLab) -> Iterator[Any]:
+    ARTIFACTS.mkdir(exist_ok=True)
+    with chromium_browser() as browser:
+        context = browser.new_context(viewport=VIEWPORT)
+        page = context.new_page()
+        page.goto(running_lab.viser_url, wait_until="domcontentloaded")
+        wait_for(running_lab.lab.viser.get_clients, 30, "a viser client")
+        page.locator("canvas").first.wait_for(state="visible", timeout=30_000)
+        page.get_by_text("STANDING").first.wait_for(timeout=60_000)
+        close = page.locator(".mantine-Notification-closeButton")  # "software WebGL"
+        if close.count():
+            close.first.click(force=True)
+        # the scene fades in once the backlog has arrived; wait for the overlays
+        page.wait_for_timeout(8000)
+        yield page
+        context.close()
+
+
+def test_the_scene_renders_with_overlays(running_lab: RunningLab, page: Any) -> None:
+    api(running_lab, "POST", "/api/reset")
+    # a load that moves the overlays: the table-push reaction on both hands
+    for hand in ("left_hand", "right_hand"):
+        api(
+            running_lab,
+            "POST",
+            "/api/forces",
+            json={"body": hand, "force": [-40.0, 0.0, 0.0]},
+        )
+    page.get_by_role("tab", name="Overlays").click(force=True)
+    settle(page, 6000)  # running: the CoM moves forward under the load
+    with paused(running_lab):
+        settle(page, 1500)
+        png = page.screenshot(timeout=120_000)
+    (ARTIFACTS / "demo_overview_page.png").write_bytes(png)
+    canvas = crop(png, page.locator("canvas").first.bounding_box())
+    (ARTIFACTS / "demo_overview.png").write_bytes(canvas)
+    if os.environ.get("BALANCE_LAB_SCREENSHOT") == "1":
+        WEB_SCREENSHOT.write_bytes(png)
+    assert grey(canvas).std() > BLANK_STD, "the 3-D canvas is blank"
+    page.set_viewport_size(SMALL_VIEWPORT)
+    assert page.get_by_text("GIWC force slice").first.is_visible()  # a legend row
+    view = running_lab.lab.view
+    assert view.frames_sent > 0 and view.overlays.rebuilds > 0
+    for key in ("com", "support_polygon", "giwc_slice", "external_forces"):
+        assert view.overlays.node_visible(key), key
+    api(running_lab, "DELETE", "/api/forces")
+
+
+def test_overlay_checkboxes_hide_and_show_their_nodes(
+    running_lab: RunningLab, page: Any
+) -> None:
+    overlays = running_lab.lab.view.overlays
+    with paused(running_lab):
+        page.get_by_role("tab", name="Overlays").click(force=True)
+        for label, key in (
+            ("GIWC force slice", "giwc_slice"),
+            ("Floor map", "floor_map"),
+        ):
+            box = page.get_by_label(label, exact=False).first
+            assert box.is_checked() and overlays.node_visible(key), key
+            box.click(force=True)
+            wait_for(lambda key=key: not overlays.node_visible(key), 15, f"{key} off")
+            assert not box.is_checked()
+            box.click(force=True)
+            wait_for(lambda key=key: overlays.node_visible(key), 15, f"{key} on")
+            assert box.is_checked()
+        # off by default: the friction pyramids appear when ticked
+        box = page.get_by_label("Friction pyramids")
+        assert not overlays.node_visible("friction")
+        box.click(force=True)
+        wait_for(lambda: overlays.node_visible("friction"), 15, "pyramids shown")
+        box.click(force=True)
+        wait_for(lambda: not overlays.node_visible("friction"), 15, "pyramids hidden")
+
+
+def test_force_fields_and_presets_drive_the_api_forces(
+    running_lab: RunningLab, page: Any
+) -> None:
+    def forces() -> list[dict]:
+        return api(running_lab, "GET", "/api/state")["forces"]
+
+    with paused(running_lab):
+        page.get_by_role("tab", name="Controls").click(force=True)
+        fx = number_input(page, "Fx [N]")
+        fx.fill("-60", force=True)
+        fx.press("Enter")
+        gui = wait_for(
+            lambda: [f for f in forces() if f["source"] == "gui:right_hand"],
+            15,
+            "the slider force in GET /api/state",
+        )
+        assert len(gui) == 1 and gui[0]["body"] == "right_hand"
+        assert gui[0]["force"] == pytest.approx([-60.0, 0.0, 0.0])
+        page.get_by_role("button", name="Clear all").click(force=True)
+        wait_for(lambda: not forces(), 15, "forces cleared")
+        page.get_by_role("button", name="80 N table push").click(force=True)
+        preset = wait_for(forces, 15, "the preset forces")
+        assert sorted(f["body"] for f in preset) == ["left_hand", "right_hand"]
+        assert sum(f["force"][0] for f in preset) == pytest.approx(-80.0)
+        page.get_by_role("button", name="Clear all").click(force=True)
+        wait_for(lambda: not forces(), 15, "forces cleared")
+
+
+def test_shift_drag_pushes_and_plain_drag_orbits(
+    running_lab: RunningLab, page: Any
+) -> None:
+    lab = running_lab.lab
+    api(running_lab, "POST", "/api/reset")
+
+    def drag_force() -> list[dict]:
+        state = api(running_lab, "GET", "/api/state")
+        return [f for f in state["forces"] if f["source"] == "drag"]
+
+    # paused: the robot stays put however long SwiftShader takes to draw
+    with paused(running_lab):
+        snap = lab.sim.snapshot
+        torso = snap.body_names.index("torso_2_link")
+        x, y = project(running_lab, page, snap.body_xpos[torso] + [0.0, 0.0, 0.12])
+        page.mouse.move(x, y)
+        page.keyboard.down("Shift")
+        try:
+            page.mouse.down()
+            for k in range(1, 5):
+                page.mouse.move(x - 20 * k, y)
+            (force,) = wait_for(drag_force, 20, "a drag force in GET /api/state")
+            assert force["body"] == "torso_2_link"
+            assert np.linalg.norm(force["force"]) > 5.0
+            settle(page, 1000)
+            page.screenshot(path=str(ARTIFACTS / "demo_drag.png"), timeout=120_000)
+            page.mouse.up()
+        finally:
+            page.keyboard.up("Shift")
+        wait_for(lambda: not drag_force(), 15, "the drag force removed on release")
+        # plain drag: the camera orbits, no force
+        client = next(iter(lab.viser.get_clients().values()))
+        before = np.array(client.camera.position)
+        page.mouse.move(x, y)
+        page.mouse.down()
+        for k in range(1, 5):
+            page.mouse.move(x - 40 * k, y + 5 * k)
+        page.mouse.up()
+        wait_for(
+            lambda: np.linalg.norm(np.array(client.camera.position) - before) > 1e-3,
+            15,
+            "the camera to orbit",
+        )
+        assert not drag_force()
+
+
+def test_two_tabs_see_the_same_simulation(running_lab: RunningLab, page: Any) -> None:
+    with paused(running_lab) as state:
+        expected = f"{state['time']:.2f} s"
+        second = page.context.browser.new_page(viewport={"width": 480, "height": 320})
+        try:
+            second.goto(running_lab.viser_url, wait_until="domcontentloaded")
+            for tab in (page, second):
+                wait_for(
+                    lambda tab=tab: status_value(tab, "sim time") == expected,
+                    90,
+                    f"sim time {expected} in both tabs",
+                )
+            assert len(running_lab.lab.viser.get_clients()) >= 2
+        finally:
+            second.close()
+
+
+def test_landing_page_lists_the_lessons(running_lab: RunningLab, page: Any) -> None:
+    from server.lessons import all_lessons
+
+    landing = page.context.browser.new_page(viewport={"width": 1000, "height": 800})
+    try:
+        landing.goto(running_lab.api_url, wait_until="load")
+        for lesson in all_lessons():
+            assert landing.locator(f"#lesson-{lesson.key}").count() == 1, lesson.key
+        href = landing.locator("#view3d").get_attribute("href")
+        assert href.endswith(f":{running_lab.config.viser_port}/")
+        loaded = landing.evaluate(
+            "() => document.querySelector('img.shot').naturalWidth"
+        )
+        assert loaded > 0, "web/screenshot.png is missing"
+    finally:
+        landing.close()
