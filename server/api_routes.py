@@ -25,6 +25,7 @@ from server.analysis_routes import router as analysis_router
 from server.balance_controller import MODES
 from server.errors import BalanceLabError, CommandError
 from server.external_forces import BODY_ALIASES
+from server.lessons import lessons_html
 from server.scenario_loading import load_scenario, scenario_names
 from server.simulation import Simulation
 from server.snapshot import StateSnapshot
@@ -363,7 +364,7 @@ def _mount_web(app: FastAPI) -> None:
     def landing(request: Request) -> HTMLResponse:
         port = request.app.state.viser_port
         html = index.read_text().replace("{{VISER_PORT}}", str(port or 8080))
-        return HTMLResponse(html)
+        return HTMLResponse(html.replace("{{LESSONS}}", lessons_html()))
 
     if WEB_DIR.is_dir():
         app.mount("/web", StaticFiles(directory=WEB_DIR), name="web")
