@@ -1,0 +1,193 @@
+"""Real-time factor of the running lab with 1, 5 and 10 connected viewers.
+
+The lab (simulation thread + viser streaming thread) runs in this process. The
+viewers are real websocket clients in a **separate process**, so their own cost does
+not land on the lab's GIL: each opens viser's websocket with the version
+subprotocol a browser sends (``viser-v<version>``), receives the scene backlog and
+then the live stream, and counts what it gets (it does not render — rendering is
+the browser's cost, on the viewer's machine). The robot is kept moving by a
+0.5 Hz ±40 N hand force, so poses and overlays stream continuously (a still robot
+sends almost nothing).
+
+Run: ``python -m benchmarks bench_viewers`` (or ``make bench ARGS=bench_viewers``).
+Prints one markdown table of medians over the measurement window.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import multiprocessing as mp
+import os
+import socket
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+
+VIEWER_COUNTS = (0, 1, 5, 10)
+"""0 is the reference: the lab streaming to nobody."""
+WIGGLE = 40.0
+"""Amplitude of the 0.5 Hz hand force that keeps the robot moving [N]."""
+WARMUP = 4.0
+"""Seconds after all viewers connected before measuring [s]."""
+WINDOW = 12.0
+"""Measurement window [s]."""
+SAMPLE_PERIOD = 0.5
+"""Real-time-factor sampling period [s] (the lab measures it over 0.5 s)."""
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _viewers(port: int, count: int, seconds: float, out: mp.Queue) -> None:
+    """Child process: ``count`` websocket viewers for ``seconds``; reports totals."""
+    import msgspec
+    import viser
+    import websockets
+    from viser._messages import ViewerCameraMessage
+
+    # what a browser sends first: viser counts a client as connected (and runs
+    # on_client_connect) after its first camera message
+    camera = ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0),
+        position=(3.0, -2.5, 2.0),
+        fov=0.85,
+        near=0.01,
+        far=100.0,
+        image_height=800,
+        image_width=1280,
+        look_at=(0.0, 0.0, 0.6),
+        up_direction=(0.0, 0.0, 1.0),
+    )
+    hello = msgspec.msgpack.encode(camera.as_serializable_dict())
+
+    async def viewer(stats: list[int]) -> None:
+        async with websockets.connect(
+            f"ws://127.0.0.1:{port}",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            max_size=None,
+            compression=None,
+        ) as ws:
+            await ws.send(hello)
+            stats[2] = 1
+            deadline = time.monotonic() + seconds
+            while (left := deadline - time.monotonic()) > 0:
+                try:
+                    message = await asyncio.wait_for(ws.recv(), timeout=left)
+                except TimeoutError:
+                    break
+                stats[0] += 1
+                stats[1] += len(message)
+
+    async def run() -> list[list[int]]:
+        stats = [[0, 0, 0] for _ in range(count)]
+        await asyncio.gather(*(viewer(s) for s in stats))
+        return stats
+
+    out.put(asyncio.run(run()))
+
+
+def _measure(count: int) -> dict[str, float]:
+    from server.app import BalanceLab, LabConfig
+
+    config = replace(LabConfig(), api_port=_free_port(), viser_port=_free_port())
+    lab = BalanceLab(config)
+    lab.start()
+    stop = threading.Event()
+
+    def wiggle() -> None:  # keep the robot (and so the stream) moving
+        t0 = time.monotonic()
+        while not stop.wait(0.1):
+            fx = WIGGLE * math.sin(2 * math.pi * 0.5 * (time.monotonic() - t0))
+            lab.sim.submit(
+                lambda s, fx=fx: s.add_force(
+                    "right_hand",
+                    [fx, 0.0, 0.0],
+                    source="bench",
+                    replace_same_source=True,
+                )
+            )
+
+    wiggler = threading.Thread(target=wiggle, daemon=True)
+    try:
+        time.sleep(2.0)  # settle
+        wiggler.start()
+        ctx = mp.get_context("spawn")
+        results: mp.Queue = ctx.Queue()
+        total = WARMUP + WINDOW + 2.0
+        proc = ctx.Process(
+            target=_viewers, args=(config.viser_port, count, total, results)
+        )
+        if count:
+            proc.start()
+        deadline = time.monotonic() + 30.0
+        while len(lab.viser.get_clients()) < count and time.monotonic() < deadline:
+            time.sleep(0.05)
+        connected = len(lab.viser.get_clients())
+        time.sleep(WARMUP)
+        view = lab.view
+        rtf, fallen = [], False
+        busy0, frames0, wall0 = view.busy_seconds, view.frames_sent, time.monotonic()
+        cpu0 = time.process_time()
+        while time.monotonic() - wall0 < WINDOW:
+            time.sleep(SAMPLE_PERIOD)
+            snap = lab.sim.snapshot
+            rtf.append(snap.realtime_factor)
+            fallen |= snap.status == "fallen"
+        wall = time.monotonic() - wall0
+        stream_cpu = (view.busy_seconds - busy0) / wall
+        process_cpu = (time.process_time() - cpu0) / wall
+        frames = (view.frames_sent - frames0) / wall
+        stats = results.get(timeout=total + 30.0) if count else [[0, 0, 0]]
+        if count:
+            proc.join(10.0)
+    finally:
+        stop.set()
+        lab.stop()
+    received = np.array([s[1] for s in stats], dtype=float)
+    return {
+        "viewers": count,
+        "connected": connected,
+        "rtf_median": float(np.median(rtf)),
+        "rtf_p10": float(np.percentile(rtf, 10)),
+        "stream_cpu": stream_cpu,
+        "process_cpu": process_cpu,
+        "frames_hz": frames,
+        "kib_per_viewer_s": float(np.median(received)) / total / 1024.0,
+        "fallen": fallen,
+    }
+
+
+def main() -> None:
+    load = os.getloadavg()
+    print(
+        f"{os.cpu_count()} CPUs, load average {load[0]:.2f} before the run; target "
+        f"real-time factor 1.0; {WINDOW:.0f} s windows sampled every "
+        f"{SAMPLE_PERIOD} s.\n"
+    )
+    print(
+        "| viewers | median real-time factor | p10 | stream thread CPU | "
+        "lab process CPU | frames/s | received per viewer [KiB/s] | note |\n"
+        "|---:|---:|---:|---:|---:|---:|---:|---|"
+    )
+    for count in VIEWER_COUNTS:
+        r = _measure(count)
+        note = [] if r["connected"] >= count else [f"only {r['connected']} connected"]
+        if r["fallen"]:
+            note.append("robot fell")
+        print(
+            f"| {count} | {r['rtf_median']:.3f} | {r['rtf_p10']:.3f} | "
+            f"{100 * r['stream_cpu']:.0f} % | {100 * r['process_cpu']:.0f} % | "
+            f"{r['frames_hz']:.1f} | {r['kib_per_viewer_s']:.0f} | "
+            f"{', '.join(note)} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
