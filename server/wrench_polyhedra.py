@@ -302,7 +302,9 @@ def _reduce(vreps: Sequence[VRep]) -> _Reduced:
     dirs = dirs - (dirs @ lines) @ lines.T
     basis = _orth(dirs, n)
     spanned = np.hstack([basis, lines])
-    if spanned.shape[1] == 0:
+    if spanned.shape[1] == n:  # full-dimensional: no equalities
+        equalities = np.zeros((n, 0))
+    elif spanned.shape[1] == 0:
         equalities = np.eye(n)
     else:
         vt = np.linalg.svd(spanned.T, full_matrices=True)[2]
@@ -577,11 +579,32 @@ def _verified(a: FloatArray, summands: Sequence[VRep]) -> tuple[FloatArray, Floa
     """Rows of ``a`` that are facets (step 2 of :func:`_clean`), with exact offsets."""
     if len(a) == 0:
         return a, np.zeros(0)
-    k = summands[0].dim
     h, scatter, ray_max = _faces(a, summands, TIGHT_TOLERANCE)
-    face_dim = (np.linalg.eigvalsh(scatter) > FACE_EIGEN_TOLERANCE).sum(axis=1)
-    facet = (face_dim >= k - 1) & (ray_max <= TIGHT_TOLERANCE)
+    # the face spans k − 1 dimensions ⟺ scatter + a aᵀ (a is its null direction)
+    # has all eigenvalues above the tolerance
+    spans = _positive_definite(
+        scatter + a[:, :, None] * a[:, None, :], FACE_EIGEN_TOLERANCE
+    )
+    facet = spans & (ray_max <= TIGHT_TOLERANCE)
     return a[facet], h[facet]
+
+
+def _positive_definite(m: FloatArray, tolerance: float) -> npt.NDArray[np.bool_]:
+    """(n,) whether each symmetric matrix of ``m`` (n, k, k) has λ_min > tolerance.
+
+    Cholesky of ``m − tolerance·I`` for the whole batch at once (numpy's raises on
+    the first failure): it succeeds exactly when the shifted matrix is positive
+    definite. Several times cheaper than batched eigenvalues for 6 × 6 matrices.
+    """
+    work = m - tolerance * np.eye(m.shape[1])
+    ok = np.ones(len(m), dtype=bool)
+    for j in range(m.shape[1]):
+        pivot = work[:, j, j]
+        ok &= pivot > 0.0
+        safe = np.where(pivot > 0.0, pivot, 1.0)
+        col = work[:, j + 1 :, j] / safe[:, None]
+        work[:, j + 1 :, j + 1 :] -= col[:, :, None] * work[:, None, j, j + 1 :]
+    return ok
 
 
 Method = Literal["qhull", "cdd", "both"]
