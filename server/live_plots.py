@@ -23,9 +23,9 @@ from server.overlays import Frame
 
 WINDOW = 10.0
 """Plotted time span [s of simulated time]."""
-SAMPLE_HZ = 10.0
-"""Samples per second of wall time (at most)."""
-PUSH_HZ = 5.0
+SAMPLE_HZ = 5.0
+"""Samples per second of wall time (at most): 50 points per line."""
+PUSH_HZ = 4.0
 """Plot refreshes per second."""
 H_CAP_RATIO = 4.0
 """H above this multiple of its first finite sample is drawn at the cap (∞ too)."""
@@ -48,10 +48,16 @@ class RollingSeries:
         self.window = window
         self.t: deque[float] = deque()
         self.values: dict[str, deque[float]] = {k: deque() for k in self.labels}
+        self.version = 0
+        """Bumped by every change (the plot is resent only when it changed)."""
 
     def append(self, t: float, values: dict[str, float]) -> None:
+        """Add a sample at time ``t`` [s]; none while time stands still (paused)."""
         if self.t and t < self.t[-1]:  # simulation reset: start over
             self.clear()
+        if self.t and t == self.t[-1]:
+            return
+        self.version += 1
         self.t.append(t)
         for k in self.labels:
             self.values[k].append(float(values.get(k, math.nan)))
@@ -61,6 +67,7 @@ class RollingSeries:
                 self.values[k].popleft()
 
     def clear(self) -> None:
+        self.version += 1
         self.t.clear()
         for q in self.values.values():
             q.clear()
@@ -109,6 +116,8 @@ class LivePlots:
         self._titles: dict[str, str] = {}
         self._h_cap = math.inf
         self._candidates: tuple[str, ...] = ()
+        self._pushed: dict[str, int] = {}
+        """Plot key -> buffer version last sent."""
         self.pushes = 0
 
     def build_gui(self) -> None:
@@ -133,6 +142,7 @@ class LivePlots:
     ) -> None:
         buffer = RollingSeries(labels)
         self._buffers[key] = buffer
+        self._pushed.pop(key, None)
         self._titles[key] = title
         self._handles[key] = self.server.gui.add_uplot(
             data=tuple(np.zeros(1) for _ in range(len(labels) + 1)),
@@ -201,8 +211,12 @@ class LivePlots:
     def push(self) -> None:
         """Send the windows to the browsers (whole arrays; keep them short)."""
         for key, handle in self._handles.items():
-            data = self._buffers[key].arrays()
+            buffer = self._buffers[key]
+            if self._pushed.get(key) == buffer.version:
+                continue  # unchanged (e.g. paused): viser would resend it anyway
+            data = buffer.arrays()
             if len(data[0]) < 2:
                 continue
             handle.data = data
+            self._pushed[key] = buffer.version
         self.pushes += 1

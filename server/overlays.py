@@ -61,9 +61,9 @@ SLICE_OFFSET = np.array([-0.1, 1.0, 0.0])
 """Where the slice's force origin sits, from the stance centre on the floor [m]."""
 LEVEL_RATIOS = (1.1, 1.3, 1.7, 2.5, 4.0)
 """Level sets drawn at H = ratio × min H."""
-LEVEL_HALF_SIZE = 0.45
+LEVEL_HALF_SIZE = 0.35
 """Half size of the square the level sets are computed on [m]."""
-LEVEL_RESOLUTION = 0.0075
+LEVEL_RESOLUTION = 0.01
 """Grid step of the level-set computation [m]."""
 FLOOR_Z = 0.003
 """Height at which floor drawings sit, above the grid [m]."""
@@ -1302,8 +1302,9 @@ class Overlays:
         )
 
 
-def _rounded(v: npt.ArrayLike, decimals: int = 4) -> FloatArray:
-    """Positions rounded to 0.1 mm: equal values are not resent by viser."""
+def _rounded(v: npt.ArrayLike, decimals: int = 3) -> FloatArray:
+    """Positions rounded to 1 mm: viser does not resend equal values, so markers
+    of a robot at rest cost nothing."""
     return np.round(np.asarray(v, dtype=float), decimals)
 
 

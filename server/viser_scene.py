@@ -49,15 +49,19 @@ from server.simulation import Simulation
 log = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
 
-STREAM_HZ = 40.0
-"""Pose streaming rate [Hz] (viser recommends 30–60)."""
-OVERLAY_HZ = 20.0
-"""Overlay refresh rate [Hz]."""
+STREAM_HZ = 30.0
+"""Pose streaming rate [Hz] (viser recommends 30–60; poses are most of the
+traffic: ≈ 100 bytes per moving body and frame)."""
+OVERLAY_HZ = 15.0
+"""Overlay refresh rate [Hz] (≈ 20 small messages per refresh and viewer)."""
 STATUS_HZ = 4.0
 """Status panel refresh rate [Hz]."""
-POSE_TOLERANCE = (2e-4, 5e-4)
-"""A body is resent when it moved more than 0.2 mm or its quaternion changed by
-more than 5e-4 (≈ 0.06°): a still robot costs (almost) no bandwidth."""
+POSE_TOLERANCE = (5e-4, 4e-4)
+"""A node is resent when its position in its parent moved more than 0.5 mm or
+its relative quaternion changed by more than 4e-4 (≈ 0.05°; a chain of 7 joints
+then errs by < 0.4°, 4 mm at the hand): a still robot costs no bandwidth."""
+REFRESH_PERIOD = 1.0
+"""Every this many seconds [s] all nodes are brought exactly up to date."""
 SKY_LIGHT = 2.0
 """Hemisphere light intensity (with viser's default directional lights)."""
 CAMERA_POSITION = (2.75, -2.45, 2.0)
@@ -67,13 +71,24 @@ CAMERA_FOV = 0.85
 
 
 @dataclass(frozen=True)
-class BodyMesh:
-    """The merged visual geometry of one MuJoCo body, in the body frame."""
+class BodyNode:
+    """One scene node of the kinematic tree: a moving MuJoCo body and its geometry.
+
+    Bodies welded to a moving body (no joint: TALOS's grippers, F/T sensors, IMU)
+    are merged into it, so they cost no messages of their own.
+    """
 
     body_id: int
+    """The moving MuJoCo body the node follows."""
+    parent_id: int
+    """Body id of the parent node (0 = the world)."""
     name: str
-    vertices: FloatArray
-    faces: npt.NDArray[np.int32]
+    """Scene-node path, e.g. ``/robot/b1/b2``: viser composes the parents' poses."""
+    link: str
+    """MuJoCo body name (drag-to-push applies forces to it)."""
+    vertices: FloatArray | None
+    """(v, 3) merged visual geometry in the body frame [m], or None (frame only)."""
+    faces: npt.NDArray[np.int32] | None
     color: tuple[int, int, int]
     in_robot: bool
 
@@ -115,47 +130,129 @@ def _geom_color(model: mujoco.MjModel, geom: int) -> FloatArray:
     return model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom]
 
 
-def body_meshes(model: mujoco.MjModel, robot_root: int) -> list[BodyMesh]:
-    """Merged visual meshes of the robot's bodies (group 1) and of free objects.
-
-    Robot bodies show their visual geoms; other bodies (objects) show what they
-    have. Static world geoms (the floor) are drawn separately.
-    """
-    out = []
-    for body in range(1, model.nbody):
-        in_robot = _is_descendant(model, body, robot_root)
-        wanted = VISUAL_GROUP if in_robot else COLLISION_GROUP
-        geoms = [
-            g
-            for g in range(
-                model.body_geomadr[body],
-                model.body_geomadr[body] + model.body_geomnum[body],
-            )
-            if model.geom_group[g] == wanted
-        ]
-        meshes, colors = [], []
-        for g in geoms:
-            mesh = _geom_mesh(model, g)
-            if mesh is not None:
-                meshes.append(mesh)
-                colors.append(_geom_color(model, g)[:3])
-        if not meshes:
+def _body_geometry(
+    model: mujoco.MjModel, body: int, in_robot: bool
+) -> tuple[list[trimesh.Trimesh], list[FloatArray]]:
+    """The body's drawn geoms (visual group for the robot, all for objects)."""
+    wanted = VISUAL_GROUP if in_robot else COLLISION_GROUP
+    meshes, colors = [], []
+    start = model.body_geomadr[body]
+    for g in range(start, start + model.body_geomnum[body]):
+        if model.geom_group[g] != wanted:
             continue
-        merged = trimesh.util.concatenate(meshes)
-        rgb = np.clip(np.mean(colors, axis=0), 0.0, 1.0)
-        if in_robot and np.all(rgb > 0.45):  # keep TALOS's dark/light contrast readable
-            rgb = 0.85 * rgb
+        mesh = _geom_mesh(model, g)
+        if mesh is not None:
+            meshes.append(mesh)
+            colors.append(_geom_color(model, g)[:3])
+    return meshes, colors
+
+
+def _local_transform(model: mujoco.MjModel, body: int) -> FloatArray:
+    """(4, 4) the body's constant pose in its parent (welded bodies)."""
+    out = np.eye(4)
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, model.body_quat[body])
+    out[:3, :3] = rot.reshape(3, 3)
+    out[:3, 3] = model.body_pos[body]
+    return out
+
+
+def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
+    """The scene nodes of ``model``, parents before children.
+
+    A node per moving body (a joint, or a child of the world); welded bodies are
+    merged into their moving ancestor with their constant relative pose. Robot
+    bodies show their visual geoms; objects show their collision geoms. Static
+    world geoms are drawn separately (:func:`static_world_boxes`).
+    """
+    moving = [
+        b
+        for b in range(1, model.nbody)
+        if model.body_jntnum[b] > 0 or model.body_parentid[b] == 0
+    ]
+    anchor = {}  # body -> (moving ancestor, (4, 4) pose in it)
+    for b in range(1, model.nbody):
+        if b in moving:
+            anchor[b] = (b, np.eye(4))
+        else:
+            parent_anchor, to_parent = anchor[model.body_parentid[b]]
+            anchor[b] = (parent_anchor, to_parent @ _local_transform(model, b))
+    geometry: dict[int, tuple[list[trimesh.Trimesh], list[FloatArray]]] = {
+        b: ([], []) for b in moving
+    }
+    for b in range(1, model.nbody):
+        in_robot = _is_descendant(model, b, robot_root)
+        meshes, colors = _body_geometry(model, b, in_robot)
+        target, transform = anchor[b]
+        for mesh in meshes:
+            mesh.apply_transform(transform)
+        geometry[target][0].extend(meshes)
+        geometry[target][1].extend(colors)
+    names: dict[int, str] = {0: ""}
+    out = []
+    for b in moving:  # body ids grow from parents to children in MuJoCo
+        parent = anchor[model.body_parentid[b]][0] if model.body_parentid[b] else 0
+        in_robot = _is_descendant(model, b, robot_root)
+        prefix = names[parent] or ("/robot" if in_robot else "/objects")
+        names[b] = f"{prefix}/b{b}"
+        meshes, colors = geometry[b]
+        vertices = faces = None
+        rgb = np.full(3, 0.5)
+        if meshes:
+            merged = trimesh.util.concatenate(meshes)
+            vertices = np.asarray(merged.vertices, dtype=np.float32)
+            faces = np.asarray(merged.faces, dtype=np.int32)
+            rgb = np.clip(np.mean(colors, axis=0), 0.0, 1.0)
+            if in_robot and np.all(rgb > 0.45):  # keep TALOS's contrast readable
+                rgb = 0.85 * rgb
         out.append(
-            BodyMesh(
-                body,
-                model.body(body).name,
-                np.asarray(merged.vertices, dtype=np.float32),
-                np.asarray(merged.faces, dtype=np.int32),
+            BodyNode(
+                b,
+                parent,
+                names[b],
+                model.body(b).name,
+                vertices,
+                faces,
                 tuple(int(255 * c) for c in rgb),
                 in_robot,
             )
         )
     return out
+
+
+def quat_multiply(a: FloatArray, b: FloatArray) -> FloatArray:
+    """(n, 4) Hamilton products a ⊗ b of w-x-y-z quaternions (n, 4)."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=1,
+    )
+
+
+def relative_poses(
+    xpos: FloatArray,
+    xquat: FloatArray,
+    bodies: npt.NDArray[np.intp],
+    parents: npt.NDArray[np.intp],
+) -> tuple[FloatArray, FloatArray]:
+    """Poses of ``bodies`` in their ``parents`` (0 = world) from world poses.
+
+    p_rel = R_pᵀ (p_c − p_p), q_rel = q̄_p ⊗ q_c; (n, 3) and (n, 4), w-x-y-z.
+    """
+    qp = xquat[parents].copy()
+    qp[:, 1:] *= -1.0  # conjugate
+    d = xpos[bodies] - xpos[parents]
+    u, w = qp[:, 1:], qp[:, :1]
+    t = 2.0 * np.cross(u, d)
+    p_rel = d + w * t + np.cross(u, t)
+    q_rel = quat_multiply(qp, xquat[bodies])
+    return p_rel, q_rel
 
 
 def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
@@ -210,24 +307,32 @@ class PoseWriter:
             self.fast = False
 
     def write(
-        self, handle: viser.SceneNodeHandle, position: FloatArray, wxyz: FloatArray
+        self,
+        handle: viser.SceneNodeHandle,
+        position: FloatArray | None,
+        wxyz: FloatArray | None,
     ) -> None:
+        """Set the handle's position and/or orientation (None: leave it)."""
         if self.fast:
             try:
                 impl = handle._impl
                 queue = impl.api._queue_scene_message
-                p = (float(position[0]), float(position[1]), float(position[2]))
-                q = (float(wxyz[0]), float(wxyz[1]), float(wxyz[2]), float(wxyz[3]))
-                impl.position[:] = p
-                impl.wxyz[:] = q
-                queue(self._position_message(impl.name, p))
-                queue(self._orientation_message(impl.name, q))
+                if position is not None:
+                    p = (float(position[0]), float(position[1]), float(position[2]))
+                    impl.position[:] = p
+                    queue(self._position_message(impl.name, p))
+                if wxyz is not None:
+                    q = tuple(float(x) for x in wxyz)
+                    impl.wxyz[:] = q
+                    queue(self._orientation_message(impl.name, q))
                 return
             except (AttributeError, TypeError):
                 log.warning("viser internals changed: using its public pose setters")
                 self.fast = False
-        handle.position = position
-        handle.wxyz = wxyz
+        if position is not None:
+            handle.position = position
+        if wxyz is not None:
+            handle.wxyz = wxyz
 
 
 class SceneView:
@@ -278,7 +383,8 @@ class SceneView:
             self.drag,
         )
         self._poses = PoseWriter()
-        self._handles: list[tuple[int, viser.MeshHandle]] = []
+        self._nodes: list[BodyNode] = []
+        self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
         self._static: list[viser.SceneNodeHandle] = []
         self._scene_version = getattr(sim, "scene_version", 0)
         self._build_bodies()
@@ -299,29 +405,39 @@ class SceneView:
     # -- bodies --
 
     def _build_bodies(self) -> None:
-        """One mesh node per body of the current model; drag bindings on the robot."""
+        """The kinematic tree of the current model; drag bindings on the robot.
+
+        Each node carries its pose relative to its parent node: across a hinge the
+        relative position is constant, so a moving link costs one orientation
+        message per frame instead of a position and an orientation.
+        """
         sim = self.sim
         model = sim.model
         robot_root = mujoco.mj_name2id(
             model, mujoco.mjtObj.mjOBJ_BODY, sim.models.config.base_link
         )
-        self._bodies = body_meshes(model, robot_root)
+        self._nodes = scene_tree(model, robot_root)
+        self._handles = []
         drag_targets = {}
-        for body in self._bodies:
-            handle = self.server.scene.add_mesh_simple(
-                f"/robot/{body.name}" if body.in_robot else f"/objects/{body.name}",
-                vertices=body.vertices,
-                faces=body.faces,
-                color=body.color,
-                flat_shading=False,
-                opacity=self.robot_opacity if body.in_robot else None,
-            )
-            self._handles.append((body.body_id, handle))
-            if body.in_robot:
-                drag_targets[body.name] = (handle, body.body_id)
+        scene = self.server.scene
+        for node in self._nodes:
+            if node.vertices is None:
+                handle = scene.add_frame(node.name, show_axes=False)
+            else:
+                handle = scene.add_mesh_simple(
+                    node.name,
+                    vertices=node.vertices,
+                    faces=node.faces,
+                    color=node.color,
+                    flat_shading=False,
+                    opacity=self._robot_opacity_prop() if node.in_robot else None,
+                )
+                if node.in_robot:
+                    drag_targets[node.link] = (handle, node.body_id)
+            self._handles.append((node.body_id, handle))
         for name, size, pos, colour in static_world_boxes(model):
             self._static.append(
-                self.server.scene.add_box(
+                scene.add_box(
                     f"/objects/static/{name}",
                     dimensions=tuple(size),
                     color=colour,
@@ -329,21 +445,27 @@ class SceneView:
                 )
             )
         self.drag.attach(drag_targets)
-        nb = model.nbody
-        self._sent_pos = np.full((nb, 3), np.inf)
-        self._sent_quat = np.full((nb, 4), np.inf)
+        self._node_bodies = np.array([n.body_id for n in self._nodes], dtype=np.intp)
+        self._node_parents = np.array([n.parent_id for n in self._nodes], dtype=np.intp)
+        self._nbody = model.nbody
+        self._sent_pos = np.full((len(self._nodes), 3), np.inf)
+        self._sent_quat = np.full((len(self._nodes), 4), np.inf)
+        self._last_refresh = 0.0
         self._sites = SiteTable.from_model(model, dict(external_forces.BODY_ALIASES))
+
+    def _robot_opacity_prop(self) -> float | None:
+        return None if self.robot_opacity >= 1.0 else self.robot_opacity
 
     def set_robot_opacity(self, opacity: float) -> None:
         """Robot meshes' opacity in (0, 1] (1 = opaque)."""
         self.robot_opacity = opacity
         with self._lock, self.server.atomic():
-            for body, (_, handle) in zip(self._bodies, self._handles, strict=True):
-                if body.in_robot:
-                    handle.opacity = None if opacity >= 1.0 else opacity
+            for node, (_, handle) in zip(self._nodes, self._handles, strict=True):
+                if node.in_robot and node.vertices is not None:
+                    handle.opacity = self._robot_opacity_prop()
 
     def _remove_bodies(self) -> None:
-        for _, handle in self._handles:
+        for _, handle in reversed(self._handles):  # children before parents
             handle.remove()
         for handle in self._static:
             handle.remove()
@@ -433,27 +555,41 @@ class SceneView:
             last["status"] = now
 
     def push_frame(self) -> None:
-        """Send the body poses that changed since they were last sent (one batch)."""
+        """Send the node poses that changed since they were last sent (one batch).
+
+        Poses are relative to the parent node. Every :data:`REFRESH_PERIOD` the
+        tolerance drops to zero, so a robot that came to rest is shown exactly.
+        """
         snap = self.sim.snapshot
-        pos, quat = snap.body_xpos, snap.body_xquat
-        if len(pos) != len(self._sent_pos):
+        if len(snap.body_xpos) != self._nbody:
             return  # a model change is being rebound
-        moved = (np.abs(pos - self._sent_pos).max(axis=1) > POSE_TOLERANCE[0]) | (
-            np.abs(quat - self._sent_quat).max(axis=1) > POSE_TOLERANCE[1]
+        pos, quat = relative_poses(
+            snap.body_xpos, snap.body_xquat, self._node_bodies, self._node_parents
         )
+        now = time.monotonic()
+        exact = now - self._last_refresh >= REFRESH_PERIOD
+        if exact:
+            self._last_refresh = now
+        tol_p, tol_q = (1e-7, 1e-7) if exact else POSE_TOLERANCE
+        moved_p = np.abs(pos - self._sent_pos).max(axis=1) > tol_p
+        moved_q = np.abs(quat - self._sent_quat).max(axis=1) > tol_q
         with self.server.atomic():
-            for body_id, handle in self._handles:
-                if moved[body_id]:
-                    self._poses.write(handle, pos[body_id], quat[body_id])
-        self._sent_pos[moved] = pos[moved]
-        self._sent_quat[moved] = quat[moved]
+            for k in np.flatnonzero(moved_p | moved_q):
+                handle = self._handles[k][1]
+                self._poses.write(
+                    handle,
+                    pos[k] if moved_p[k] else None,
+                    quat[k] if moved_q[k] else None,
+                )
+        self._sent_pos[moved_p] = pos[moved_p]
+        self._sent_quat[moved_q] = quat[moved_q]
         self.frames_sent += 1
 
     def update_overlays(self) -> Frame | None:
         """Derive this instant's overlay quantities and move the overlay nodes."""
         sim = self.sim
         snap = sim.snapshot
-        if len(snap.body_xpos) != len(self._sent_pos):
+        if len(snap.body_xpos) != self._nbody:
             return None
         ctrl = sim.balance_controller
         potential = ctrl.potential
