@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 import viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 
 from server import external_forces
 from server.contact_model import Contact
@@ -49,7 +51,7 @@ from server.overlays import (
     zmp,
 )
 from server.simulation import Simulation
-from server.viser_scene import PoseWriter
+from server.viser_scene import PoseWriter, quat_multiply, relative_poses, scene_tree
 
 TOL = {
     # exact formulas evaluated in double precision on O(1) numbers
@@ -372,6 +374,9 @@ def test_pose_writer_keeps_the_handle_state() -> None:
         writer.write(handle, np.array([1.0, 2.0, 3.0]), np.array([0.0, 1.0, 0.0, 0.0]))
         np.testing.assert_allclose(handle.position, [1, 2, 3])
         np.testing.assert_allclose(handle.wxyz, [0, 1, 0, 0])
+        writer.write(handle, None, np.array([1.0, 0.0, 0.0, 0.0]))  # orientation only
+        np.testing.assert_allclose(handle.position, [1, 2, 3])
+        np.testing.assert_allclose(handle.wxyz, [1, 0, 0, 0])
     finally:
         server.stop()
 
@@ -393,6 +398,9 @@ def test_rolling_series_keeps_the_window_and_restarts_on_reset() -> None:
     t, a = series.arrays()
     assert 0.9 - 1e-9 <= t[-1] - t[0] <= 1.0 + 1e-9
     assert np.all(np.isfinite(a)) and a[np.isclose(t, 2.5)][0] == 24.0
+    version = series.version
+    series.append(t[-1], {"a": 5.0})  # paused: same time, no new sample
+    assert series.version == version and len(series.arrays()[0]) == len(t)
     series.append(0.0, {"a": 1.0})  # time went back: a reset
     assert len(series.arrays()[0]) == 1
 
@@ -406,3 +414,91 @@ def test_every_scenario_has_an_exercise_and_lessons_render() -> None:
     assert "<strong>bold</strong>" in html and "<code>code</code>" in html
     assert "<ol><li>one more</li><li>two</li></ol>" in html and "<ul><li>a</li>" in html
     assert exercise_for("nonsense") is None
+
+
+# --- the 3-D view's kinematic tree ----------------------------------------------------
+
+
+def test_scene_tree_recomposes_the_mujoco_poses(standing: Simulation) -> None:
+    model, data = standing.model, standing.data
+    root = model.body(standing.models.config.base_link).id
+    nodes = scene_tree(model, root)
+    bodies = np.array([n.body_id for n in nodes])
+    parents = np.array([n.parent_id for n in nodes])
+    rel_p, rel_q = relative_poses(data.xpos, data.xquat, bodies, parents)
+    world_p = {0: np.zeros(3)}
+    world_q = {0: np.array([1.0, 0.0, 0.0, 0.0])}
+    for node, p, q in zip(nodes, rel_p, rel_q, strict=True):
+        # what viser does: compose each node's pose with its parent's
+        parent_rot = quat_wxyz_to_matrix(world_q[node.parent_id])
+        world_p[node.body_id] = world_p[node.parent_id] + parent_rot @ p
+        world_q[node.body_id] = quat_multiply(world_q[node.parent_id][None], q[None])[0]
+        assert node.name.startswith("/robot/" if node.in_robot else "/objects/")
+        np.testing.assert_allclose(
+            world_p[node.body_id], data.xpos[node.body_id], atol=1e-9
+        )
+        sign = np.sign(world_q[node.body_id] @ data.xquat[node.body_id])
+        np.testing.assert_allclose(
+            sign * world_q[node.body_id], data.xquat[node.body_id], atol=1e-9
+        )
+
+
+def test_welded_links_are_merged_into_their_moving_parent(standing: Simulation) -> None:
+    model, data = standing.model, standing.data
+    root = model.body(standing.models.config.base_link).id
+    nodes = {n.link: n for n in scene_tree(model, root)}
+    assert "gripper_left_base_link" not in nodes  # welded to the wrist
+    node = nodes["arm_left_7_link"]
+    rot = quat_wxyz_to_matrix(data.xquat[node.body_id])
+    drawn = data.xpos[node.body_id] + node.vertices @ rot.T
+    # every visual mesh vertex of the wrist and of the gripper bodies welded to it
+    expected = []
+    for g in range(model.ngeom):
+        body = model.geom_bodyid[g]
+        name = model.body(body).name
+        if model.geom_group[g] != 1 or model.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH:
+            continue
+        if name != "arm_left_7_link" and not (
+            name.startswith(("gripper_left", "wrist_left"))
+            and model.body_jntnum[body] == 0
+        ):
+            continue
+        mesh = model.geom_dataid[g]
+        verts = model.mesh_vert[
+            model.mesh_vertadr[mesh] : model.mesh_vertadr[mesh]
+            + model.mesh_vertnum[mesh]
+        ]
+        expected.append(data.geom_xpos[g] + verts @ data.geom_xmat[g].reshape(3, 3).T)
+    expected = np.concatenate(expected)
+    # each mesh vertex MuJoCo places is drawn there (primitive geoms come on top)
+    distance, _ = cKDTree(drawn).query(expected)
+    assert distance.max() < 1e-6
+    assert len(drawn) >= len(expected)
+
+
+def test_rebind_rebuilds_the_bodies_and_keeps_the_gui(models: RobotModels) -> None:
+    from server.model_loading import SceneObject, load_models
+    from server.viser_scene import SceneView
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        first = Simulation(models)
+        view = SceneView(server, first)
+        panel = view.panel
+        robot_nodes = len(view._handles)
+        view.push_frame()
+        view.update_overlays()
+        box = SceneObject("crate", (0.3, 0.3, 0.3), (0.8, 0.4, 0.15), mass=2.0)
+        second = Simulation(load_models("talos", objects=[box]))
+        view.rebind(second)
+        assert view.sim is second and view.panel is panel
+        assert len(view._handles) == robot_nodes + 1  # the crate
+        crate = [n for n in view._nodes if n.link == "crate"]
+        assert crate and crate[0].name.startswith("/objects/")
+        view.push_frame()
+        frame = view.update_overlays()
+        assert frame is not None and view.overlays.stance is not None
+        view.rebind(second)  # already shown: nothing to do
+        assert len(view._handles) == robot_nodes + 1
+    finally:
+        server.stop()
