@@ -1,5 +1,8 @@
 """The interactive demo end to end: headless Chromium against a real lab.
 
+(Replaces the first smoke test, tests/test_browser.py: its checks — the page
+connects, the canvas is not blank, the status shows live data — are here.)
+
 One lab and one browser page for the module (SwiftShader renders a few frames per
 second, so every page load costs seconds). Checks: the scene renders; the force
 controls and the presets change the forces the JSON API reports; a shift-drag on a
@@ -38,6 +41,7 @@ VIEWPORT = {"width": 1280, "height": 800}
 """The overview screenshot's size (a projector-like 16:10)."""
 SMALL_VIEWPORT = {"width": 800, "height": 520}
 """The other tests run smaller: SwiftShader's cost grows with the pixel count."""
+TINY_VIEWPORT = {"width": 480, "height": 320}
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
@@ -172,6 +176,7 @@ def test_the_scene_renders_with_overlays(running_lab: RunningLab, page: Any) -> 
     assert grey(canvas).std() > BLANK_STD, "the 3-D canvas is blank"
     page.set_viewport_size(SMALL_VIEWPORT)
     assert page.get_by_text("GIWC force slice").first.is_visible()  # a legend row
+    assert page.get_by_text("sim time").first.is_visible()  # the live status
     view = running_lab.lab.view
     assert view.frames_sent > 0 and view.overlays.rebuilds > 0
     for key in ("com", "support_polygon", "giwc_slice", "external_forces"):
@@ -191,18 +196,18 @@ def test_overlay_checkboxes_hide_and_show_their_nodes(
         ):
             box = page.get_by_label(label, exact=False).first
             assert box.is_checked() and overlays.node_visible(key), key
-            box.click(force=True)
+            box.dispatch_event("click")
             wait_for(lambda key=key: not overlays.node_visible(key), 15, f"{key} off")
             assert not box.is_checked()
-            box.click(force=True)
+            box.dispatch_event("click")
             wait_for(lambda key=key: overlays.node_visible(key), 15, f"{key} on")
             assert box.is_checked()
         # off by default: the friction pyramids appear when ticked
         box = page.get_by_label("Friction pyramids")
         assert not overlays.node_visible("friction")
-        box.click(force=True)
+        box.dispatch_event("click")
         wait_for(lambda: overlays.node_visible("friction"), 15, "pyramids shown")
-        box.click(force=True)
+        box.dispatch_event("click")
         wait_for(lambda: not overlays.node_visible("friction"), 15, "pyramids hidden")
 
 
@@ -281,9 +286,12 @@ def test_shift_drag_pushes_and_plain_drag_orbits(
 
 
 def test_two_tabs_see_the_same_simulation(running_lab: RunningLab, page: Any) -> None:
+    # both tabs small: SwiftShader draws every tab continuously, and the first
+    # one would starve the second while it loads its meshes
+    page.set_viewport_size(TINY_VIEWPORT)
     with paused(running_lab) as state:
         expected = f"{state['time']:.2f} s"
-        second = page.context.browser.new_page(viewport={"width": 480, "height": 320})
+        second = page.context.browser.new_page(viewport=TINY_VIEWPORT)
         try:
             second.goto(running_lab.viser_url, wait_until="domcontentloaded")
             for tab in (page, second):
@@ -292,9 +300,21 @@ def test_two_tabs_see_the_same_simulation(running_lab: RunningLab, page: Any) ->
                     90,
                     f"sim time {expected} in both tabs",
                 )
-            assert len(running_lab.lab.viser.get_clients()) >= 2
+            # two viewers, each with its own camera (viser counts a viewer once its
+            # 3-D view has reported a camera)
+            clients = wait_for(
+                lambda: (
+                    len(running_lab.lab.viser.get_clients()) >= 2
+                    and running_lab.lab.viser.get_clients()
+                ),
+                90,
+                "two connected viewers",
+            )
+            cameras = [c.camera.position for c in clients.values()]
+            assert len(cameras) >= 2
         finally:
             second.close()
+            page.set_viewport_size(SMALL_VIEWPORT)
 
 
 def test_landing_page_lists_the_lessons(running_lab: RunningLab, page: Any) -> None:
