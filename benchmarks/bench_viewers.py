@@ -15,6 +15,7 @@ Prints one markdown table of medians over the measurement window.
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import math
 import multiprocessing as mp
@@ -75,14 +76,16 @@ def _viewers(port: int, count: int, seconds: float, out: mp.Queue) -> None:
         ) as ws:
             await ws.send(hello)
             stats[2] = 1
-            deadline = time.monotonic() + seconds
+            start = time.monotonic()
+            deadline = start + seconds
             while (left := deadline - time.monotonic()) > 0:
                 try:
                     message = await asyncio.wait_for(ws.recv(), timeout=left)
                 except TimeoutError:
                     break
-                stats[0] += 1
-                stats[1] += len(message)
+                if time.monotonic() - start > WARMUP:  # the backlog is over
+                    stats[0] += 1
+                    stats[1] += len(message)
 
     async def run() -> list[list[int]]:
         stats = [[0, 0, 0] for _ in range(count)]
@@ -158,12 +161,21 @@ def _measure(count: int) -> dict[str, float]:
         "stream_cpu": stream_cpu,
         "process_cpu": process_cpu,
         "frames_hz": frames,
-        "kib_per_viewer_s": float(np.median(received)) / total / 1024.0,
+        "kib_per_viewer_s": float(np.median(received)) / (total - WARMUP) / 1024.0,
         "fallen": fallen,
     }
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(prog="bench_viewers", description=__doc__)
+    parser.add_argument(
+        "--viewers",
+        type=int,
+        nargs="+",
+        default=list(VIEWER_COUNTS),
+        help="viewer counts to measure (default: 0 1 5 10)",
+    )
+    args = parser.parse_args()
     load = os.getloadavg()
     print(
         f"{os.cpu_count()} CPUs, load average {load[0]:.2f} before the run; target "
@@ -172,10 +184,10 @@ def main() -> None:
     )
     print(
         "| viewers | median real-time factor | p10 | stream thread CPU | "
-        "lab process CPU | frames/s | received per viewer [KiB/s] | note |\n"
+        "lab process CPU | frames/s | live stream per viewer [KiB/s] | note |\n"
         "|---:|---:|---:|---:|---:|---:|---:|---|"
     )
-    for count in VIEWER_COUNTS:
+    for count in args.viewers:
         r = _measure(count)
         note = [] if r["connected"] >= count else [f"only {r['connected']} connected"]
         if r["fallen"]:
