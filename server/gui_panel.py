@@ -399,6 +399,7 @@ class ControlPanel:
             f"{f['body']} {np.linalg.norm(f['force']):.0f} N" for f in snap.forces
         )
         rows = [
+            ("scenario", snap.scenario),
             ("sim time", f"{snap.time:.2f} s"),
             ("real-time factor", f"{snap.realtime_factor:.2f} (target {target_text})"),
             (
@@ -432,6 +433,18 @@ class ControlPanel:
             self.mode.value = mode
         if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
             self.speed.value = target
+        gains = self.sim.balance_controller.gains
+        for name, slider in self.gain_sliders.items():
+            value = float(getattr(gains, name))
+            if abs(slider.value - value) > 1e-9 and slider.min <= value <= slider.max:
+                slider.value = value
+
+    def on_rebind(self, sim: Simulation) -> None:
+        """A new simulation (scenario) is shown: offer its exercise."""
+        lesson = exercise_for(sim.snapshot.scenario)
+        if lesson is not None:
+            self.lesson_pick.value = lesson.title
+            self.lesson_text.content = lesson.text
 
 
 def _hands_preset(half: np.ndarray) -> Callable[[Simulation], None]:

@@ -489,6 +489,7 @@ class SceneView:
             self._scene_version = version
             self.overlays.set_stance((), None, 1.0)
             self.plots.clear()
+            self.panel.on_rebind(sim)
         log.info("3-D view rebound to scenario '%s'", sim.scenario)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
