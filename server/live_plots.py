@@ -11,6 +11,7 @@ candidate contact configuration once the controller reports
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,9 +28,29 @@ SAMPLE_HZ = 5.0
 """Samples per second of wall time (at most): 50 points per line."""
 PUSH_HZ = 4.0
 """Plot refreshes per second."""
-H_CAP_RATIO = 4.0
-"""H above this multiple of its first finite sample is drawn at the cap (∞ too)."""
-PALETTE = ("#1f6feb", "#cf222e", "#2da44e", "#8250df", "#fb8500", "#0a7e6e")
+H_INF_RATIO = 10.0
+"""H = ∞ (CoM outside the feasible region) is drawn at this multiple of the
+largest finite H in the window (the H plot has a log scale)."""
+REFRESH = 2.0
+"""A plot is resent at least this often [s], changed or not: a plot that a
+browser mounts while the simulation is paused draws on its next update."""
+SHORT_NAMES = {
+    "left_foot": "LF",
+    "right_foot": "RF",
+    "left_hand": "LH",
+    "right_hand": "RH",
+}
+PALETTE = (
+    "#1f6feb",
+    "#cf222e",
+    "#2da44e",
+    "#8250df",
+    "#fb8500",
+    "#0a7e6e",
+    "#bf3989",
+    "#6e7781",
+    "#9a6700",
+)
 HANDS = ("left_hand", "right_hand")
 
 
@@ -73,25 +94,56 @@ class RollingSeries:
             q.clear()
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """(t, channel…) as float64 arrays; NaN replaced by the previous value."""
+        """(t, channel…) as float64 arrays; NaN replaced by the previous value
+        (±inf kept)."""
         out = [np.array(self.t, dtype=np.float64)]
         for k in self.labels:
             arr = np.array(self.values[k], dtype=np.float64)
-            if arr.size and not np.all(np.isfinite(arr)):
+            if arr.size and np.isnan(arr).any():
                 arr = _fill_gaps(arr)
             out.append(arr)
         return tuple(out)
 
 
 def _fill_gaps(arr: np.ndarray) -> np.ndarray:
-    """Non-finite entries take the last finite value (0 before the first)."""
+    """NaN entries (no sample) take the previous value (0 before the first)."""
     out = arr.copy()
     last = 0.0
     for i, x in enumerate(out):
-        if math.isfinite(x):
-            last = x
-        else:
+        if math.isnan(x):
             out[i] = last
+        else:
+            last = x
+    return out
+
+
+def _label(configuration: str) -> str:
+    """Legend label of a candidate configuration: ``left_foot+right_hand`` -> ``H
+    LF+RH``."""
+    parts = configuration.split("+")
+    return "H " + "+".join(SHORT_NAMES.get(p, p) for p in parts)
+
+
+def _as_float(value: object) -> float:
+    """A sample value; None (JSON's ∞) and non-numbers become +inf / NaN."""
+    if value is None:
+        return math.inf
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _infinite_drawn_high(lines: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """+inf replaced by :data:`H_INF_RATIO` × the largest finite value of all lines;
+    values ≤ 0 (impossible for H) by the smallest positive one (log scale)."""
+    finite = np.concatenate([x[np.isfinite(x) & (x > 0)] for x in lines])
+    high = H_INF_RATIO * float(finite.max()) if finite.size else 1.0
+    low = float(finite.min()) if finite.size else 1.0
+    out = []
+    for x in lines:
+        y = np.where(np.isposinf(x), high, x)
+        out.append(np.where(np.isfinite(y) & (y > 0), y, low))
     return out
 
 
@@ -99,7 +151,11 @@ def _series(labels: Sequence[str]) -> tuple[uplot.Series, ...]:
     return (
         uplot.Series(label="t [s]"),
         *(
-            uplot.Series(label=name, stroke=PALETTE[i % len(PALETTE)], width=2)
+            uplot.Series(
+                label=name,
+                stroke=PALETTE[i % len(PALETTE)],
+                width=3 if i == 0 else 1.5,  # the active H (or x) stands out
+            )
             for i, name in enumerate(labels)
         ),
     )
@@ -114,16 +170,15 @@ class LivePlots:
         self._handles: dict[str, viser.GuiUplotHandle] = {}
         self._buffers: dict[str, RollingSeries] = {}
         self._titles: dict[str, str] = {}
-        self._h_cap = math.inf
         self._candidates: tuple[str, ...] = ()
-        self._pushed: dict[str, int] = {}
-        """Plot key -> buffer version last sent."""
+        self._pushed: dict[str, tuple[int, float]] = {}
+        """Plot key -> (buffer version, time.monotonic()) last sent."""
         self.pushes = 0
 
     def build_gui(self) -> None:
         """The plots, in the current GUI container."""
         specs = (
-            PlotSpec("h", "Balance potential H [1/N]", ("H",)),
+            PlotSpec("h", "Balance potential H [1/N], log scale", ("H",)),
             PlotSpec("com", "CoM position [m]", ("x", "y")),
             PlotSpec("zmp", "Measured ZMP [m]", ("x", "y")),
             PlotSpec("right_hand", "Force on the right hand [N]", ("x", "y", "z")),
@@ -132,9 +187,11 @@ class LivePlots:
         for spec in specs:
             self._add_plot(spec.key, spec.title, spec.labels)
         self.server.gui.add_markdown(
-            "<small>Last 10 s. Hand forces: the interaction force F_int the "
-            "controller commands (on the robot). H is drawn at its cap when "
-            "infinite (CoM outside the feasible region).</small>"
+            "<small>Last 10 s. H: the active configuration and, when the "
+            "controller reports them, every candidate (LF/RF/LH/RH = left/right "
+            "foot/hand); ∞ (CoM outside the feasible region) is drawn at 10× the "
+            "largest finite value. Hand forces: the interaction force F_int the "
+            "controller commands (on the robot).</small>"
         )
 
     def _add_plot(
@@ -144,11 +201,14 @@ class LivePlots:
         self._buffers[key] = buffer
         self._pushed.pop(key, None)
         self._titles[key] = title
+        scales = {"x": uplot.Scale(time=False, auto=True)}
+        if key == "h":
+            scales["y"] = uplot.Scale(distr=3)  # log: H spans decades across stances
         self._handles[key] = self.server.gui.add_uplot(
-            data=tuple(np.zeros(1) for _ in range(len(labels) + 1)),
+            data=tuple(np.ones(1) for _ in range(len(labels) + 1)),
             series=_series(labels),
             title=title,
-            scales={"x": uplot.Scale(time=False, auto=True)},
+            scales=scales,
             legend=uplot.Legend(show=True),
             height=150,
             order=order,
@@ -157,22 +217,18 @@ class LivePlots:
     def clear(self) -> None:
         for buffer in self._buffers.values():
             buffer.clear()
-        self._h_cap = math.inf
 
     def sample(self, frame: Frame, candidates: dict[str, float] | None = None) -> None:
         """Append one sample of ``frame`` (and candidate potentials, name -> H)."""
         if not self._buffers:
             return
         t = frame.time
-        h = frame.potential
-        if math.isfinite(h) and not math.isfinite(self._h_cap):
-            self._h_cap = H_CAP_RATIO * max(h, 1e-9)
-        values = {"H": self._capped(h)}
+        values = {"H": _as_float(frame.potential)}
         if candidates:
             names = tuple(sorted(candidates))
             if names != self._candidates:
                 self._rebuild_h_plot(names)
-            values.update({f"H {n}": self._capped(v) for n, v in candidates.items()})
+            values.update({_label(n): _as_float(v) for n, v in candidates.items()})
         self._buffers["h"].append(t, values)
         self._buffers["com"].append(t, {"x": frame.com[0], "y": frame.com[1]})
         zmp = frame.zmp_measured
@@ -185,18 +241,13 @@ class LivePlots:
                 t, {"x": f[0], "y": f[1], "z": f[2]} if f is not None else {}
             )
 
-    def _capped(self, h: float) -> float:
-        if not math.isfinite(self._h_cap):
-            return h if math.isfinite(h) else math.nan
-        return min(h, self._h_cap) if not math.isnan(h) else math.nan
-
     def _rebuild_h_plot(self, names: tuple[str, ...]) -> None:
         """A new set of candidate configurations: one line each (re-created plot)."""
         self._candidates = names
         old = self._handles.pop("h")
         order = old.order
         old.remove()
-        labels = ("H", *(f"H {n}" for n in names))
+        labels = ("H", *(_label(n) for n in names))
         with self._folder_context():
             self._add_plot("h", self._titles["h"], labels, order=order)
 
@@ -210,13 +261,17 @@ class LivePlots:
 
     def push(self) -> None:
         """Send the windows to the browsers (whole arrays; keep them short)."""
+        now = time.monotonic()
         for key, handle in self._handles.items():
             buffer = self._buffers[key]
-            if self._pushed.get(key) == buffer.version:
+            version, sent_at = self._pushed.get(key, (-1, -math.inf))
+            if version == buffer.version and now - sent_at < REFRESH:
                 continue  # unchanged (e.g. paused): viser would resend it anyway
             data = buffer.arrays()
             if len(data[0]) < 2:
                 continue
+            if key == "h":
+                data = (data[0], *_infinite_drawn_high(data[1:]))
             handle.data = data
-            self._pushed[key] = buffer.version
+            self._pushed[key] = (buffer.version, now)
         self.pushes += 1

@@ -423,6 +423,9 @@ class Stance:
     """(3,) stance centre (GIWC reference point) [m]."""
     best_margin: float
     """min d_i at the optimum of H without interaction [N] (colour reference)."""
+    map_centre: FloatArray
+    """(2,) what the floor map centres on: the optimum CoM position without
+    interaction (eq. 16), or the stance centre [m]."""
 
     @classmethod
     def from_contacts(
@@ -431,13 +434,16 @@ class Stance:
         potential = BalancePotential(giwc, mass)
         optimum = potential.argmin()
         best = optimum.margin if optimum.feasible else 1.0
+        centre = giwc.reference_point.copy()
+        focus = optimum.com_xy if optimum.feasible else None
         return cls(
             contacts,
             giwc,
             potential,
             support_polygon(contacts),
-            giwc.reference_point.copy(),
+            centre,
             max(best, 1e-9),
+            centre[:2].copy() if focus is None else np.asarray(focus, float).copy(),
         )
 
 
@@ -1077,12 +1083,14 @@ class Overlays:
         self._region_throttle.dirty = True
         self._slice_throttle.dirty = True
         self._region_wrench = np.full(6, np.inf)
-        # the map: board centre, and the node frame of the map copies
+        # the map: the board sits beside the stance; its drawings are centred on
+        # the optimum CoM position (the node frame of the map copies)
         centre = np.array([stance.centre[0], stance.centre[1], 0.0])
+        focus = np.array([stance.map_centre[0], stance.map_centre[1], 0.0])
         map_centre = centre + MAP_OFFSET
-        origin = map_centre - MAP_SCALE * centre
+        origin = map_centre - MAP_SCALE * focus
         for twin in self._twins:
-            twin.set_map_frame(origin, centre)
+            twin.set_map_frame(origin, focus)
         self._map_board.position = _rounded(map_centre + [0, 0, 0.002])
         half = MAP_HALF_SIZE * MAP_SCALE
         rim = half + 0.04
@@ -1094,8 +1102,9 @@ class Overlays:
             [[corner, corner + [0.25, 0, 0]], [corner, corner + [0, 0.25, 0]]],
             dtype=np.float32,
         )
-        support = clip_polygon_to_box(stance.support, centre[:2], MAP_HALF_SIZE)
-        self._support.set(points=_segments_or_empty(loop_segments(support)))
+        self._support.world.points = _segments_or_empty(loop_segments(stance.support))
+        support = clip_polygon_to_box(stance.support, focus[:2], MAP_HALF_SIZE)
+        self._support.map.points = _segments_or_empty(loop_segments(support))
         self._friction.points = _segments_or_empty(
             np.concatenate([friction_pyramid_segments(c) for c in contacts])
         )
@@ -1118,7 +1127,11 @@ class Overlays:
             self._content(self._gradient.world, len(segs) > 0)
             self._content(self._gradient.map, len(segs) > 0)
             if len(segs):
-                self._gradient.set(points=np.round(segs, 3).astype(np.float32))
+                self._gradient.world.points = np.round(segs, 3).astype(np.float32)
+                # on the map the arrow keeps its length in newtons per metre
+                short = segs.copy()
+                short[:, 1] = segs[:, 0] + (segs[:, 1] - segs[:, 0]) / MAP_SCALE
+                self._gradient.map.points = np.round(short, 3).astype(np.float32)
         if v["contact_forces"]:
             self._set_arrows(
                 self._cmd_arrows,
@@ -1226,7 +1239,7 @@ class Overlays:
     def _rebuild_region(self, stance: Stance, w_int: FloatArray) -> None:
         pot = stance.potential
         pot.update_interaction_wrench_at_origin(w_int)
-        centre = stance.centre[:2]
+        centre = stance.map_centre
         region = static_com_polygon(pot, box_half_size=3.0)
         for twin, poly in (
             (self._region_fill.world, region),

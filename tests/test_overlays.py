@@ -502,3 +502,14 @@ def test_rebind_rebuilds_the_bodies_and_keeps_the_gui(models: RobotModels) -> No
         assert len(view._handles) == robot_nodes + 1
     finally:
         server.stop()
+
+
+def test_infinite_h_is_drawn_above_the_finite_values() -> None:
+    from server.live_plots import H_INF_RATIO, _infinite_drawn_high, _label
+
+    h = np.array([0.04, math.inf, 0.05])
+    candidate = np.array([0.4, 0.5, math.inf])
+    drawn_h, drawn_c = _infinite_drawn_high([h, candidate])
+    assert drawn_h[1] == drawn_c[2] == pytest.approx(H_INF_RATIO * 0.5)
+    np.testing.assert_allclose(drawn_h[[0, 2]], [0.04, 0.05])
+    assert _label("left_foot+right_hand") == "H LF+RH"
