@@ -147,14 +147,16 @@ def _infinite_drawn_high(lines: Sequence[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def _series(labels: Sequence[str]) -> tuple[uplot.Series, ...]:
+def _series(
+    labels: Sequence[str], emphasize_first: bool = False
+) -> tuple[uplot.Series, ...]:
     return (
         uplot.Series(label="t [s]"),
         *(
             uplot.Series(
                 label=name,
                 stroke=PALETTE[i % len(PALETTE)],
-                width=3 if i == 0 else 1.5,  # the active H (or x) stands out
+                width=3 if emphasize_first and i == 0 else 2,  # the active H
             )
             for i, name in enumerate(labels)
         ),
@@ -206,7 +208,7 @@ class LivePlots:
             scales["y"] = uplot.Scale(distr=3)  # log: H spans decades across stances
         self._handles[key] = self.server.gui.add_uplot(
             data=tuple(np.ones(1) for _ in range(len(labels) + 1)),
-            series=_series(labels),
+            series=_series(labels, emphasize_first=key == "h"),
             title=title,
             scales=scales,
             legend=uplot.Legend(show=True),
