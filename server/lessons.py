@@ -41,7 +41,10 @@ area where the ground can push back.
 - The feet can only push, never pull, so the ground force acts inside the polygon.
 - The point where the resulting ground force acts is the **ZMP** (zero-moment point,
   the centre of pressure). It always stays inside the polygon.
-- Pushes accelerate the CoM; the ZMP moves to stop it.""",
+- Pushes accelerate the CoM; the ZMP moves to stop it.
+
+The *floor map* beside the robot shows these floor drawings 2.5 times larger, seen
+from above (x forward, y to the robot's left).""",
     ),
     Lesson(
         "com_region",

@@ -165,9 +165,7 @@ def test_the_scene_renders_with_overlays(running_lab: RunningLab, page: Any) -> 
         )
     page.get_by_role("tab", name="Overlays").click(force=True)
     settle(page, 6000)  # running: the CoM moves forward under the load
-    with paused(running_lab):
-        settle(page, 1500)
-        png = page.screenshot(timeout=120_000)
+    png = page.screenshot(timeout=120_000)  # running: the status says STANDING
     (ARTIFACTS / "demo_overview_page.png").write_bytes(png)
     canvas = crop(png, page.locator("canvas").first.bounding_box())
     (ARTIFACTS / "demo_overview.png").write_bytes(canvas)
