@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import mujoco
 import numpy as np
@@ -65,6 +65,27 @@ GRAVITY = 9.81
 """[m/s²], as in models/scene.xml."""
 RTF_WINDOW = 0.5
 """Wall-clock window over which the real-time factor is measured [s]."""
+PHYSICS_WARNINGS = tuple(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_CONTACTFULL,
+        mujoco.mjtWarning.mjWARN_CNSTRFULL,
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+        mujoco.mjtWarning.mjWARN_BADCTRL,
+    )
+)
+"""MuJoCo warnings after which the state is garbage (MuJoCo itself may already
+have reset to the model's default pose): the lab resets instead of streaming it."""
+SAFE_TORQUE_DECAY = 0.999
+"""Per-tick decay of the last good torques while the controller fails
+(time constant 1 s at 1 kHz): hold the posture briefly, then go limp slowly."""
+SAFE_JOINT_DAMPING = 5.0
+"""Joint damping added to the safe torques while the controller fails [N·m·s/rad]."""
+FAULT_LOG_PERIOD = 1.0
+"""A fault repeating every tick is logged at most this often [s of wall time]."""
+FaultKind = Literal["controller", "physics", "loop", "fall"]
 
 
 class Simulation:
@@ -76,9 +97,26 @@ class Simulation:
         realtime_factor: float = 1.0,
         scenario: str = "standing",
         controller: str = "balance",
+        auto_reset: float | None = None,
     ) -> None:
         if not math.isfinite(realtime_factor) or realtime_factor < 0:
             raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
+        if auto_reset is not None and not (
+            math.isfinite(auto_reset) and auto_reset >= 0
+        ):
+            raise CommandError(
+                f"auto_reset must be a delay >= 0 [s] or None (off), got {auto_reset}"
+            )
+        self.auto_reset = auto_reset
+        """Reset this many simulated seconds after a fall; None = never."""
+        self.last_fault: dict[str, Any] | None = None
+        """The newest fault (kind, message, time); survives resets (JSON-ready)."""
+        self.fault_counts: dict[str, int] = {}
+        """Faults per kind since start; replaced, never mutated (snapshots share it)."""
+        self.controller_fault: str | None = None
+        """Set while the controller fails and safe torques are applied."""
+        self._fault_logged = 0.0
+        self._fall_time = 0.0
         self._controller_kind = controller
         self._commands: queue.SimpleQueue[
             tuple[Callable[[Simulation], Any], Future]
@@ -207,6 +245,8 @@ class Simulation:
         self._q = np.zeros(self.map.nq)
         self._v = np.zeros(self.map.nv)
         self._tau = np.zeros(self.map.n_joints)
+        self._good_tau = np.zeros(self.map.n_joints)
+        self._warnings = self.data.warning.number  # a live view, zeroed on reset
 
     # --- public, thread-safe ----------------------------------------------------
     @property
@@ -273,8 +313,10 @@ class Simulation:
         self._candidate_key: tuple[str, ...] | None = None
         self.event_log: list[str] = []
         self.fall_reason = None
+        self.controller_fault = None
         self.step_count = 0
         self._tau[:] = 0.0
+        self._good_tau[:] = 0.0
         self._reanchor()
         self._publish()
 
@@ -569,7 +611,11 @@ class Simulation:
                 self._measure_rtf()
                 time.sleep(0.005)
                 continue
-            self._tick()
+            try:
+                self._tick()
+            except Exception as exc:  # nothing may kill the simulation thread
+                self._record_fault("loop", f"{type(exc).__name__}: {exc}", exc)
+                self._reset_after_fault()
             self._pace()
         self._drain_commands()
         log.info("Simulation thread stopped at t = %.3f s", self.data.time)
@@ -598,19 +644,30 @@ class Simulation:
             self._advance_moves()
         self.map.q_pin(d.qpos, self._q)
         self.map.v_pin(d.qpos, d.qvel, self._v)
-        self._tau[:] = self.controller.compute(self._q, self._v)
+        self._control()
         self.map.ctrl_from_tau(self._tau, d.ctrl)
         if self.forces:
             self._expire_forces()
             apply_forces(m, d, self.forces, d.time)
         mujoco.mj_step(m, d)
         self.step_count += 1
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
-            log.error("Non-finite state at t = %.3f s: resetting", d.time)
-            self.reset()
+        if not self._physics_ok():
+            self._reset_after_fault()
             return
         if self.step_count % FALL_CHECK_PERIOD == 0:
             self._check_fall()
+            if (
+                self.fall_reason is not None
+                and self.auto_reset is not None
+                and d.time - self._fall_time >= self.auto_reset
+            ):
+                log.info(
+                    "Auto-reset %.1f s after the fall (%s)",
+                    self.auto_reset,
+                    self.fall_reason,
+                )
+                self.reset()
+                return
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
 
@@ -644,6 +701,92 @@ class Simulation:
                 self.fall_reason = f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
         if self.fall_reason is not None:
             log.warning("Robot fell at t = %.2f s: %s", d.time, self.fall_reason)
+            self._fall_time = float(d.time)
+            self._record_fault("fall", self.fall_reason)
+
+    # --- faults -------------------------------------------------------------------
+    def _control(self) -> None:
+        """Controller torques into ``self._tau``; safe torques if it fails.
+
+        Safe torques: the last good torques, decaying (SAFE_TORQUE_DECAY per tick),
+        plus joint damping, within the effort limits — the robot holds its posture
+        for a moment instead of dropping, and the simulation thread goes on.
+        """
+        try:
+            tau = self.controller.compute(self._q, self._v)
+            if not np.all(np.isfinite(tau)):
+                raise FloatingPointError("controller returned non-finite torques")
+            self._tau[:] = tau
+        except Exception as exc:  # the loop must go on
+            message = f"{type(exc).__name__}: {exc}"
+            if self.controller_fault is None:
+                self._record_fault("controller", message, exc)
+            self.controller_fault = message
+            self._good_tau *= SAFE_TORQUE_DECAY
+            np.clip(
+                self._good_tau - SAFE_JOINT_DAMPING * self._v[6:],
+                -self.effort_limits,
+                self.effort_limits,
+                out=self._tau,
+            )
+            return
+        if self.controller_fault is not None:
+            log.warning("Controller recovered at t = %.3f s", self.data.time)
+            self.controller_fault = None
+        self._good_tau[:] = self._tau
+
+    def _physics_ok(self) -> bool:
+        """False (fault recorded) after a MuJoCo warning or a non-finite state."""
+        d = self.data
+        warned = [i for i in PHYSICS_WARNINGS if self._warnings[i]]
+        if warned:
+            names = ", ".join(
+                f"{mujoco.mjtWarning(i).name} (info {d.warning[i].lastinfo})"
+                for i in warned
+            )
+            self._record_fault("physics", f"MuJoCo warning {names}")
+            return False
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            self._record_fault("physics", "non-finite qpos or qvel")
+            return False
+        return True
+
+    def _record_fault(
+        self, kind: FaultKind, message: str, exc: BaseException | None = None
+    ) -> None:
+        """Remember and log a fault (a repeating one at most every FAULT_LOG_PERIOD)."""
+        t = float(self.data.time) if np.isfinite(self.data.time) else None
+        counts = dict(self.fault_counts)
+        counts[kind] = counts.get(kind, 0) + 1
+        self.fault_counts = counts
+        self.last_fault = {
+            "kind": kind,
+            "message": message,
+            "time": t,
+            "wall_time": time.time(),
+            "count": counts[kind],
+        }
+        if kind == "fall":
+            return  # _check_fall logged it
+        now = time.monotonic()
+        if now - self._fault_logged >= FAULT_LOG_PERIOD:
+            self._fault_logged = now
+            log.error(
+                "%s fault at t = %s s (%d so far): %s",
+                kind,
+                "?" if t is None else f"{t:.3f}",
+                counts[kind],
+                message,
+                exc_info=exc,
+            )
+
+    def _reset_after_fault(self) -> None:
+        """Reset to the start pose; the fault stays in ``last_fault``."""
+        try:
+            self.reset()
+        except Exception as exc:  # a broken reset must not kill the thread either
+            self._record_fault("loop", f"reset failed: {exc}", exc)
+            self.paused = True
 
     def _reanchor(self) -> None:
         self._anchor = (time.monotonic(), self.data.time)
@@ -670,6 +813,8 @@ class Simulation:
     def _status(self) -> Status:
         if self.fall_reason is not None:
             return "fallen"
+        if self.controller_fault is not None:
+            return "fault"
         return "paused" if self.paused else "standing"
 
     def _foot_wrenches(self) -> dict[str, FloatArray]:
@@ -703,6 +848,10 @@ class Simulation:
             step=self.step_count,
             status=self._status(),
             fall_reason=self.fall_reason,
+            last_fault=self.last_fault,
+            faults=self.fault_counts,
+            controller_fault=self.controller_fault,
+            auto_reset=self.auto_reset,
             realtime_factor=self._rtf,
             target_realtime_factor=self.target_rtf,
             scenario=self.scenario,

@@ -14,7 +14,9 @@ import numpy as np
 import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
-Status = Literal["standing", "fallen", "paused"]
+Status = Literal["standing", "fallen", "fault", "paused"]
+"""``fault``: the controller fails and safe torques are applied (see
+``controller_fault``); physics faults reset at once and show in ``last_fault``."""
 
 
 def frozen_copy(array: npt.ArrayLike) -> FloatArray:
@@ -34,6 +36,16 @@ class StateSnapshot:
     """Physics steps since the last reset."""
     status: Status
     fall_reason: str | None
+    last_fault: dict[str, Any] | None
+    """Newest fault: ``kind`` (controller / physics / loop / fall), ``message``,
+    ``time`` [s] simulated, ``wall_time`` [s] Unix, ``count`` of that kind; it
+    survives resets so a viewer sees why the robot was reset."""
+    faults: dict[str, int]
+    """Faults per kind since the server started."""
+    controller_fault: str | None
+    """The controller's error while it fails (safe torques applied), else None."""
+    auto_reset: float | None
+    """Reset this many simulated seconds after a fall [s]; None = off."""
     realtime_factor: float
     """Measured simulated seconds per wall-clock second (recent window)."""
     target_realtime_factor: float
