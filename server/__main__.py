@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 
 import uvicorn
 
+from server.access_token import validate_token
 from server.app import BalanceLab, LabConfig
 from server.errors import BalanceLabError
 from server.model_loading import load_robot_config
@@ -57,11 +59,34 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         help="robot model variant (default talos, the stock robot)",
     )
     parser.add_argument(
+        "--auto-reset",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="reset this many simulated seconds after a fall (default: never)",
+    )
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("LAB_TOKEN") or None,
+        metavar="TOKEN",
+        help=(
+            "shared lecture token: state-changing API requests and the GUI controls "
+            "need it, watching does not (default: $LAB_TOKEN, else no token)"
+        ),
+    )
+    parser.add_argument(
         "--log-level", default="info", choices=["debug", "info", "warning", "error"]
     )
     args = parser.parse_args(argv)
     if not (args.realtime_factor >= 0 and args.realtime_factor <= 100):
         parser.error("--realtime-factor must be in [0, 100]")
+    if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
+        parser.error("--auto-reset must be a delay in [0, 3600] s")
+    if args.token is not None:
+        try:
+            validate_token(args.token)
+        except BalanceLabError as exc:
+            parser.error(f"--token: {exc}")
     logging.basicConfig(
         level=args.log_level.upper(),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -73,6 +98,8 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         realtime_factor=args.realtime_factor,
         scenario=args.scenario,
         variant=args.variant,
+        auto_reset=args.auto_reset,
+        token=args.token,
     )
 
 

@@ -7,6 +7,7 @@ what is valid) changes nothing. OpenAPI docs are served at ``/docs``.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections.abc import Callable
@@ -21,6 +22,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from server.access_token import TokenMiddleware
 from server.analysis_routes import router as analysis_router
 from server.balance_controller import MODES
 from server.errors import BalanceLabError, CommandError
@@ -32,6 +34,9 @@ from server.snapshot import StateSnapshot
 
 log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+MAX_BODY_BYTES = 64 * 1024
+"""Largest request body accepted [bytes]; the biggest valid one (an analysis
+request with 8 contacts and 16 wrenches) is a few KiB."""
 
 
 class StrictModel(BaseModel):
@@ -166,10 +171,83 @@ def _validation_message(exc: RequestValidationError) -> str:
     return "; ".join(parts)
 
 
+class BodySizeLimit:
+    """ASGI middleware: 413 for a request body over ``limit`` bytes.
+
+    Checks the declared Content-Length first, then counts a chunked body while
+    buffering it (at most ``limit`` bytes are ever held), so the app never sees an
+    oversized body whatever the client declares.
+    """
+
+    def __init__(self, app: Any, limit: int = MAX_BODY_BYTES) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope.get("headers", []))
+        declared = headers.get(b"content-length")
+        if declared is not None and (
+            not declared.isdigit() or int(declared) > self.limit
+        ):
+            await self._refuse(send)
+            return
+        chunks, size, more = [], 0, True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":
+                break  # client went away: let the app see the disconnect
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > self.limit:
+                await self._refuse(send)
+                return
+            chunks.append(chunk)
+            more = message.get("more_body", False)
+        body = b"".join(chunks)
+        replayed = False
+
+        async def replay() -> Any:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+    async def _refuse(self, send: Any) -> None:
+        detail = (
+            f"request body too large: at most {self.limit} bytes "
+            f"({self.limit // 1024} KiB)"
+        )
+        body = json.dumps({"detail": detail}).encode()
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                    (b"connection", b"close"),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+
 def create_app(
-    sim: Simulation, viser_port: int | None = None, lab: Any | None = None
+    sim: Simulation,
+    viser_port: int | None = None,
+    lab: Any | None = None,
+    token: str | None = None,
 ) -> FastAPI:
-    """The FastAPI app bound to one running simulation."""
+    """The FastAPI app bound to one running simulation.
+
+    ``token``: the shared lecture token (server/access_token.py); None = open.
+    """
     app = FastAPI(
         title="Humanoid balance lab",
         description=(
@@ -205,6 +283,9 @@ def create_app(
     app.include_router(_scenario_router(sim, lab))
     app.include_router(analysis_router)
     _mount_web(app)
+    # outermost first: the token is checked before any body is read
+    app.add_middleware(BodySizeLimit, limit=MAX_BODY_BYTES)
+    app.add_middleware(TokenMiddleware, get_token=lambda: token)
     return app
 
 

@@ -8,10 +8,11 @@ caller runs uvicorn on :attr:`BalanceLab.app`.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import viser
 
+from server.access_token import token_matches, validate_token
 from server.api_routes import create_app
 from server.model_loading import load_models
 from server.scenario_loading import load_scenario
@@ -33,6 +34,15 @@ class LabConfig:
     """Simulated seconds per wall second; 0 = as fast as possible."""
     scenario: str = "standing"
     variant: str = "talos"
+    auto_reset: float | None = None
+    """Reset this many simulated seconds after a fall [s]; None = never."""
+    token: str | None = field(default=None, repr=False)
+    """Shared lecture token protecting the state-changing endpoints and GUI
+    controls (server/access_token.py); None = open to whoever reaches the ports."""
+
+    def __post_init__(self) -> None:
+        if self.token is not None:
+            validate_token(self.token)
 
 
 class BalanceLab:
@@ -43,12 +53,20 @@ class BalanceLab:
         scenario = load_scenario(config.scenario)
         variant = config.variant if config.variant != "talos" else scenario.variant
         models = load_models(variant, scenario.objects)
-        self.sim = Simulation(models, config.realtime_factor, scenario)
+        self.sim = Simulation(
+            models, config.realtime_factor, scenario, auto_reset=config.auto_reset
+        )
         self.viser = viser.ViserServer(
             host=config.host, port=config.viser_port, verbose=False
         )
         self.view = SceneView(self.viser, self.sim)
-        self.app = create_app(self.sim, viser_port=config.viser_port, lab=self)
+        self.app = create_app(
+            self.sim, viser_port=config.viser_port, lab=self, token=config.token
+        )
+
+    def token_matches(self, text: str | None) -> bool:
+        """Does ``text`` unlock the controls? True when no token is configured."""
+        return token_matches(text, self.config.token)
 
     def load_scenario(self, name: str) -> None:
         """Switch the running lab to scenario ``name`` (validated first)."""
@@ -63,11 +81,14 @@ class BalanceLab:
         self.sim.start()
         self.view.start()
         log.info(
-            "Balance lab up: 3-D view http://%s:%d  API http://%s:%d/docs",
+            "Balance lab up: 3-D view http://%s:%d  API http://%s:%d/docs (%s)",
             self.config.host,
             self.config.viser_port,
             self.config.host,
             self.config.api_port,
+            "lecture token required to change the simulation"
+            if self.config.token
+            else "no authentication",
         )
 
     def stop(self) -> None:
