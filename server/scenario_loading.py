@@ -171,6 +171,12 @@ def _number(
     return float(value)
 
 
+def _flag(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where} must be true or false, got {value!r}")
+    return value
+
+
 def _vector(
     value: Any, where: str, size: int = 3, bound: float = MAX_COORDINATE
 ) -> tuple[float, ...]:
@@ -250,12 +256,23 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
                 position=_vector(obj["position"], f"{w}.position"),  # type: ignore[arg-type]
                 mass=_number(obj.get("mass", 1.0), f"{w}.mass", 1e-3, 1000.0),
                 friction=_number(obj.get("friction", 0.8), f"{w}.friction", 0.0, 5.0),
-                fixed=bool(obj.get("fixed", False)),
+                fixed=_flag(obj.get("fixed", False), f"{w}.fixed"),
+                floor_friction=(
+                    _number(obj["floor_friction"], f"{w}.floor_friction", 0.0, 5.0)
+                    if "floor_friction" in obj
+                    else None
+                ),
                 rgba=_vector(
                     obj.get("rgba", [0.55, 0.42, 0.3, 1.0]), f"{w}.rgba", 4, 1.0
                 ),  # type: ignore[arg-type]
             )
         )
+    for o in objects:
+        if o.fixed and o.floor_friction is not None:
+            raise ScenarioError(
+                f"{where}.objects '{o.name}': floor_friction is for movable objects "
+                "(fixed = false)"
+            )
     if len({o.name for o in objects}) != len(objects):
         raise ScenarioError(f"{where}.objects: names must be unique")
     events = []

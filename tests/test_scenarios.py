@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -79,6 +80,32 @@ def test_every_scenario_builds_steps_and_stays_finite(name: str) -> None:
             },
             "size",
         ),
+        (
+            {
+                "description": "x",
+                "duration": 5.0,
+                "objects": [
+                    {"name": "b", "size": [1, 1, 1], "position": [0, 0, 0], "fixed": 1}
+                ],
+            },
+            "true or false",
+        ),
+        (
+            {
+                "description": "x",
+                "duration": 5.0,
+                "objects": [
+                    {
+                        "name": "b",
+                        "size": [1, 1, 1],
+                        "position": [0, 0, 0],
+                        "fixed": True,
+                        "floor_friction": 0.2,
+                    }
+                ],
+            },
+            "movable",
+        ),
     ],
 )
 def test_bad_scenarios_are_refused_with_the_allowed_values(
@@ -86,6 +113,44 @@ def test_bad_scenarios_are_refused_with_the_allowed_values(
 ) -> None:
     with pytest.raises(ScenarioError, match=needle):
         parse_scenario("test", raw)
+
+
+@pytest.mark.parametrize("mu", [0.15, 0.36])
+def test_floor_friction_of_a_scenario_object_is_coulombs_law(mu: float) -> None:
+    """Oracle: a box pushed horizontally slides iff the push exceeds μ m g (a flat
+    box, so it cannot tip first), with μ the scenario's floor_friction — not the
+    larger of the two geoms' frictions MuJoCo would otherwise use."""
+    raw = {
+        "description": "friction check",
+        "duration": 5.0,
+        "objects": [
+            {
+                "name": "slab",
+                "size": [0.4, 0.4, 0.1],
+                "position": [3.0, 0.0, 0.05],
+                "mass": 20.0,
+                "friction": 0.9,
+                "floor_friction": mu,
+            }
+        ],
+    }
+    spec = parse_scenario("friction", raw)
+    assert spec.objects[0].floor_friction == mu
+    model = load_models(spec.variant, spec.objects).mj_model
+    slab = model.body("slab").id
+    weight = 20.0 * -model.opt.gravity[2]
+    for ratio, moves in ((0.8, False), (1.2, True)):
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        x0 = data.xpos[slab, 0]
+        while data.time < 0.5:
+            data.xfrc_applied[slab, 0] = ratio * mu * weight
+            mujoco.mj_step(model, data)
+        travelled = data.xpos[slab, 0] - x0
+        if moves:
+            assert travelled > 0.02, (ratio, travelled)
+        else:
+            assert abs(travelled) < 0.002, (ratio, travelled)
 
 
 @pytest.mark.parametrize(
