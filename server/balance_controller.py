@@ -48,6 +48,7 @@ from server.wrench_qp import ContactConstraint, WrenchDistributionQP
 
 log = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 Mode = Literal["giwc", "com_compliance"]
 MODES: tuple[str, ...] = ("giwc", "com_compliance")
 GRAVITY = 9.81
@@ -163,7 +164,7 @@ class BalanceController:
         self.n = len(joint_names)
         self.qp = WrenchDistributionQP()
         self.balancing: tuple[str, ...] = ()
-        self.interacting: tuple[str, ...] = ()
+        self._interacting: tuple[str, ...] = ()
         self.contacts: tuple[Contact, ...] = ()
         self.potential: BalancePotential | None = None
         self.k_b = 0.0
@@ -173,10 +174,24 @@ class BalanceController:
         self.tau = np.zeros(self.n)
         self._info: dict[str, Any] | None = {"mode": mode}
         self._last: tuple | None = None
-        self._jbar = np.zeros((6 * len(self.ee), self.n))
-        self._wrenches = np.zeros(6 * len(self.ee))
-        self._f_int = np.zeros((len(self.ee), 6))
+        n_ee = len(self.ee)
+        # per-tick buffers (written in place)
+        self._jstack = np.zeros((6 * n_ee, self.n))
+        self._wrenches = np.zeros(6 * n_ee)
+        self._f_int = np.zeros((n_ee, 6))
         self._f_c = np.zeros(6)
+        self._w_des = np.zeros(6)
+        self._w_int_at_origin = np.zeros(6)
+        self._int_position = np.zeros((n_ee, 3))
+        self._int_error = np.zeros((n_ee, 6))
+        self._int_damping = np.zeros((n_ee, 6))
+        self._int_stiffness = np.zeros((n_ee, 6))
+        self._int_rows = np.zeros(0, dtype=np.intp)
+        self._tau_posture = np.zeros(self.n)
+        self._scratch_n = np.zeros(self.n)
+        self._gains_of_derived: BalanceGains | None = None
+        self._layouts: dict[tuple[tuple[str, ...], tuple[str, ...]], tuple] = {}
+        self._projector_key: tuple | None = None
         self._projector = np.zeros((0, self.n))
         self.switch: ContactSwitch | None = None
         self.last_switch: ContactSwitch | None = None
@@ -192,6 +207,18 @@ class BalanceController:
         self._fallback_target: FloatArray | None = None
 
     # --- configuration (called from the simulation thread) ---------------------
+    @property
+    def interacting(self) -> tuple[str, ...]:
+        """End-effectors under an interaction compliance (not balancing)."""
+        return self._interacting
+
+    @interacting.setter
+    def interacting(self, names: Sequence[str]) -> None:
+        self._interacting = tuple(names)
+        self._int_rows = np.array(
+            [self.dyn.index[n] for n in self._interacting], dtype=np.intp
+        )
+
     def reset(
         self, q: FloatArray, balancing: Sequence[str], interacting: Sequence[str]
     ) -> None:
@@ -437,31 +464,55 @@ class BalanceController:
     def _compute(self, q: FloatArray, v: FloatArray) -> FloatArray:
         t0 = time.perf_counter()
         g = self.gains
+        if g is not self._gains_of_derived:
+            self._derive_gains(g)
         dyn = self.dyn
         dyn.update(q, v)
-        com = dyn.com.copy()
+        com = dyn.com
         com_vel = dyn.com_velocity
+        cx, cy, cz = com.tolist()
+        vx, vy, vz = com_vel.tolist()
         rot_hip = dyn.base_rotation()
-        omega_hip = rot_hip @ v[3:6]
         t1 = time.perf_counter()
 
-        # 2. interaction compliances: F_cmd, and F_int = −F_cmd on the robot
-        f_int = self._f_int
-        w_int_at_com = np.zeros(6)
-        for j, name in enumerate(self.interacting):
-            ee = self.ee[name]
-            twist = dyn.frame_velocity(name)
-            position = dyn.frame_position(name)
-            err = pin.log3(ee.target_rotation @ dyn.frame_rotation(name).T)
-            f_int[j, :3] = g.hand_damping * twist[:3] - g.hand_stiffness * (
-                ee.target_position - position
-            )
-            f_int[j, 3:] = g.hand_rot_damping * twist[3:] - g.hand_rot_stiffness * err
-            w_int_at_com[:3] += f_int[j, :3]
-            w_int_at_com[3:] += f_int[j, 3:] + cross3(position - com, f_int[j, :3])
+        # 2. interaction compliances: F_cmd = K (x_d − x) − D ẋ, and F_int = −F_cmd
+        # on the robot (rows of f_int), summed at the CoM in world axes (sf, sm)
+        k = len(self.interacting)
+        f_int = self._f_int[:k]
+        sfx = sfy = sfz = smx = smy = smz = 0.0
+        if k:
+            position = self._int_position[:k]
+            error = self._int_error[:k]
+            for j, name in enumerate(self.interacting):
+                ee = self.ee[name]
+                pose = dyn.frame_pose(name)
+                position[j] = pose[:3, 3]
+                error[j, :3] = ee.target_position
+                error[j, 3:] = pin.log3(ee.target_rotation @ pose[:3, :3].T)
+            np.multiply(dyn.twists[self._int_rows], self._int_damping[:k], out=f_int)
+            error[:, :3] -= position
+            error *= self._int_stiffness[:k]
+            f_int -= error
+            for (px, py, pz), (fx, fy, fz, mx, my, mz) in zip(
+                position.tolist(), f_int.tolist(), strict=True
+            ):
+                rx, ry, rz = px - cx, py - cy, pz - cz
+                sfx += fx
+                sfy += fy
+                sfz += fz
+                smx += mx + ry * fz - rz * fy
+                smy += my + rz * fx - rx * fz
+                smz += mz + rx * fy - ry * fx
         # the same total at the world origin, for the potential (eq. 9, 12)
-        w_int_at_origin = w_int_at_com.copy()
-        w_int_at_origin[3:] += cross3(com, w_int_at_com[:3])
+        w_int_at_origin = self._w_int_at_origin
+        w_int_at_origin[:] = (
+            sfx,
+            sfy,
+            sfz,
+            smx + cy * sfz - cz * sfy,
+            smy + cz * sfx - cx * sfz,
+            smz + cx * sfy - cy * sfx,
+        )
 
         # 3. CoM wrench F_c (world axes, at the CoM)
         pot = self.potential
@@ -470,12 +521,12 @@ class BalanceController:
         h, grad, feasible = pot.evaluate(com[:2])
         switch = self.switch
         if switch is not None:  # Algorithm 1, eq. (17)-(18)
-            f_xy = switch.com_force(
+            fcx, fcy = switch.com_force(
                 pot.balancing_wrench(com[:2]),
                 com_vel[:2],
                 g.com_stiffness_xy,
                 g.com_damping_xy,
-            )
+            ).tolist()
             shares = switch.contact_shares()
             self.qp.set_shares(
                 np.array([shares[n] for n in self._switch_union]), self._switch_joining
@@ -483,73 +534,90 @@ class BalanceController:
         elif self.mode == "giwc":
             if feasible:
                 self._fallback_target = None
-                f_xy = -self.k_b * grad - g.com_damping_xy * com_vel[:2]  # eq. (15)
+                gx, gy = grad.tolist()
+                fcx = -self.k_b * gx - g.com_damping_xy * vx  # eq. (15)
+                fcy = -self.k_b * gy - g.com_damping_xy * vy
             else:
-                f_xy = self._outside_giwc_force(pot, com, com_vel, grad)
+                fcx, fcy = self._outside_giwc_force(pot, com, com_vel, grad).tolist()
         else:
-            f_xy = (
-                g.com_stiffness_xy * (self.com_desired[:2] - com[:2])
-                - g.com_damping_xy * com_vel[:2]
-            )
-        norm = math.hypot(f_xy[0], f_xy[1])
+            cdx, cdy = self.com_desired[0], self.com_desired[1]
+            fcx = g.com_stiffness_xy * (cdx - cx) - g.com_damping_xy * vx
+            fcy = g.com_stiffness_xy * (cdy - cy) - g.com_damping_xy * vy
+        norm = math.hypot(fcx, fcy)
         if norm > g.max_com_force_xy:
-            f_xy = f_xy * (g.max_com_force_xy / norm)
-        f_c = self._f_c
-        f_c[:2] = f_xy
-        f_c[2] = (
-            g.com_stiffness_z * (self.com_desired[2] - com[2])
-            - g.com_damping_z * com_vel[2]
-        )
-        rot_err = pin.log3(self.rot_desired @ rot_hip.T)
-        f_c[3:] = g.orientation_stiffness * rot_err - g.orientation_damping * omega_hip
+            scale = g.max_com_force_xy / norm
+            fcx *= scale
+            fcy *= scale
+        fcz = g.com_stiffness_z * (self.com_desired[2] - cz) - g.com_damping_z * vz
+        ex, ey, ez = pin.log3(self.rot_desired @ rot_hip.T).tolist()
+        wx, wy, wz = (rot_hip @ v[3:6]).tolist()  # hip angular velocity, world axes
+        ko, do = g.orientation_stiffness, g.orientation_damping
+        f_c = (fcx, fcy, fcz, ko * ex - do * wx, ko * ey - do * wy, ko * ez - do * wz)
+        self._f_c[:] = f_c
         t2 = time.perf_counter()
 
         # 4. QP (eq. 4–6): Σ Ad_balᵀ F_bal = F_c − m g0 − Σ Ad_intᵀ F_int
-        w_des = f_c - w_int_at_com
-        w_des[2] += self.mass * GRAVITY
+        w_des = self._w_des
+        w_des[:] = (
+            fcx - sfx,
+            fcy - sfy,
+            fcz - sfz + self.mass * GRAVITY,
+            f_c[3] - smx,
+            f_c[4] - smy,
+            f_c[5] - smz,
+        )
         result = self.qp.solve(com, w_des)
         if switch is not None:
             switch.leaving_load = sum(
-                float(result.forces[k, 2])
-                for k, name in enumerate(self._switch_union)
+                float(result.forces[i, 2])
+                for i, name in enumerate(self._switch_union)
                 if name not in switch.target
             )
         t3 = time.perf_counter()
 
-        # 5. torques, eq. (7), + null-space posture + joint damping
-        jbar = self._jbar
+        # 5. torques, eq. (7), + null-space posture + joint damping:
+        # τ = −J̄ᵀ F + N τ0 − D_j q̇ with N = I − J̄ᵀ P, P = (J̄ J̄ᵀ + λI)⁻¹ J̄, so
+        # τ = τ0 − J̄ᵀ (F + P τ0) − D_j q̇, F the stacked wrenches on the robot
+        # (F_bal, F_int)
         qp_contacts = self._switch_union if switch is not None else self.balancing
-        for k, name in enumerate(qp_contacts):
-            dyn.joint_jacobian_com_coordinates(name, out=jbar[6 * k : 6 * k + 6])
-        nb = 6 * len(qp_contacts)
-        for j, name in enumerate(self.interacting):
-            dyn.joint_jacobian_com_coordinates(
-                name, out=jbar[nb + 6 * j : nb + 6 * j + 6]
-            )
-        rows = nb + 6 * len(self.interacting)
-        jstack = jbar[:rows]
+        key = (qp_contacts, self._interacting)
+        rows_index, balancing_slots, interaction_slots = self._layout(key)
+        if rows_index is None:  # every end-effector takes part: J̄ as stacked
+            jstack = dyn.jbar_stacked
+        else:
+            jstack = self._jstack[: len(rows_index)]
+            np.take(dyn.jbar_stacked, rows_index, axis=0, out=jstack)
+        rows = jstack.shape[0]
         wrenches = self._wrenches[:rows]
-        wrenches[:nb] = result.forces.ravel()
-        wrenches[nb:] = f_int[: len(self.interacting)].ravel()
-        tau = -(jstack.T @ wrenches)
-        tau_posture = (
-            g.posture_stiffness * (self.q_ref - q[7:]) - g.posture_damping * v[6:]
-        )
-        # N τ0 with N = I − J̄ᵀ (J̄ J̄ᵀ + λI)⁻¹ J̄: creates no end-effector wrench.
-        # (J̄ J̄ᵀ + λI)⁻¹ J̄ changes with the posture only; refreshed every few ticks.
+        wrenches[balancing_slots] = result.forces.ravel()
+        wrenches[interaction_slots] = f_int.ravel()
+        # τ0 = K_p (q_ref − q) − D_p q̇, the posture task
+        tau_posture = self._tau_posture
+        np.subtract(self.q_ref, q[7:], out=tau_posture)
+        tau_posture *= g.posture_stiffness
+        joint_velocity = v[6:]
+        np.multiply(joint_velocity, g.posture_damping, out=self._scratch_n)
+        tau_posture -= self._scratch_n
+        # P changes with the posture only; refreshed every few ticks.
         if (
             self._ticks_since_projector >= PROJECTOR_PERIOD
-            or self._projector.shape[0] != rows
+            or key != self._projector_key
         ):
             jjt = jstack @ jstack.T
             jjt.flat[:: rows + 1] += 1e-6
             self._projector = np.linalg.solve(jjt, jstack)
+            self._projector_key = key
             self._ticks_since_projector = 0
         self._ticks_since_projector += 1
-        tau += tau_posture - jstack.T @ (self._projector @ tau_posture)
-        tau -= g.joint_damping * v[6:]
+        y = self._projector @ tau_posture
+        y += wrenches
+        tau = self.tau
+        np.dot(jstack.T, y, out=tau)
+        np.subtract(tau_posture, tau, out=tau)
+        np.multiply(joint_velocity, g.joint_damping, out=self._scratch_n)
+        tau -= self._scratch_n
         np.minimum(tau, self.effort_limits, out=tau)
-        np.maximum(tau, self._neg_limits, out=self.tau)
+        np.maximum(tau, self._neg_limits, out=tau)
         t4 = time.perf_counter()
 
         self._last = (result, h, feasible, w_des, (t0, t1, t2, t3, t4))
@@ -558,6 +626,41 @@ class BalanceController:
         if switch is not None and switch.phase == "done":
             self._finish_switch()
         return self.tau
+
+    def _derive_gains(self, g: BalanceGains) -> None:
+        """Per-component gain vectors of the interaction compliances, cached."""
+        self._int_damping[:, :3] = g.hand_damping
+        self._int_damping[:, 3:] = g.hand_rot_damping
+        self._int_stiffness[:, :3] = g.hand_stiffness
+        self._int_stiffness[:, 3:] = g.hand_rot_stiffness
+        self._gains_of_derived = g
+
+    def _layout(
+        self, key: tuple[tuple[str, ...], tuple[str, ...]]
+    ) -> tuple[IntArray | None, IntArray, IntArray]:
+        """Rows of J̄ for (balancing contacts, interaction end-effectors) and where
+        their wrenches go in the stacked wrench vector; cached per configuration.
+
+        Rows keep the dynamics' end-effector order (the null-space projector does
+        not depend on the row order); ``None`` when that is every row, as stacked.
+        """
+        layout = self._layouts.get(key)
+        if layout is None:
+            qp_contacts, interacting = key
+            index = self.dyn.index
+            blocks = sorted(index[n] for n in (*qp_contacts, *interacting))
+            slot = {b: i for i, b in enumerate(blocks)}
+
+            def slots(names: tuple[str, ...]) -> IntArray:
+                starts = [6 * slot[index[n]] for n in names]
+                return (np.array(starts, dtype=np.intp)[:, None] + np.arange(6)).ravel()
+
+            rows_index = None
+            if blocks != list(range(len(index))):
+                rows_index = (6 * np.array(blocks)[:, None] + np.arange(6)).ravel()
+            layout = (rows_index, slots(qp_contacts), slots(interacting))
+            self._layouts[key] = layout
+        return layout
 
     def _outside_giwc_force(
         self,

@@ -19,6 +19,7 @@ import pinocchio as pin
 from server.errors import ModelError
 
 FloatArray = npt.NDArray[np.float64]
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class RobotDynamics:
@@ -34,9 +35,20 @@ class RobotDynamics:
         missing = [name for name in end_effectors if not model.existFrame(name)]
         if missing:
             raise ModelError(f"Frames {missing} not in the Pinocchio model")
+        if model.njoints < 2 or model.joints[1].shortname() != "JointModelFreeFlyer":
+            raise ModelError("Joint 1 of the Pinocchio model must be the free flyer")
         self.end_effectors = end_effectors
         self._frame_ids = {name: model.getFrameId(name) for name in end_effectors}
-        self._jacobians = {name: np.zeros((6, self.nv)) for name in end_effectors}
+        self._fids = tuple(self._frame_ids.values())
+        self.index = {name: k for k, name in enumerate(end_effectors)}
+        """End-effector name -> its block k in the stacked per-frame arrays."""
+        k = len(end_effectors)
+        self._j_all = np.zeros((k, 6, self.nv))
+        """Stacked LOCAL_WORLD_ALIGNED frame Jacobians (k, 6, nv)."""
+        self._jbar_all = np.zeros((k, 6, self.n_joints))
+        """Stacked J̄ of eq. (7) (k, 6, n), see joint_jacobian_com_coordinates."""
+        self.twists = np.zeros((k, 6))
+        """Frame twists (linear, angular) in world axes (k, 6) [m/s, rad/s]."""
         self._com_velocity = np.zeros(3)
         self.q = pin.neutral(model)
         self.v = np.zeros(self.nv)
@@ -44,18 +56,26 @@ class RobotDynamics:
         """Generalized gravity forces g(q) (nv,) [N, N·m], after compute_gravity()."""
 
     def update(self, q: FloatArray, v: FloatArray) -> None:
-        """Kinematics, Jacobians and CoM at (q (nq,), v (nv,)), Pinocchio convention."""
+        """Kinematics, Jacobians, twists, J̄ and CoM at (q (nq,), v (nv,)).
+
+        Pinocchio convention. The per-frame arrays are computed for all frames at
+        once: a handful of numpy calls, whatever the number of frames.
+        """
         self.q[:] = q
         self.v[:] = v
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)  # forward kinematics + joint J
         pin.updateFramePlacements(model, data)
-        pin.jacobianCenterOfMass(model, data, q, False)  # com[0], Jcom
-        np.dot(data.Jcom, v, out=self._com_velocity)
-        for name, fid in self._frame_ids.items():
-            self._jacobians[name][:] = pin.getFrameJacobian(
-                self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-            )
+        pin.jacobianCenterOfMass(model, data, False)  # com[0], Jcom (kinematics done)
+        jcom = data.Jcom
+        np.dot(jcom, v, out=self._com_velocity)
+        j_all = self._j_all
+        for k, fid in enumerate(self._fids):
+            j_all[k] = pin.getFrameJacobian(model, data, fid, _LWA)
+        np.dot(j_all, v, out=self.twists)
+        jbar = self._jbar_all
+        np.subtract(j_all[:, :3, 6:], jcom[:, 6:], out=jbar[:, :3])
+        jbar[:, 3:] = j_all[:, 3:, 6:]
 
     def compute_gravity(self) -> FloatArray:
         """g(q) (nv,) at the last update's configuration."""
@@ -91,9 +111,13 @@ class RobotDynamics:
         """World-from-frame rotation of an end-effector frame (3, 3)."""
         return self.data.oMf[self._frame_ids[name]].rotation
 
+    def frame_pose(self, name: str) -> FloatArray:
+        """World-from-frame homogeneous transform of an end-effector frame (4, 4)."""
+        return self.data.oMf[self._frame_ids[name]].homogeneous
+
     def frame_jacobian(self, name: str) -> FloatArray:
         """LOCAL_WORLD_ALIGNED Jacobian of an end-effector frame (6, nv)."""
-        return self._jacobians[name]
+        return self._j_all[self.index[name]]
 
     def joint_jacobian_com_coordinates(
         self, name: str, out: FloatArray | None = None
@@ -105,18 +129,24 @@ class RobotDynamics:
         robot's rigid motion is fixed, so J̄ = J_q − [J_com,q; 0]: only the linear
         rows change, by the CoM's own joint Jacobian. Used by eq. (7).
         """
-        jbar = np.array(self._jacobians[name][:, 6:]) if out is None else out
-        if out is not None:
-            jbar[:] = self._jacobians[name][:, 6:]
-        jbar[:3] -= self.data.Jcom[:, 6:]
-        return jbar
+        jbar = self._jbar_all[self.index[name]]
+        if out is None:
+            return jbar.copy()
+        out[:] = jbar
+        return out
+
+    @property
+    def jbar_stacked(self) -> FloatArray:
+        """J̄ of every end-effector, stacked (6k, n) in ``end_effectors`` order."""
+        return self._jbar_all.reshape(-1, self.n_joints)
 
     def frame_velocity(self, name: str) -> FloatArray:
         """Twist (linear, angular) of the frame origin in world axes (6,)."""
-        return self._jacobians[name] @ self.v
+        return self.twists[self.index[name]].copy()
 
     def base_rotation(self) -> FloatArray:
-        """World-from-base rotation (3, 3) from the free-flyer quaternion."""
-        return pin.Quaternion(
-            self.q[6], self.q[3], self.q[4], self.q[5]
-        ).toRotationMatrix()
+        """World-from-base rotation (3, 3), from the free-flyer joint's placement.
+
+        Forward kinematics already turned the quaternion into this matrix.
+        """
+        return self.data.oMi[1].rotation

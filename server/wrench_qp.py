@@ -26,9 +26,23 @@ wrenches valid while meeting (5) as well as possible. The result says which one 
 (``ok`` / ``relaxed``) and the slack norm. If even that fails, F_def is returned
 (``failed``).
 
+**Solved in the null space of (5).** Moving the moment point from the CoM x_c to
+the world origin is an invertible map T(x_c) on wrenches, so (5) is the same as
+``G₀ F = T(x_c)⁻¹ w_des =: w₀`` with the grasp matrix G₀ at the origin — constant
+while the contacts stand still. Every solution of (5) is then
+``F = K w₀ + N z`` with K = Q⁻¹G₀ᵀ(G₀Q⁻¹G₀ᵀ)⁻¹ (the Q-weighted minimum-norm
+solution, F_def) and N (6ψ, 6ψ−6) a basis of ker G₀, and since K w₀ is Q-orthogonal
+to ker G₀, (4)–(6) become
+
+    min_z  ½ zᵀ (NᵀQN) z     s.t.   (C N) z ≤ h − (C K) w₀
+
+with C, h the stacked contact rows of (6): the same optimum, 6 fewer variables, no
+equality, and per tick only the right-hand side h − (C K) w₀ changes. (While
+contacts switch, Q and h change with the contact shares and the constant matrices
+are recomputed.)
+
 The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
-:meth:`solve` calls ``update`` with the new equality matrix and right-hand side, then
-``solve``.
+:meth:`solve` calls ``update`` with the new right-hand side, then ``solve``.
 """
 
 from __future__ import annotations
@@ -94,10 +108,11 @@ class QPWeights:
 class WrenchDistributionQP:
     """Eq. (4)–(6) for a fixed set of balancing contacts, persistent solvers.
 
-    Two piqp solvers live as long as the contact set: the hard problem (4)–(6),
-    solved every tick, and the relaxed one (L1 slack on eq. 5), solved only on the
-    ticks where piqp reports the hard one infeasible or fails. A feasible tick costs
-    one small QP (6ψ variables); an infeasible one costs both.
+    Two piqp solvers live as long as the contact set: the hard problem (4)–(6) in
+    the null space of (5), solved every tick, and the relaxed one (L1 slack on
+    eq. 5), solved only on the ticks where piqp reports the hard one infeasible or
+    fails. A feasible tick costs one small QP (6ψ − 6 variables, no equality); an
+    infeasible one costs both.
     """
 
     def __init__(self, weights: QPWeights = QPWeights()) -> None:
@@ -157,10 +172,37 @@ class WrenchDistributionQP:
         self._skew_com = np.zeros((3, 3))
         self._b = np.zeros(6)
 
-        # hard problem: x = F
-        self._a_hard = np.asfortranarray(self._grasp.copy())
+        # G(x_c) is affine in the CoM: vec(G(x_c)) = vec(G(0)) + S_c x_c, with vec in
+        # column-major order (the solver's), so a tick writes A with two numpy calls.
+        self._a_at_zero = self._column_major(self.grasp_matrix(np.zeros(3)))
+        self._a_slope = np.column_stack(
+            [
+                self._column_major(self.grasp_matrix(e)) - self._a_at_zero
+                for e in np.eye(3)
+            ]
+        )
+        self._a_shift = np.zeros(self._a_at_zero.shape)
+        self.grasp_matrix(np.zeros(3))
+        self._a_current = np.zeros((6, nf), order="F")  # G(x_c), the relaxed A
+        self._a_current_flat = self._a_current.T.reshape(-1)  # a view, column-major
+        assert np.shares_memory(self._a_current_flat, self._a_current)
+        # hard problem in the null space of (5): x = z, F = K w₀ + N z
+        grasp_at_origin = self._moment_rows_at_origin  # (3, nf) moment rows of G₀
+        g0 = np.vstack([self._force_selector, grasp_at_origin])
+        _, sv, vt = np.linalg.svd(g0)
+        assert sv[-1] > 1e-9, "the grasp matrix has full row rank"
+        self._null = np.ascontiguousarray(vt[6:].T)  # N (nf, nf − 6), orthonormal
+        self._g0 = g0
+        self._c_rows = g_f
+        self._c_null = np.asfortranarray(g_f @ self._null)  # C N
+        self._w0 = np.zeros(6)
+        self._h_z = np.zeros(rows)
+        self._h_shift = np.zeros(rows)
+        self._forces = np.zeros(nf)
+        self._reduce(q_diag)
+        nz = nf - 6
         self._hard = _solver(
-            np.diag(q_diag), np.zeros(nf), self._a_hard, self._b, g_f, h_l, h_u, None
+            self._p_null, np.zeros(nz), None, None, self._c_null, h_l, h_u, None
         )
         # relaxed problem: x = (F, s⁺, s⁻), G F + s⁺ − s⁻ = w_des, s ≥ 0
         n = nf + 12
@@ -178,7 +220,6 @@ class WrenchDistributionQP:
         x_l = np.full(n, -np.inf)
         x_l[nf:] = 0.0
         self._relaxed = _solver(p, c, self._a_relaxed, self._b, g, h_l, h_u, x_l)
-        self._p_hard = np.asfortranarray(np.diag(q_diag))
         self._p_relaxed = np.asfortranarray(p)
 
     def set_shares(
@@ -203,10 +244,20 @@ class WrenchDistributionQP:
             self._h_u[r0:r1] = scaled
         diag = self._q_diag / np.repeat(shares, 6) ** 2
         nf = 6 * self.num_contacts
-        self._p_hard[np.diag_indices(nf)] = diag
         self._p_relaxed[np.arange(nf), np.arange(nf)] = diag
-        self._hard.update(P=self._p_hard, h_u=self._h_u)
+        self._reduce(diag)
+        self._hard.update(P=self._p_null)  # h_u is set by every solve
         self._relaxed.update(P=self._p_relaxed, h_u=self._h_u)
+
+    def _reduce(self, q_diag: FloatArray) -> None:
+        """The null-space problem's matrices for the weights Q = diag(q_diag)."""
+        g0, null = self._g0, self._null
+        q_inv_gt = g0.T / q_diag[:, None]
+        self._k_min_norm = np.ascontiguousarray(
+            q_inv_gt @ np.linalg.inv(g0 @ q_inv_gt)
+        )  # K (nf, 6)
+        self._c_k = np.ascontiguousarray(self._c_rows @ self._k_min_norm)  # C K
+        self._p_null = np.asfortranarray(null.T @ (q_diag[:, None] * null))
 
     def grasp_matrix(self, com: FloatArray) -> FloatArray:
         """[Ad_1ᵀ … Ad_ψᵀ] (6, 6ψ): contact wrenches -> total wrench at the CoM.
@@ -223,6 +274,10 @@ class WrenchDistributionQP:
             self._moment_rows_at_origin, self._moment_shift, out=self._grasp[3:]
         )
         return self._grasp
+
+    @staticmethod
+    def _column_major(matrix: FloatArray) -> FloatArray:
+        return np.asfortranarray(matrix).T.reshape(-1).copy()
 
     def default_distribution(
         self, grasp: FloatArray, wrench_at_com: FloatArray
@@ -244,18 +299,39 @@ class WrenchDistributionQP:
             )
         nf = 6 * psi
         start = time.perf_counter()
-        grasp = self.grasp_matrix(com)
-        self._a_hard[:] = grasp
-        self._b[:] = wrench_at_com
+        # w₀ = T(x_c)⁻¹ w_des: the same wrench with its moment at the world origin
+        cx, cy, cz = com.tolist()
+        fx, fy, fz, mx, my, mz = wrench_at_com.tolist()
+        w0 = self._w0
+        w0[:] = (
+            fx,
+            fy,
+            fz,
+            mx + cy * fz - cz * fy,
+            my + cz * fx - cx * fz,
+            mz + cx * fy - cy * fx,
+        )
+        h_z = self._h_z
+        np.dot(self._c_k, w0, out=self._h_shift)
+        np.subtract(self._h_u, self._h_shift, out=h_z)  # h − C K w₀
         hard = self._hard
-        hard.update(A=self._a_hard, b=self._b)
+        hard.update(h_u=h_z)
         status = hard.solve()
         result = hard.result
-        x = result.x
+        z = result.x
         iterations = int(result.info.iter)
-        if status == _SOLVED and math.isfinite(float(x.sum())):
+        if status == _SOLVED and math.isfinite(float(z.sum())):
+            forces = self._forces
+            np.dot(self._k_min_norm, w0, out=forces)
+            forces += self._null @ z  # F = K w₀ + N z
             elapsed = (time.perf_counter() - start) * 1e6
-            return QPResult(x.reshape(psi, 6).copy(), "ok", 0.0, elapsed, iterations)
+            return QPResult(
+                forces.reshape(psi, 6).copy(), "ok", 0.0, elapsed, iterations
+            )
+        np.dot(self._a_slope, com, out=self._a_shift)
+        np.add(self._a_at_zero, self._a_shift, out=self._a_current_flat)  # G(x_c)
+        grasp = self._a_current
+        self._b[:] = wrench_at_com
         relaxed = self._relaxed
         self._a_relaxed[:, :nf] = grasp
         relaxed.update(A=self._a_relaxed, b=self._b)
@@ -281,8 +357,8 @@ class WrenchDistributionQP:
 def _solver(
     p: FloatArray,
     c: FloatArray,
-    a: FloatArray,
-    b: FloatArray,
+    a: FloatArray | None,
+    b: FloatArray | None,
     g: FloatArray,
     h_l: FloatArray,
     h_u: FloatArray,
@@ -297,7 +373,7 @@ def _solver(
     solver.setup(
         np.asfortranarray(p),
         c,
-        np.asfortranarray(a),
+        None if a is None else np.asfortranarray(a),
         b,
         np.asfortranarray(g),
         h_l,
