@@ -106,6 +106,8 @@ class DragPush:
         self._thread: threading.Thread | None = None
         self._links: dict[str, tuple[str, int]] = {}
         self.pushes_sent = 0
+        self.allowed: Callable[[int], bool] = lambda client_id: True
+        """Whether a viewer may push (the lecture-token gate sets this)."""
         self.last_force = np.zeros(3)
         scene = server.scene
         self._spring = scene.add_line_segments(
@@ -146,6 +148,8 @@ class DragPush:
         pointer = np.asarray(event.end_position, dtype=float)
         with self._lock:
             if event.phase == "start":
+                if not self.allowed(event.client_id):
+                    return
                 link, body_id = entry
                 snap = self._get_sim().snapshot
                 if body_id >= len(snap.body_xpos):

@@ -25,6 +25,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -36,7 +37,7 @@ from server import external_forces
 from server.drag_push import DragPush
 from server.gui_panel import ControlPanel
 from server.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
-from server.model_loading import COLLISION_GROUP, VISUAL_GROUP
+from server.model_loading import COLLISION_GROUP, VISUAL_GROUP, load_models
 from server.overlays import (
     DEFAULT_ROBOT_OPACITY,
     Frame,
@@ -44,6 +45,7 @@ from server.overlays import (
     SiteTable,
     derive_frame,
 )
+from server.scenario_loading import load_scenario
 from server.simulation import Simulation
 
 log = logging.getLogger(__name__)
@@ -338,9 +340,13 @@ class PoseWriter:
 class SceneView:
     """Builds the viser scene once and streams poses, overlays, plots and status."""
 
-    def __init__(self, server: viser.ViserServer, sim: Simulation) -> None:
+    def __init__(
+        self, server: viser.ViserServer, sim: Simulation, lab: Any | None = None
+    ) -> None:
         self.server = server
         self.sim = sim
+        self._lab = lab
+        """The :class:`~server.app.BalanceLab` (scenario loading, lecture token)."""
         self._lock = threading.RLock()
         """Held while a frame is pushed and while rebinding (never across frames)."""
         server.scene.set_up_direction("+z")
@@ -381,7 +387,12 @@ class SceneView:
             self.overlays.build_gui,
             self._build_plots,
             self.drag,
+            get_token=self._token,
         )
+        self.panel.load_scenario = self.load_scenario
+        self.drag.allowed = self.panel.gate.allowed
+        if lab is not None:
+            self.attach_lab(lab)
         self._poses = PoseWriter()
         self._nodes: list[BodyNode] = []
         self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
@@ -397,6 +408,29 @@ class SceneView:
         self.busy_seconds = 0.0
         """CPU time the streaming thread has used so far [s] (benchmarks)."""
         server.on_client_connect(self._on_connect)
+
+    # -- the lab: scenario loading and the lecture token --
+
+    def attach_lab(self, lab: Any) -> None:
+        """Use ``lab``'s scenario loader and lecture token (``lab.config.token``,
+        checked by ``lab.token_matches`` when it has one)."""
+        self._lab = lab
+        self.panel.gate.set_matcher(getattr(lab, "token_matches", None))
+
+    def _token(self) -> str | None:
+        config = getattr(self._lab, "config", None)
+        token = getattr(config, "token", None)
+        return str(token) if token else None
+
+    def load_scenario(self, name: str) -> None:
+        """Load scenario ``name`` the way ``POST /api/scenario`` does."""
+        if self._lab is not None:
+            self._lab.load_scenario(name)  # rebinds this view
+            return
+        scenario = load_scenario(name)
+        models = load_models(scenario.variant, scenario.objects)
+        self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
+        self.rebind(self.sim)
 
     def _build_plots(self, folder: viser.GuiFolderHandle) -> None:
         self.plots.set_container(folder)
@@ -493,6 +527,7 @@ class SceneView:
         log.info("3-D view rebound to scenario '%s'", sim.scenario)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        self.panel.on_connect(client)
         client.camera.position = CAMERA_POSITION
         client.camera.look_at = CAMERA_LOOK_AT
         client.camera.up_direction = (0.0, 0.0, 1.0)
@@ -503,6 +538,7 @@ class SceneView:
     def start(self) -> None:
         self._stop.clear()
         self.drag.start()
+        self.panel.scenarios.start()
         self._thread = threading.Thread(
             target=self._run, name="viser-stream", daemon=True
         )
@@ -511,6 +547,7 @@ class SceneView:
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
         self.drag.stop(timeout)
+        self.panel.scenarios.stop(timeout)
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None

@@ -111,6 +111,14 @@ def number_input(page: Any, label: str) -> Any:
     return box.locator("input:not([type=checkbox])").last
 
 
+def text_input(page: Any, label: str) -> Any:
+    """The text box of a viser text field, by its label."""
+    row = page.locator("label", has_text=label).first.locator(
+        "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]"
+    )
+    return row.locator("input").first
+
+
 def project(lab: RunningLab, page: Any, point: np.ndarray) -> tuple[float, float]:
     """Page pixel of a world point, with the viewer's camera (pinhole, vertical
     field of view)."""
@@ -331,3 +339,170 @@ def test_landing_page_lists_the_lessons(running_lab: RunningLab, page: Any) -> N
         assert loaded > 0, "web/screenshot.png is missing"
     finally:
         landing.close()
+
+
+# -- scenario picker, contact switches, lecture token (kept last: they change the
+# -- lab's scenario and its token) --
+
+TOKEN = "lecture-token-for-tests"
+
+
+def contacts(lab: RunningLab) -> dict:
+    return api(lab, "GET", "/api/contacts")
+
+
+def button(page: Any, label: str) -> Any:
+    return page.get_by_role("button", name=label).first
+
+
+def choose(page: Any, label: str, option: str) -> None:
+    """Pick ``option`` in the viser dropdown labelled ``label`` (a Mantine select)."""
+    page.get_by_label(label, exact=True).first.click(force=True)
+    page.get_by_role("option", name=option, exact=True).first.click(force=True)
+
+
+def test_scenario_picker_loads_a_scenario(running_lab: RunningLab, page: Any) -> None:
+    page.set_viewport_size(SMALL_VIEWPORT)
+    page.get_by_role("tab", name="Controls").click(force=True)
+    picker = running_lab.lab.view.panel.scenarios
+    # the variant scenario is flagged in the list and in its description
+    choose(page, "Scenario", "box_carry_25kg (NOT the real robot)")
+    wait_for(
+        lambda: "NOT the real robot" in picker.description.content,
+        15,
+        "the variant's warning under the picker",
+    )
+    choose(page, "Scenario", "contact_switching")
+    wait_for(
+        lambda: picker.description.content.startswith("Experiment 4 of the paper"),
+        15,
+        "contact_switching's description",
+    )
+    with paused(running_lab):  # fewer frames to draw while the scene is rebuilt
+        button(page, "Load scenario").click(force=True)
+        wait_for(
+            lambda: (
+                api(running_lab, "GET", "/api/state")["scenario"] == "contact_switching"
+            ),
+            60,
+            "the API to report the loaded scenario",
+        )
+    wait_for(
+        lambda: status_value(page, "scenario") == "contact_switching",
+        30,
+        "the status panel to show the new scenario",
+    )
+
+
+def test_contact_switch_button_starts_the_switch(
+    running_lab: RunningLab, page: Any
+) -> None:
+    lab = running_lab.lab
+    if lab.sim.scenario != "contact_switching":
+        lab.load_scenario("contact_switching")
+    api(running_lab, "POST", "/api/reset")
+    target = ["left_foot", "right_foot", "right_hand"]
+    label = "Switch to left foot + right foot + right hand"
+    # the button exists but is disabled while the hand is off the wall
+    api(running_lab, "POST", "/api/pause")
+    try:
+        wall = button(page, "Right hand onto the wall")
+        wall.wait_for(timeout=15_000)
+        switch = button(page, label)
+        wait_for(lambda: switch.count() and switch.is_disabled(), 20, "disabled")
+        page.get_by_text("not in contact: right_hand", exact=False).first.wait_for(
+            timeout=15_000
+        )
+        wall.click(force=True)  # the scenario's own move (t = 0.5 s) goes there too
+    finally:
+        api(running_lab, "POST", "/api/resume")
+    # the scenario switches by itself at t = 4 s: stop as soon as the hand touches
+    wait_for(
+        lambda: "right_hand" in contacts(running_lab)["in_contact"],
+        60,
+        "the right hand on the wall",
+    )
+    with paused(running_lab) as state:
+        assert state["time"] < 4.0, "too slow: the scenario's own switch started"
+        assert contacts(running_lab)["switch"] is None
+        wait_for(lambda: switch.is_enabled(), 20, f"'{label}' enabled")
+        switch.click(force=True)
+        started = wait_for(
+            lambda: contacts(running_lab)["switch"], 15, "the switch in /api/contacts"
+        )
+        assert started["target"] == target
+    # running again: the controller reports the switch and the status panel its
+    # phase and α (the scenario's own switch at t = 4 s is refused: one at a time)
+    switching = wait_for(
+        lambda: api(running_lab, "GET", "/api/state")["controller"]["switch"],
+        20,
+        "the switch in GET /api/state",
+    )
+    assert switching["target"] == target
+    wait_for(
+        lambda: "α" in (status_value(page, "contact switch") or ""),
+        30,
+        "switch phase and α in the status panel",
+    )
+    page.screenshot(path=str(ARTIFACTS / "demo_contact_switch.png"), timeout=120_000)
+
+
+@contextmanager
+def lecture_token(lab: RunningLab, token: str) -> Iterator[None]:
+    """The lab runs with ``token`` for the block (as with ``--token``)."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    real = lab.lab
+    view = real.view
+    if "token" in {f.name for f in dataclasses.fields(real.config)}:
+        old = real.config
+        real.config = dataclasses.replace(old, token=token)
+        view.attach_lab(real)
+        try:
+            yield
+        finally:
+            real.config = old
+    else:  # the lab's --token option is not there yet: give the view the token
+        view.attach_lab(
+            SimpleNamespace(
+                config=SimpleNamespace(token=token),
+                load_scenario=real.load_scenario,
+            )
+        )
+        try:
+            yield
+        finally:
+            view.attach_lab(real)
+
+
+def test_lecture_token_gates_the_controls(running_lab: RunningLab, page: Any) -> None:
+    headers = {"X-Lab-Token": TOKEN}
+    api(running_lab, "POST", "/api/resume", headers=headers)
+    page.get_by_role("tab", name="Controls").click(force=True)
+    with lecture_token(running_lab, TOKEN):
+        page.locator("label", has_text="Lecture token").first.wait_for(timeout=20_000)
+        field = text_input(page, "Lecture token")
+        pause = button(page, "Pause")
+        load = button(page, "Load scenario")
+        wait_for(lambda: pause.is_disabled() and load.is_disabled(), 20, "locked")
+        page.get_by_text("Watching only", exact=False).first.wait_for(timeout=10_000)
+        field.fill("wrong-token", force=True)
+        page.wait_for_timeout(1000)
+        assert pause.is_disabled()
+        field.fill(TOKEN, force=True)
+        wait_for(lambda: pause.is_enabled() and load.is_enabled(), 20, "unlocked")
+        pause.click(force=True)
+        wait_for(
+            lambda: api(running_lab, "GET", "/api/state")["status"] == "paused",
+            15,
+            "the unlocked Pause button to pause the simulation",
+        )
+        api(running_lab, "POST", "/api/resume", headers=headers)
+    # without a token again, everyone may use the controls
+    wait_for(lambda: pause.is_enabled(), 20, "the controls open without a token")
+    wait_for(
+        lambda: page.locator("label", has_text="Lecture token").count() == 0,
+        20,
+        "the token field removed",
+    )
