@@ -3,8 +3,12 @@
 Runs a scenario as fast as possible and writes ``DIR/NAME.csv`` (all signals at
 100 Hz) and ``DIR/NAME.png``, laid out like the paper's Fig. 5–8: (a) right hand and
 (b) left hand commanded compliance forces, (c) CoM x/y, (d) ZMP x/y (measured, from
-the foot force/torque sensors), (e) CoM and ZMP over the support polygon of the
-feet, and for contact switching the potential H of every candidate configuration.
+the force/torque sensors of the balancing feet), (e) CoM and ZMP over the support
+polygon of the feet, and for contact switching the potential H of every candidate
+configuration. When a foot interacts (``foot_push``, Fig. 7), panel (a) shows that
+foot's commanded force, (b) the right hand's, and (e) the balancing foot's polygon
+with the static-equilibrium CoM area (orange) at the moment of the largest foot
+force.
 """
 
 from __future__ import annotations
@@ -22,11 +26,11 @@ from server.model_loading import load_models
 from server.scenario_loading import load_scenario, scenario_names
 from server.simulation import Simulation
 from server.snapshot import StateSnapshot
-from server.support_areas import support_polygon
+from server.support_areas import static_com_polygon, support_polygon
 
 SAMPLE_PERIOD = 0.01
 """Recording period [s]."""
-HANDS = ("right_hand", "left_hand")
+END_EFFECTORS = ("right_hand", "left_hand", "right_foot", "left_foot")
 
 
 def measured_zmp(
@@ -39,8 +43,8 @@ def measured_zmp(
     y = Σ(p_y f_z + τ_x) / Σ f_z.
     """
     fz = num_x = num_y = 0.0
-    for foot, w in snap.foot_wrenches.items():
-        p = sole_positions[foot]
+    for foot, p in sole_positions.items():
+        w = snap.foot_wrenches[foot]
         fz += w[2]
         num_x += p[0] * w[2] - w[4] - p[2] * w[0]
         num_y += p[1] * w[2] + w[3] - p[2] * w[1]
@@ -56,13 +60,22 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
     if mode is not None:
         sim.balance_controller.set_mode(mode)
     steps = max(1, round(SAMPLE_PERIOD / sim.dt))
-    feet_polygon = support_polygon(sim.balance_controller.make_contacts(sim.feet))
+    ctrl_obj = sim.balance_controller
+    areas = {"polygon": support_polygon(ctrl_obj.make_contacts(sim.feet))}
+    largest_foot_force = 0.0
+    movable = {o.name: sim.model.body(o.name).id for o in spec.objects if not o.fixed}
     rows: list[dict] = []
     while sim.data.time < spec.duration - 1e-9:
         sim.step(steps)
         snap = sim.snapshot
         ctrl = snap.controller
-        soles = {f: sim.dynamics.frame_position(f).copy() for f in sim.feet}
+        # the ZMP of the balancing feet only: a foot that pushes an object measures
+        # that push, which is no ground reaction (as in the paper's Fig. 7e)
+        soles = {
+            f: sim.dynamics.frame_position(f).copy()
+            for f in sim.feet
+            if f in ctrl.get("balancing", sim.feet)
+        }
         zmp = measured_zmp(snap, soles)
         row = {
             "time": snap.time,
@@ -78,14 +91,33 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
             "balancing": "+".join(ctrl.get("balancing", [])),
             "switch_phase": (ctrl.get("switch") or {}).get("phase", ""),
         }
-        for hand in HANDS:
-            # the force the hand exerts on the environment: the compliance's F_cmd =
-            # −F_int while it interacts, −(its QP contact wrench) while it balances
-            w = ctrl.get("interaction_wrenches", {}).get(hand)
-            if w is None:
-                w = ctrl.get("contact_wrenches", {}).get(hand)
+        row["interacting"] = "+".join(ctrl.get("interacting", []))
+        for obj, body in movable.items():
             for axis, k in zip("xyz", range(3), strict=True):
-                row[f"{hand}_f{axis}"] = -w[k] if w is not None else math.nan
+                row[f"{obj}_{axis}"] = float(sim.data.xpos[body, k])
+        for ee in END_EFFECTORS:
+            # the force the end-effector exerts on the environment: the compliance's
+            # F_cmd = −F_int while it interacts, −(its QP contact wrench) while it
+            # balances
+            w = ctrl.get("interaction_wrenches", {}).get(ee)
+            if w is None:
+                w = ctrl.get("contact_wrenches", {}).get(ee)
+            for axis, k in zip("xyz", range(3), strict=True):
+                row[f"{ee}_f{axis}"] = -w[k] if w is not None else math.nan
+        for foot in sim.feet:
+            w = ctrl.get("interaction_wrenches", {}).get(foot)
+            force = float(np.linalg.norm(w[:3])) if w is not None else 0.0
+            if force > largest_foot_force:
+                # the CoM area of Fig. 7e: static equilibrium under this push
+                largest_foot_force = force
+                areas["foot"] = foot
+                areas["balancing"] = "+".join(ctrl_obj.balancing)
+                areas["polygon"] = support_polygon(
+                    ctrl_obj.make_contacts(
+                        [f for f in ctrl_obj.balancing if f in sim.feet]
+                    )
+                )
+                areas["com_area"] = static_com_polygon(ctrl_obj.potential)
         for cname, w in ctrl.get("contact_wrenches", {}).items():
             row[f"fz_cmd[{cname}]"] = w[2]
         for foot, w in snap.foot_wrenches.items():
@@ -101,12 +133,12 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
         writer.writeheader()
         writer.writerows(rows)
     png_path = out / f"{name}.png"
-    plot(name, spec.description, rows, feet_polygon, png_path)
+    plot(name, spec.description, rows, areas, png_path)
     return csv_path, png_path, rows
 
 
 def plot(
-    name: str, description: str, rows: list[dict], polygon: np.ndarray, path: Path
+    name: str, description: str, rows: list[dict], areas: dict, path: Path
 ) -> None:
     import matplotlib
 
@@ -119,12 +151,26 @@ def plot(
     panels = 6 if h_keys else 5
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
     axes = axes.ravel()
-    for ax, hand, label in (
-        (axes[0], "right_hand", "(a) right hand"),
-        (axes[1], "left_hand", "(b) left hand"),
-    ):
-        for axis in "xyz":
-            ax.plot(t, col(f"{hand}_f{axis}"), label=f"F{axis}")
+    panels_ab = [("right_hand", "(a) right hand"), ("left_hand", "(b) left hand")]
+    if "foot" in areas:  # Fig. 7: the pushing foot, then the supporting hand
+        foot = areas["foot"]
+        panels_ab = [
+            (foot, f"(a) {foot.replace('_', ' ')}"),
+            ("right_hand", "(b) right hand"),
+        ]
+    for ax, (ee, label) in zip(axes[:2], panels_ab, strict=True):
+        forces = np.array([col(f"{ee}_f{a}") for a in "xyz"])
+        if ee.endswith("_foot"):  # its compliance force only, not its ground force
+            forces[:, [ee not in r.get("interacting", "") for r in rows]] = math.nan
+        for axis, values in zip("xyz", forces, strict=True):
+            ax.plot(t, values, label=f"F{axis}")
+        ax.plot(
+            t,
+            np.linalg.norm(forces, axis=0),
+            "k",
+            lw=0.8,
+            label="|F|",
+        )
         ax.set_title(f"{label}: commanded force on the environment")
         ax.set_xlabel("t [s]")
         ax.set_ylabel("[N]")
@@ -140,13 +186,33 @@ def plot(
         ax.set_ylabel("[m]")
         ax.legend(loc="best", fontsize=8)
     ax = axes[4]
+    polygon = areas["polygon"]
     if len(polygon):
         closed = np.vstack([polygon, polygon[:1]])
         ax.fill(
             closed[:, 0], closed[:, 1], color="0.85", label="support polygon (feet)"
         )
-    ax.plot(col("com_x"), col("com_y"), label="CoM")
-    ax.plot(col("zmp_x"), col("zmp_y"), ".", ms=2, label="ZMP")
+    com_area = areas.get("com_area", np.zeros((0, 2)))
+    if len(com_area):
+        closed = np.vstack([com_area, com_area[:1]])
+        ax.fill(
+            closed[:, 0],
+            closed[:, 1],
+            color="orange",
+            alpha=0.35,
+            label="CoM area at the largest push",
+        )
+    # with a pushing foot, only the configuration it balances on (Fig. 7e)
+    phase = np.array(
+        [areas.get("balancing", r["balancing"]) == r["balancing"] for r in rows]
+    )
+    where = (
+        " (" + areas["balancing"].replace("+", " + ") + ")"
+        if "balancing" in areas
+        else ""
+    )
+    ax.plot(col("com_x")[phase], col("com_y")[phase], label="CoM" + where)
+    ax.plot(col("zmp_x")[phase], col("zmp_y")[phase], ".", ms=2, label="ZMP")
     ax.set_aspect("equal")
     ax.set_title("(e) CoM and ZMP over the support polygon")
     ax.set_xlabel("x [m]")

@@ -90,6 +90,18 @@ def test_table_push_moves_the_com_out_of_the_support_polygon(table_run) -> None:
     assert 40.0 < np.nanmax(push) < 100.0  # the paper's range: 60.8 and 79.5 N
     zx, zy = column(rows, "zmp_x"), column(rows, "zmp_y")
     assert inside_feet_polygon(zx, zy, -0.0088 - 0.105, front)
+    # the table really slides, about as far as the hands' 0.25 m trajectory
+    moved = column(rows, "table_x")[-1] - column(rows, "table_x")[0]
+    assert 0.15 < moved < 0.3
+    # Coulomb: sliding needs the floor friction force μ m g on the table
+    friction = spec.objects[0].floor_friction * 50.0 * 9.81
+    total = column(rows, "right_hand_fx") + column(rows, "left_hand_fx")
+    sliding = np.gradient(column(rows, "table_x"), column(rows, "time")) > 0.02
+    print(
+        f"table_push: push while sliding {np.nanmedian(total[sliding]):.0f} N, "
+        f"μ m g = {friction:.0f} N, table moved {moved:.3f} m"
+    )
+    assert np.nanmedian(total[sliding]) == pytest.approx(friction, rel=0.25)
 
 
 def test_contact_switching_ends_on_left_foot_and_right_hand() -> None:
@@ -114,3 +126,37 @@ def test_contact_switching_ends_on_left_foot_and_right_hand() -> None:
         [r for r in rows if "right_hand" in r["balancing"]], "fz_cmd[right_hand]"
     )
     assert np.nanmax(hand) > 20.0
+
+
+def test_foot_push_balances_on_a_foot_and_a_hand_while_the_other_foot_pushes() -> None:
+    """Experiment 3 (Fig. 7): on the left foot and the right hand, the right foot
+    pushes a 19.8 kg object; the hand stays under the paper's 100 N threshold and
+    the left foot's ZMP stays inside its sole."""
+    _, _, rows = run("foot_push", ARTIFACTS / "experiments")
+    assert all(r["status"] == "standing" for r in rows)
+    order = list(dict.fromkeys(r["balancing"] for r in rows))
+    assert order[-1] == "left_foot+right_hand"
+    pushing = np.array(["right_foot" in r["interacting"] for r in rows])
+    foot = np.linalg.norm([column(rows, f"right_foot_f{a}") for a in "xyz"], axis=0)[
+        pushing
+    ]
+    spec = load_scenario("foot_push")
+    obj = next(o for o in spec.objects if o.name == "extinguisher")
+    friction = obj.floor_friction * obj.mass * 9.81
+    moved = column(rows, "extinguisher_x")[-1] - column(rows, "extinguisher_x")[0]
+    print(
+        f"foot_push: peak foot force {foot.max():.1f} N (paper 70.3 N, μ m g "
+        f"{friction:.0f} N), object moved {moved:.3f} m"
+    )
+    assert foot.max() == pytest.approx(friction, rel=0.25)
+    assert moved > 0.05
+    assert foot[-1] < 10.0  # the foot retreats: its force goes back to zero
+    fh = np.array([r["balancing"] == "left_foot+right_hand" for r in rows])
+    hand = np.linalg.norm([column(rows, f"right_hand_f{a}") for a in "xyz"], axis=0)
+    assert np.nanmax(hand[fh]) < 100.0  # the paper's hand threshold
+    assert np.all(np.abs(column(rows, "fz_meas[right_foot]")[fh & ~pushing]) < 5.0)
+    # the ZMP of the left foot (its F/T sensor) inside its sole, centre
+    # (-0.0088, 0.0848), half extents 0.105 x 0.065
+    zx, zy = column(rows, "zmp_x")[fh], column(rows, "zmp_y")[fh]
+    assert inside_feet_polygon(zx, zy, -0.0088 - 0.105, -0.0088 + 0.105)
+    assert np.all(np.abs(zy - 0.0848) <= 0.065 + ZMP_MARGIN)
