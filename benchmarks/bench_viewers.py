@@ -2,10 +2,9 @@
 
 The lab (simulation thread + viser streaming thread) runs in this process. The
 viewers are real websocket clients in a **separate process**, so their own cost does
-not land on the lab's GIL: each opens viser's websocket with the version
-subprotocol a browser sends (``viser-v<version>``), receives the scene backlog and
-then the live stream, and counts what it gets (it does not render — rendering is
-the browser's cost, on the viewer's machine). The robot is kept moving by a
+not land on the lab's GIL (benchmarks/viewer_clients.py: each receives the scene
+backlog and then the live stream, and counts what it gets; it does not render —
+rendering is the browser's cost, on the viewer's machine). The robot is kept moving by a
 0.5 Hz ±40 N hand force, so poses and overlays stream continuously (a still robot
 sends almost nothing).
 
@@ -16,9 +15,7 @@ Prints one markdown table of medians over the measurement window.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import math
-import multiprocessing as mp
 import os
 import socket
 import threading
@@ -26,6 +23,8 @@ import time
 from dataclasses import replace
 
 import numpy as np
+
+from benchmarks.viewer_clients import ViewerProcess
 
 VIEWER_COUNTS = (0, 1, 5, 10)
 """0 is the reference: the lab streaming to nobody."""
@@ -43,56 +42,6 @@ def _free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
-
-
-def _viewers(port: int, count: int, seconds: float, out: mp.Queue) -> None:
-    """Child process: ``count`` websocket viewers for ``seconds``; reports totals."""
-    import msgspec
-    import viser
-    import websockets
-    from viser._messages import ViewerCameraMessage
-
-    # what a browser sends first: viser counts a client as connected (and runs
-    # on_client_connect) after its first camera message
-    camera = ViewerCameraMessage(
-        wxyz=(1.0, 0.0, 0.0, 0.0),
-        position=(3.0, -2.5, 2.0),
-        fov=0.85,
-        near=0.01,
-        far=100.0,
-        image_height=800,
-        image_width=1280,
-        look_at=(0.0, 0.0, 0.6),
-        up_direction=(0.0, 0.0, 1.0),
-    )
-    hello = msgspec.msgpack.encode(camera.as_serializable_dict())
-
-    async def viewer(stats: list[int]) -> None:
-        async with websockets.connect(
-            f"ws://127.0.0.1:{port}",
-            subprotocols=[f"viser-v{viser.__version__}"],
-            max_size=None,
-            compression=None,
-        ) as ws:
-            await ws.send(hello)
-            stats[2] = 1
-            start = time.monotonic()
-            deadline = start + seconds
-            while (left := deadline - time.monotonic()) > 0:
-                try:
-                    message = await asyncio.wait_for(ws.recv(), timeout=left)
-                except TimeoutError:
-                    break
-                if time.monotonic() - start > WARMUP:  # the backlog is over
-                    stats[0] += 1
-                    stats[1] += len(message)
-
-    async def run() -> list[list[int]]:
-        stats = [[0, 0, 0] for _ in range(count)]
-        await asyncio.gather(*(viewer(s) for s in stats))
-        return stats
-
-    out.put(asyncio.run(run()))
 
 
 def _measure(count: int) -> dict[str, float]:
@@ -120,14 +69,10 @@ def _measure(count: int) -> dict[str, float]:
     try:
         time.sleep(2.0)  # settle
         wiggler.start()
-        ctx = mp.get_context("spawn")
-        results: mp.Queue = ctx.Queue()
         total = WARMUP + WINDOW + 2.0
-        proc = ctx.Process(
-            target=_viewers, args=(config.viser_port, count, total, results)
-        )
+        viewers = ViewerProcess(config.viser_port, count, total, WARMUP)
         if count:
-            proc.start()
+            viewers.start()
         deadline = time.monotonic() + 30.0
         while len(lab.viser.get_clients()) < count and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -146,13 +91,11 @@ def _measure(count: int) -> dict[str, float]:
         stream_cpu = (view.busy_seconds - busy0) / wall
         process_cpu = (time.process_time() - cpu0) / wall
         frames = (view.frames_sent - frames0) / wall
-        stats = results.get(timeout=total + 30.0) if count else [[0, 0, 0]]
-        if count:
-            proc.join(10.0)
+        stats = viewers.results(timeout=30.0) if count else []
     finally:
         stop.set()
         lab.stop()
-    received = np.array([s[1] for s in stats], dtype=float)
+    received = np.array([s.received_bytes for s in stats] or [0], dtype=float)
     return {
         "viewers": count,
         "connected": connected,

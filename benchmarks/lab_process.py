@@ -1,0 +1,127 @@
+"""The lab as a separate server process (``python -m server``), as deployed.
+
+Load, soak and capacity measurements drive a real server process over HTTP and
+websockets, so their clients' cost stays out of its GIL and its memory (RSS, from
+/proc) is the server's alone.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+MALLOC_ARENAS = "2"
+"""glibc malloc arenas, as the README's container settings set them: with the
+default (8 per core) each API worker thread may get its own arena and the RSS
+climbs by steps for many minutes (measured: +19 % over 9 rounds of all scenarios
+with the default, +12 % with 2, same live Python objects)."""
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def rss_bytes(pid: int) -> int:
+    """Resident set size of process ``pid`` [bytes] (Linux /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise RuntimeError(f"no VmRSS for pid {pid}")
+
+
+class LabProcess:
+    """``python -m server`` on free ports; a context manager that stops it."""
+
+    def __init__(self, *args: str, log_level: str = "warning") -> None:
+        self.api_port = free_port()
+        self.viser_port = free_port()
+        self.api_url = f"http://127.0.0.1:{self.api_port}"
+        self.args = [
+            sys.executable,
+            "-m",
+            "server",
+            "--api-port",
+            str(self.api_port),
+            "--viser-port",
+            str(self.viser_port),
+            "--log-level",
+            log_level,
+            *args,
+        ]
+        self.proc: subprocess.Popen | None = None
+        # a file, not a pipe: a chatty server must never block on a full pipe
+        self._log = tempfile.TemporaryFile()
+
+    def start(self, timeout: float = 60.0) -> LabProcess:
+        self.proc = subprocess.Popen(
+            self.args,
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=self._log,
+            env={
+                **os.environ,
+                "PYTHONUNBUFFERED": "1",
+                "MALLOC_ARENA_MAX": os.environ.get("MALLOC_ARENA_MAX", MALLOC_ARENAS),
+            },
+        )
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(
+                    f"server exited ({self.proc.returncode}): {self.log()[-2000:]}"
+                )
+            try:
+                if httpx.get(f"{self.api_url}/api/health", timeout=1.0).is_success:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        self.stop()
+        raise RuntimeError(f"server did not come up within {timeout:.0f} s")
+
+    @property
+    def pid(self) -> int:
+        assert self.proc is not None
+        return self.proc.pid
+
+    def rss(self) -> int:
+        return rss_bytes(self.pid)
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def log(self) -> str:
+        """The server's stderr so far (its log)."""
+        self._log.seek(0)
+        return self._log.read().decode(errors="replace")
+
+    def stop(self, timeout: float = 15.0) -> str:
+        """SIGTERM, wait, kill if needed; the server's log."""
+        if self.proc is None:
+            return ""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        return self.log()
+
+    def __enter__(self) -> LabProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
