@@ -75,6 +75,21 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         ),
     )
     parser.add_argument(
+        "--root-path",
+        default="",
+        metavar="PREFIX",
+        help="URL prefix a reverse proxy serves the API under, e.g. /s01",
+    )
+    parser.add_argument(
+        "--view-url",
+        default=None,
+        metavar="URL",
+        help=(
+            "where the landing page links the 3-D view, e.g. view/ behind a reverse "
+            "proxy (default: this host at --viser-port)"
+        ),
+    )
+    parser.add_argument(
         "--log-level", default="info", choices=["debug", "info", "warning", "error"]
     )
     args = parser.parse_args(argv)
@@ -100,6 +115,8 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         variant=args.variant,
         auto_reset=args.auto_reset,
         token=args.token,
+        root_path=args.root_path.rstrip("/"),
+        view_url=args.view_url,
     )
 
 
@@ -126,7 +143,11 @@ def main(argv: list[str] | None = None) -> int:
         # uvicorn owns SIGINT/SIGTERM: it returns after a graceful shutdown.
         uvicorn.Server(
             uvicorn.Config(
-                lab.app, host=config.host, port=config.api_port, log_level="warning"
+                lab.app,
+                host=config.host,
+                port=config.api_port,
+                log_level="warning",
+                root_path=config.root_path,
             )
         ).run()
     except (KeyboardInterrupt, _Terminated):

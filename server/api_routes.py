@@ -243,10 +243,13 @@ def create_app(
     viser_port: int | None = None,
     lab: Any | None = None,
     token: str | None = None,
+    view_url: str | None = None,
 ) -> FastAPI:
     """The FastAPI app bound to one running simulation.
 
     ``token``: the shared lecture token (server/access_token.py); None = open.
+    ``view_url``: where the landing page links the 3-D view (e.g. ``view/``
+    behind a reverse proxy); None = this host at ``viser_port``.
     """
     app = FastAPI(
         title="Humanoid balance lab",
@@ -258,6 +261,7 @@ def create_app(
     )
     app.state.sim = sim
     app.state.viser_port = viser_port
+    app.state.view_url = view_url
 
     @app.exception_handler(RequestValidationError)
     async def _on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
@@ -448,7 +452,13 @@ def _mount_web(app: FastAPI) -> None:
     @app.get("/", response_class=HTMLResponse, include_in_schema=False)
     def landing(request: Request) -> HTMLResponse:
         port = request.app.state.viser_port
-        html = index.read_text().replace("{{VISER_PORT}}", str(port or 8080))
+        # a JS string literal: escape quotes, and "<" so it cannot end the script
+        view_url = json.dumps(request.app.state.view_url or "")[1:-1]
+        html = (
+            index.read_text()
+            .replace("{{VISER_PORT}}", str(port or 8080))
+            .replace("{{VIEW_URL}}", view_url.replace("<", "\\u003c"))
+        )
         return HTMLResponse(html.replace("{{LESSONS}}", lessons_html()))
 
     if WEB_DIR.is_dir():

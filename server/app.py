@@ -36,6 +36,12 @@ class LabConfig:
     variant: str = "talos"
     auto_reset: float | None = None
     """Reset this many simulated seconds after a fall [s]; None = never."""
+    root_path: str = ""
+    """URL prefix a reverse proxy serves the API under (e.g. ``/s01``), so that
+    ``/docs`` finds its schema; the proxy strips it before forwarding."""
+    view_url: str | None = None
+    """Where the landing page links the 3-D view (``view/`` behind a proxy);
+    None = this host at ``viser_port``."""
     token: str | None = field(default=None, repr=False)
     """Shared lecture token protecting the state-changing endpoints and GUI
     controls (server/access_token.py); None = open to whoever reaches the ports."""
@@ -61,7 +67,11 @@ class BalanceLab:
         )
         self.view = SceneView(self.viser, self.sim)
         self.app = create_app(
-            self.sim, viser_port=config.viser_port, lab=self, token=config.token
+            self.sim,
+            viser_port=config.viser_port,
+            lab=self,
+            token=config.token,
+            view_url=config.view_url,
         )
 
     def token_matches(self, text: str | None) -> bool:

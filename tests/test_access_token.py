@@ -14,11 +14,15 @@ from pathlib import Path
 
 import httpx
 import pytest
+from fastapi.testclient import TestClient
 
 from server.__main__ import parse_args
 from server.access_token import request_token, token_matches, validate_token
+from server.api_routes import create_app
 from server.app import LabConfig
 from server.errors import CommandError
+from server.model_loading import RobotModels
+from server.simulation import Simulation
 from tests.conftest import RunningLab, free_port
 
 TOKEN = "lecture-7f3a9c"
@@ -174,3 +178,18 @@ def test_command_line_options(monkeypatch: pytest.MonkeyPatch) -> None:
     for argv in (["--token", "short"], ["--auto-reset", "-1"]):
         with pytest.raises(SystemExit):
             parse_args(argv)
+
+
+def test_behind_a_reverse_proxy(models: RobotModels) -> None:
+    """--root-path makes /docs find its schema under the proxy's prefix; --view-url
+    makes the landing page link the 3-D view there (escaped as a JS string)."""
+    config = parse_args(["--root-path", "/s01/", "--view-url", "view/"])
+    assert config.root_path == "/s01" and config.view_url == "view/"
+    sim = Simulation(models, realtime_factor=0.0)
+    app = create_app(sim, viser_port=8080, view_url='view/"</script>')
+    with TestClient(app, root_path="/s01") as client:
+        assert "/s01/openapi.json" in client.get("/docs").text
+        landing = client.get("/").text
+    assert 'a.href = "view/\\"\\u003c/script>" ||' in landing
+    plain = TestClient(create_app(sim, viser_port=8123)).get("/").text
+    assert 'a.href = "" ||' in plain and ":8123/" in plain
