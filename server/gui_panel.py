@@ -339,9 +339,7 @@ class ControlPanel:
     def _lock_note(self) -> str:
         if not self.gate.active:
             return ""
-        return (
-            " <span style='color:#57606a'>· controls need the lecture token</span>"
-        )
+        return " <span style='color:#57606a'>· controls need the lecture token</span>"
 
     def on_connect(self, client: viser.ClientHandle) -> None:
         """A new viewer: its own token field when the controls are gated."""

@@ -21,6 +21,7 @@ the GUI stays.
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -66,6 +67,10 @@ REFRESH_PERIOD = 1.0
 """Every this many seconds [s] all nodes are brought exactly up to date."""
 SKY_LIGHT = 2.0
 """Hemisphere light intensity (with viser's default directional lights)."""
+OBJECT_OPACITY = 0.55
+"""Scene objects (tables, walls, boxes) are see-through: from the default camera
+the wall of contact_switching hides the hand on it, the table of table_push the
+hands and the GIWC slice."""
 CAMERA_POSITION = (2.75, -2.45, 2.0)
 CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
 CAMERA_FOV = 0.85
@@ -416,6 +421,7 @@ class SceneView:
         checked by ``lab.token_matches`` when it has one)."""
         self._lab = lab
         self.panel.gate.set_matcher(getattr(lab, "token_matches", None))
+        self.panel.gate.refresh()  # gate (or open) the controls right away
 
     def _token(self) -> str | None:
         config = getattr(self._lab, "config", None)
@@ -464,7 +470,9 @@ class SceneView:
                     faces=node.faces,
                     color=node.color,
                     flat_shading=False,
-                    opacity=self._robot_opacity_prop() if node.in_robot else None,
+                    opacity=self._robot_opacity_prop()
+                    if node.in_robot
+                    else OBJECT_OPACITY,
                 )
                 if node.in_robot:
                     drag_targets[node.link] = (handle, node.body_id)
@@ -476,6 +484,7 @@ class SceneView:
                     dimensions=tuple(size),
                     color=colour,
                     position=pos,
+                    opacity=OBJECT_OPACITY,
                 )
             )
         self.drag.attach(drag_targets)
@@ -535,7 +544,28 @@ class SceneView:
 
     # -- the streaming thread --
 
+    def _find_lab(self) -> None:
+        """Without ``lab=`` (an older app.py), find the lab that owns this view,
+        so that its lecture token still gates the GUI (a token that protected the
+        API but not the panel would be worse than none)."""
+        if self._lab is not None:
+            return
+        # Python ≥ 3.11 keeps instance attributes inline: the referrer is the
+        # owner itself; older versions give its __dict__
+        for holder in gc.get_referrers(self):
+            owners = [holder]
+            if isinstance(holder, dict) and holder.get("view") is self:
+                owners = [o for o in gc.get_referrers(holder) if hasattr(o, "view")]
+            for owner in owners:
+                if getattr(owner, "view", None) is self and hasattr(
+                    owner, "load_scenario"
+                ):
+                    log.info("3-D view found its lab without lab=: using it")
+                    self.attach_lab(owner)
+                    return
+
     def start(self) -> None:
+        self._find_lab()
         self._stop.clear()
         self.drag.start()
         self.panel.scenarios.start()
