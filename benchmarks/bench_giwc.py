@@ -26,7 +26,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -35,15 +35,12 @@ from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from benchmarks.timing import ms_row, text_row  # noqa: E402
+from server.balance_potential import BalancePotential, InteractionWrench  # noqa: E402
 from server.contact_model import Contact  # noqa: E402
-from server.giwc import (  # noqa: E402
-    BalancePotential,
-    Giwc,
-    InteractionWrench,
-    compute_giwc,
-)
+from server.giwc import Giwc, compute_giwc  # noqa: E402
+from server.hrep_conversion import minkowski_sum_hrep  # noqa: E402
 from server.support_areas import static_com_polygon  # noqa: E402
-from server.wrench_polyhedra import minkowski_sum_hrep  # noqa: E402
 
 MASS = 90.0
 SOLE = (0.105, 0.065)
@@ -201,6 +198,47 @@ def naive_potential(giwc: Giwc, mass: float, w_int: np.ndarray):  # type: ignore
         return float(np.sum(1.0 / d)), grad  # eq. (13)
 
     return evaluate
+
+
+def giwc_rows(stances: Sequence[str], naive_timeout: float, reps: int = 5) -> list[str]:
+    """Rows of the one ``make bench`` table (:data:`TABLE_HEADER` columns): per
+    stance, the controller's fast GIWC, the project's exact (robust) route and the
+    naive exact route, all in this run."""
+    rows = []
+    for name in stances:
+        contacts = STANCES[name]()
+        compute_giwc(contacts, "fast")  # warm-up
+        fast_ms = [
+            1e3 * median_s(lambda c=contacts: compute_giwc(c, "fast"), 1, 0)
+            for _ in range(reps)
+        ]
+        fast = compute_giwc(contacts, "fast")
+        exact_reps = 3 if len(contacts) <= 2 else 1
+        exact_ms = [
+            1e3 * median_s(lambda c=contacts: compute_giwc(c, "exact"), 1, 0)
+            for _ in range(exact_reps)
+        ]
+        exact = compute_giwc(contacts, "exact")
+        t_naive, note = naive_exact(exact, naive_timeout)
+        rows += [
+            ms_row(
+                f"GIWC fast (controller's route), {name}",
+                fast_ms,
+                f"{fast.num_faces} faces, conservative; {len(fast_ms)} runs",
+            ),
+            ms_row(
+                f"GIWC exact (project's robust route), {name}",
+                exact_ms,
+                f"{exact.num_faces} faces; {len(exact_ms)} run(s)",
+            ),
+            text_row(
+                f"GIWC naive exact (all vertex sums + cdd), {name}",
+                f"{1e3 * t_naive:.0f} ms" if t_naive is not None else "> timeout",
+                "",
+                f"1 run; {note}",
+            ),
+        ]
+    return rows
 
 
 def main() -> None:

@@ -37,14 +37,11 @@ from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from server.balance_potential import BalancePotential, interaction_wrench_at_origin
 from server.contact_model import Contact
+from server.equilibrium_lp import static_equilibrium_lp
 from server.errors import BalanceLabError, ContactError
-from server.giwc import (
-    BalancePotential,
-    compute_giwc,
-    interaction_wrench_at_origin,
-    static_equilibrium_lp,
-)
+from server.giwc import compute_giwc
 from server.support_areas import static_com_polygon
 
 log = logging.getLogger(__name__)

@@ -39,10 +39,11 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from server.balance_potential import BalancePotential
 from server.contact_model import Contact
 from server.contact_switching import ContactSwitch
 from server.errors import CommandError
-from server.giwc import BalancePotential, compute_giwc, stance_normalization
+from server.giwc import compute_giwc, stance_normalization
 from server.robot_dynamics import RobotDynamics
 from server.wrench_qp import ContactConstraint, WrenchDistributionQP
 

@@ -13,7 +13,7 @@ Where the numbers come from (all read-only, in the viser streaming thread):
   external forces);
 * the balancing controller's contacts and GIWC (immutable objects, replaced as a
   whole on a contact switch). The view keeps its **own**
-  :class:`~server.giwc.BalancePotential` on that GIWC and feeds it the interaction
+  :class:`BalancePotential` on that GIWC and feeds it the interaction
   wrench from the snapshot, so nothing here touches the controller's working state.
 
 Geometry that is costly (CoM region, level sets, GIWC slice: a few ms each) is
@@ -34,8 +34,9 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
+from server.balance_potential import BalancePotential
 from server.contact_model import Contact, move_moment_point
-from server.giwc import GRAVITY, BalancePotential, Giwc
+from server.giwc import GRAVITY, Giwc
 from server.snapshot import StateSnapshot
 from server.support_areas import (
     force_slice_mesh,

@@ -9,7 +9,7 @@ All polygons are returned as (k, 2) arrays of vertices in counter-clockwise orde
   on the ground.
 * :func:`static_com_polygon` — CoM positions (x_c, y_c) in static equilibrium under
   the current interaction wrenches: ``{c : d_i(c) > 0 ∀i}`` of a
-  :class:`~server.giwc.BalancePotential`, a halfplane intersection. Exact for an
+  :class:`BalancePotential`, a halfplane intersection. Exact for an
   exact GIWC, a conservative subset for the fast one.
 * :func:`zmp_support_area` — **definition used here** (Caron, Pham & Nakamura, T-RO
   2017, with interaction wrenches added): the CoM is at a given position and the
@@ -37,9 +37,10 @@ import numpy.typing as npt
 import trimesh
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError, cKDTree
 
+from server.balance_potential import BalancePotential
 from server.contact_model import Contact, skew
 from server.errors import GeometryError
-from server.giwc import GRAVITY, BalancePotential, Giwc
+from server.giwc import GRAVITY, Giwc
 from server.wrench_polyhedra import HRep, chebyshev_center, vrep_from_hrep
 
 FloatArray = npt.NDArray[np.float64]

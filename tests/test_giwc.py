@@ -16,18 +16,13 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
+from server.balance_potential import BalancePotential, InteractionWrench
 from server.contact_model import Contact
+from server.equilibrium_lp import static_equilibrium_lp
 from server.errors import ContactError, GeometryError
-from server.giwc import (
-    FAST_MARGIN,
-    GRAVITY,
-    BalancePotential,
-    Giwc,
-    InteractionWrench,
-    compute_giwc,
-    static_equilibrium_lp,
-)
-from server.wrench_polyhedra import VRep, hrep_from_vrep
+from server.giwc import FAST_MARGIN, GRAVITY, Giwc, compute_giwc
+from server.hrep_conversion import hrep_from_vrep
+from server.wrench_polyhedra import VRep
 
 TOL = {
     # LP boundary step vs the H-rep's, relative: HiGHS at 1e-10 feasibility on

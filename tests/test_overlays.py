@@ -19,9 +19,10 @@ from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from server import external_forces
+from server.balance_potential import BalancePotential, InteractionWrench
 from server.contact_model import Contact
 from server.drag_push import spring_force
-from server.giwc import BalancePotential, InteractionWrench, compute_giwc
+from server.giwc import compute_giwc
 from server.lessons import CONCEPTS, EXERCISES, exercise_for, markdown_to_html
 from server.live_plots import RollingSeries
 from server.model_loading import RobotModels

@@ -11,8 +11,9 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
+from server.balance_potential import BalancePotential, InteractionWrench
 from server.contact_model import Contact
-from server.giwc import GRAVITY, BalancePotential, InteractionWrench, compute_giwc
+from server.giwc import GRAVITY, compute_giwc
 from server.support_areas import (
     force_slice_mesh,
     moment_slice_mesh,
