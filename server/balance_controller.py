@@ -29,117 +29,35 @@ stiffness; what differs is where they pull the CoM to.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields, replace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import pinocchio as pin
 
 from server.balance_potential import BalancePotential
+from server.com_law import (
+    giwc_force_xy,
+    gradient_gain,
+    outside_giwc_target,
+    saturate_xy,
+    spring_force_xy,
+    upright_wrench,
+)
 from server.contact_model import Contact
 from server.contact_switching import ContactSwitch
+from server.controller_config import MODES, BalanceGains, EndEffector, Mode
 from server.errors import CommandError
-from server.giwc import compute_giwc, stance_normalization
+from server.interaction_compliance import InteractionCompliances
 from server.robot_dynamics import RobotDynamics
+from server.stance import contact_models, cross3, stance_potential
+from server.torque_mapping import TorqueMapping
 from server.wrench_qp import ContactConstraint, WrenchDistributionQP
 
 log = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.intp]
-Mode = Literal["giwc", "com_compliance"]
-MODES: tuple[str, ...] = ("giwc", "com_compliance")
 GRAVITY = 9.81
-PROJECTOR_PERIOD = 10
-"""Ticks between refreshes of the posture task's null-space projector."""
-
-
-@dataclass(frozen=True)
-class BalanceGains:
-    """Controller gains; every field can be set by ``POST /api/controller``."""
-
-    com_stiffness_xy: float = 1500.0
-    """K_xy [N/m]: CoM spring of ``com_compliance``; sets k_b of ``giwc``."""
-    com_damping_xy: float = 600.0
-    """D_c,b of eq. (15) [N·s/m]."""
-    com_stiffness_z: float = 4000.0
-    """[N/m]"""
-    com_damping_z: float = 800.0
-    """[N·s/m]"""
-    orientation_stiffness: float = 600.0
-    """Hip orientation spring [N·m/rad]."""
-    orientation_damping: float = 80.0
-    """[N·m·s/rad]"""
-    hand_stiffness: float = 600.0
-    """Interaction end-effector translational stiffness [N/m]."""
-    hand_damping: float = 40.0
-    """[N·s/m]"""
-    hand_rot_stiffness: float = 10.0
-    """Interaction end-effector rotational stiffness [N·m/rad]."""
-    hand_rot_damping: float = 0.5
-    """[N·m·s/rad]"""
-    posture_stiffness: float = 40.0
-    """Null-space joint stiffness [N·m/rad]."""
-    posture_damping: float = 3.0
-    """Null-space joint damping [N·m·s/rad]."""
-    joint_damping: float = 3.0
-    """Joint damping added to all joints [N·m·s/rad]."""
-    max_com_force_xy: float = 400.0
-    """Saturation of the horizontal CoM force [N]."""
-
-    def updated(self, changes: dict[str, float]) -> BalanceGains:
-        """A copy with ``changes`` applied; unknown names or bad values raise."""
-        valid = {f.name for f in fields(self)}
-        unknown = sorted(set(changes) - valid)
-        if unknown:
-            raise CommandError(
-                f"Unknown gain(s) {unknown}; valid gains: {', '.join(sorted(valid))}"
-            )
-        for name, value in changes.items():
-            if (
-                not isinstance(value, int | float)
-                or not np.isfinite(value)
-                or value < 0
-                or value > 1e5
-            ):
-                raise CommandError(
-                    f"Gain '{name}' must be a number in [0, 1e5], got {value!r}"
-                )
-        return replace(self, **{k: float(v) for k, v in changes.items()})
-
-
-@dataclass(frozen=True)
-class ContactParameters:
-    """Contact model parameters (eq. 6) of one kind of balancing end-effector."""
-
-    friction: float = 0.7
-    """μ̃ of the linearized friction pyramid."""
-    min_normal_force: float = 50.0
-    """f_z,min [N] (50 N in the paper)."""
-    max_normal_force: float | None = None
-    """Upper load bound [N] (e.g. 100 N for a supporting hand), or none."""
-
-
-FOOT_CONTACT = ContactParameters(friction=0.7, min_normal_force=50.0)
-# TALOS's arms (elbow 17.9 N·m, wrists 3-6.6 N·m) saturate well before the paper's
-# 100 N hand threshold: a supporting hand is capped at 60 N, with friction 0.5.
-HAND_CONTACT = ContactParameters(
-    friction=0.5, min_normal_force=5.0, max_normal_force=60.0
-)
-
-
-@dataclass
-class EndEffector:
-    """A frame the controller commands: balancing contact or interaction compliance."""
-
-    name: str
-    half_extents: tuple[float, float]
-    kind: str
-    target_position: FloatArray = field(default_factory=lambda: np.zeros(3))
-    target_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
 
 
 class BalanceController:
@@ -152,15 +70,14 @@ class BalanceController:
         end_effectors: Sequence[EndEffector],
         effort_limits: FloatArray,
         mode: Mode = "giwc",
-        gains: BalanceGains = BalanceGains(),
+        gains: BalanceGains | None = None,
     ) -> None:
         self.dyn = dynamics
         self.joint_names = joint_names
         self.ee = {e.name: e for e in end_effectors}
         self.effort_limits = np.asarray(effort_limits, dtype=float)
-        self._neg_limits = -self.effort_limits
         self.mode: Mode = mode
-        self.gains = gains
+        self.gains = gains if gains is not None else BalanceGains()
         self.mass = dynamics.mass
         self.n = len(joint_names)
         self.qp = WrenchDistributionQP()
@@ -172,28 +89,18 @@ class BalanceController:
         self.q_ref = np.zeros(self.n)
         self.com_desired = np.zeros(3)
         self.rot_desired = np.eye(3)
-        self.tau = np.zeros(self.n)
+        self.torque_map = TorqueMapping(self.effort_limits, len(self.ee), self.n)
+        self.tau = self.torque_map.tau
+        """Joint torques (n,) [N·m] of the last tick (the torque map's array)."""
         self._info: dict[str, Any] | None = {"mode": mode}
         self._last: tuple | None = None
         n_ee = len(self.ee)
         # per-tick buffers (written in place)
-        self._jstack = np.zeros((6 * n_ee, self.n))
-        self._wrenches = np.zeros(6 * n_ee)
-        self._f_int = np.zeros((n_ee, 6))
+        self.compliances = InteractionCompliances(n_ee)
         self._f_c = np.zeros(6)
         self._w_des = np.zeros(6)
         self._w_int_at_origin = np.zeros(6)
-        self._int_position = np.zeros((n_ee, 3))
-        self._int_error = np.zeros((n_ee, 6))
-        self._int_damping = np.zeros((n_ee, 6))
-        self._int_stiffness = np.zeros((n_ee, 6))
         self._int_rows = np.zeros(0, dtype=np.intp)
-        self._tau_posture = np.zeros(self.n)
-        self._scratch_n = np.zeros(self.n)
-        self._gains_of_derived: BalanceGains | None = None
-        self._layouts: dict[tuple[tuple[str, ...], tuple[str, ...]], tuple] = {}
-        self._projector_key: tuple | None = None
-        self._projector = np.zeros((0, self.n))
         self.switch: ContactSwitch | None = None
         self.last_switch: ContactSwitch | None = None
         self._switch_union: tuple[str, ...] = ()
@@ -204,7 +111,6 @@ class BalanceController:
         """End-effector -> measured contact normal into the robot (from MuJoCo)."""
         self.candidates: dict[tuple[str, ...], BalancePotential] = {}
         """Potentials of candidate configurations (for display and switching)."""
-        self._ticks_since_projector = 0
         self._fallback_target: FloatArray | None = None
 
     # --- configuration (called from the simulation thread) ---------------------
@@ -235,89 +141,12 @@ class BalanceController:
 
     def make_contacts(self, names: Sequence[str]) -> list[Contact]:
         """Contact models (eq. 6) of end-effectors at their current frame poses."""
-        unknown = sorted(set(names) - set(self.ee))
-        if unknown:
-            raise CommandError(
-                f"Unknown end-effector(s) {unknown}; valid: {', '.join(self.ee)}"
-            )
-        contacts = []
-        feet = [n for n in names if self.ee[n].kind == "foot"]
-        poses = regularized_ground_poses(
-            {
-                n: (
-                    self.dyn.frame_position(n).copy(),
-                    self.dyn.frame_rotation(n).copy(),
-                )
-                for n in feet
-            }
-        )
-        for name in names:
-            params = FOOT_CONTACT if self.ee[name].kind == "foot" else HAND_CONTACT
-            position = self.dyn.frame_position(name).copy()
-            rotation = self.dyn.frame_rotation(name).copy()
-            if name in poses:
-                position, rotation = poses[name]
-            elif self.ee[name].kind == "hand" and name in self.surface_normals:
-                rotation = frame_from_normal(self.surface_normals[name], rotation)
-            contacts.append(
-                Contact(
-                    name=name,
-                    position=position,
-                    rotation=rotation,
-                    half_extents=self.ee[name].half_extents,
-                    friction=params.friction,
-                    min_normal_force=params.min_normal_force,
-                    max_normal_force=params.max_normal_force,
-                )
-            )
-        return contacts
+        return contact_models(names, self.dyn, self.ee, self.surface_normals)
 
     def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
-        """H (eq. 13) on the GIWC (eq. 8) of these contacts.
-
-        The GIWC is computed in the stance's own heading (feet axis-aligned) and
-        rotated back: exact, since the normalized GIWC turns with the stance, and
-        it keeps cdd's floating point away from almost-axis-aligned generators, on
-        which it drops faces (a sole yawed by 0.02° lost 6 of its 16).
-        """
-        feet = [
-            c for c in contacts if c.name in self.ee and self.ee[c.name].kind == "foot"
-        ]
-        yaw = 0.0
-        if feet:
-            yaws = [math.atan2(c.rotation[1, 0], c.rotation[0, 0]) for c in feet]
-            yaw = math.atan2(float(np.mean(np.sin(yaws))), float(np.mean(np.cos(yaws))))
-        if abs(yaw) < 1e-12:
-            return BalancePotential(compute_giwc(contacts, method="fast"), self.mass)
-        ref, length = stance_normalization(contacts)
-        rot = _yaw_matrix(-yaw)
-        canonical = [
-            replace(
-                c,
-                position=ref + rot @ (c.position - ref),
-                rotation=_clean_rotation(rot @ c.rotation),
-            )
-            for c in contacts
-        ]
-        giwc = compute_giwc(
-            canonical, method="fast", reference_point=ref, characteristic_length=length
-        )
-        # with R = Rz(yaw), A_world = A blockdiag(Rᵀ, Rᵀ)
-        back = _yaw_matrix(yaw)
-        a = np.hstack([giwc.A[:, :3] @ back.T, giwc.A[:, 3:] @ back.T])
-        a.flags.writeable = False
-        # keep only what is rotated back: the H-rep (summands/generators stay in the
-        # canonical frame, so they are dropped rather than left inconsistent)
-        names = {f.name for f in fields(giwc)}
-        extra = {k: None for k in ("vrep", "inner_generators") if k in names}
-        giwc = replace(
-            giwc,
-            A=a,
-            contact_names=tuple(c.name for c in contacts),
-            summands=(),
-            **extra,
-        )
-        return BalancePotential(giwc, self.mass)
+        """H (eq. 13) on the GIWC (eq. 8) of these contacts, in the stance's heading."""
+        feet = [n for n, e in self.ee.items() if e.kind == "foot"]
+        return stance_potential(contacts, feet, self.mass)
 
     def set_contact_configuration(
         self,
@@ -338,7 +167,7 @@ class BalanceController:
             potential = self.potential_of(contacts)
         else:
             contacts, potential = prepared
-        k_b = _gradient_gain(potential, self.gains.com_stiffness_xy)
+        k_b = gradient_gain(potential, self.gains.com_stiffness_xy)
         self.qp.set_contacts([_qp_constraint(c) for c in contacts])
         self.balancing = tuple(balancing)
         self.interacting = tuple(n for n in interacting if n not in balancing)
@@ -379,7 +208,7 @@ class BalanceController:
         w_int = self.potential.interaction_wrench_at_origin
         for j, name in enumerate(self.interacting):
             if name in target:
-                f = self._f_int[j]
+                f = self.compliances.wrenches[j]
                 p = self.dyn.frame_position(name)
                 w_int[:3] -= f[:3]
                 w_int[3:] -= f[3:] + cross3(p, f[:3])
@@ -442,7 +271,7 @@ class BalanceController:
     def set_gains(self, changes: dict[str, float]) -> None:
         gains = self.gains.updated(changes)
         if "com_stiffness_xy" in changes and self.potential is not None:
-            self.k_b = _gradient_gain(self.potential, gains.com_stiffness_xy)
+            self.k_b = gradient_gain(self.potential, gains.com_stiffness_xy)
         self.gains = gains
 
     # --- the tick ---------------------------------------------------------------
@@ -465,8 +294,6 @@ class BalanceController:
     def _compute(self, q: FloatArray, v: FloatArray) -> FloatArray:
         t0 = time.perf_counter()
         g = self.gains
-        if g is not self._gains_of_derived:
-            self._derive_gains(g)
         dyn = self.dyn
         dyn.update(q, v)
         com = dyn.com
@@ -476,34 +303,12 @@ class BalanceController:
         rot_hip = dyn.base_rotation()
         t1 = time.perf_counter()
 
-        # 2. interaction compliances: F_cmd = K (x_d − x) − D ẋ, and F_int = −F_cmd
-        # on the robot (rows of f_int), summed at the CoM in world axes (sf, sm)
-        k = len(self.interacting)
-        f_int = self._f_int[:k]
-        sfx = sfy = sfz = smx = smy = smz = 0.0
-        if k:
-            position = self._int_position[:k]
-            error = self._int_error[:k]
-            for j, name in enumerate(self.interacting):
-                ee = self.ee[name]
-                pose = dyn.frame_pose(name)
-                position[j] = pose[:3, 3]
-                error[j, :3] = ee.target_position
-                error[j, 3:] = pin.log3(ee.target_rotation @ pose[:3, :3].T)
-            np.multiply(dyn.twists[self._int_rows], self._int_damping[:k], out=f_int)
-            error[:, :3] -= position
-            error *= self._int_stiffness[:k]
-            f_int -= error
-            for (px, py, pz), (fx, fy, fz, mx, my, mz) in zip(
-                position.tolist(), f_int.tolist(), strict=True
-            ):
-                rx, ry, rz = px - cx, py - cy, pz - cz
-                sfx += fx
-                sfy += fy
-                sfz += fz
-                smx += mx + ry * fz - rz * fy
-                smy += my + rz * fx - rx * fz
-                smz += mz + rx * fy - ry * fx
+        # 2. interaction compliances: F_int (on the robot), total at the CoM
+        k = len(self._interacting)
+        sfx, sfy, sfz, smx, smy, smz = self.compliances.compute(
+            dyn, self.ee, self._interacting, self._int_rows, g, (cx, cy, cz)
+        )
+        f_int = self.compliances.wrenches[:k]
         # the same total at the world origin, for the potential (eq. 9, 12)
         w_int_at_origin = self._w_int_at_origin
         w_int_at_origin[:] = (
@@ -535,25 +340,25 @@ class BalanceController:
         elif self.mode == "giwc":
             if feasible:
                 self._fallback_target = None
-                gx, gy = grad.tolist()
-                fcx = -self.k_b * gx - g.com_damping_xy * vx  # eq. (15)
-                fcy = -self.k_b * gy - g.com_damping_xy * vy
-            else:
-                fcx, fcy = self._outside_giwc_force(pot, com, com_vel, grad).tolist()
+                fcx, fcy = giwc_force_xy(grad, vx, vy, self.k_b, g.com_damping_xy)
+            else:  # outside the GIWC: a spring to a target kept until back inside
+                if self._fallback_target is None:
+                    self._fallback_target = outside_giwc_target(pot, com[:2], grad)
+                fcx, fcy = spring_force_xy(
+                    self._fallback_target,
+                    *(cx, cy, vx, vy),
+                    g.com_stiffness_xy,
+                    g.com_damping_xy,
+                )
         else:
-            cdx, cdy = self.com_desired[0], self.com_desired[1]
-            fcx = g.com_stiffness_xy * (cdx - cx) - g.com_damping_xy * vx
-            fcy = g.com_stiffness_xy * (cdy - cy) - g.com_damping_xy * vy
-        norm = math.hypot(fcx, fcy)
-        if norm > g.max_com_force_xy:
-            scale = g.max_com_force_xy / norm
-            fcx *= scale
-            fcy *= scale
-        fcz = g.com_stiffness_z * (self.com_desired[2] - cz) - g.com_damping_z * vz
-        ex, ey, ez = pin.log3(self.rot_desired @ rot_hip.T).tolist()
-        wx, wy, wz = (rot_hip @ v[3:6]).tolist()  # hip angular velocity, world axes
-        ko, do = g.orientation_stiffness, g.orientation_damping
-        f_c = (fcx, fcy, fcz, ko * ex - do * wx, ko * ey - do * wy, ko * ez - do * wz)
+            fcx, fcy = spring_force_xy(
+                self.com_desired, cx, cy, vx, vy, g.com_stiffness_xy, g.com_damping_xy
+            )
+        fcx, fcy = saturate_xy(fcx, fcy, g.max_com_force_xy)
+        fcz, mcx, mcy, mcz = upright_wrench(
+            g, self.com_desired[2], cz, vz, self.rot_desired, rot_hip, v[3:6]
+        )
+        f_c = (fcx, fcy, fcz, mcx, mcy, mcz)
         self._f_c[:] = f_c
         t2 = time.perf_counter()
 
@@ -576,49 +381,18 @@ class BalanceController:
             )
         t3 = time.perf_counter()
 
-        # 5. torques, eq. (7), + null-space posture + joint damping:
-        # τ = −J̄ᵀ F + N τ0 − D_j q̇ with N = I − J̄ᵀ P, P = (J̄ J̄ᵀ + λI)⁻¹ J̄, so
-        # τ = τ0 − J̄ᵀ (F + P τ0) − D_j q̇, F the stacked wrenches on the robot
-        # (F_bal, F_int)
+        # 5. torques, eq. (7), + null-space posture + joint damping
         qp_contacts = self._switch_union if switch is not None else self.balancing
-        key = (qp_contacts, self._interacting)
-        rows_index, balancing_slots, interaction_slots = self._layout(key)
-        if rows_index is None:  # every end-effector takes part: J̄ as stacked
-            jstack = dyn.jbar_stacked
-        else:
-            jstack = self._jstack[: len(rows_index)]
-            np.take(dyn.jbar_stacked, rows_index, axis=0, out=jstack)
-        rows = jstack.shape[0]
-        wrenches = self._wrenches[:rows]
-        wrenches[balancing_slots] = result.forces.ravel()
-        wrenches[interaction_slots] = f_int.ravel()
-        # τ0 = K_p (q_ref − q) − D_p q̇, the posture task
-        tau_posture = self._tau_posture
-        np.subtract(self.q_ref, q[7:], out=tau_posture)
-        tau_posture *= g.posture_stiffness
-        joint_velocity = v[6:]
-        np.multiply(joint_velocity, g.posture_damping, out=self._scratch_n)
-        tau_posture -= self._scratch_n
-        # P changes with the posture only; refreshed every few ticks.
-        if (
-            self._ticks_since_projector >= PROJECTOR_PERIOD
-            or key != self._projector_key
-        ):
-            jjt = jstack @ jstack.T
-            jjt.flat[:: rows + 1] += 1e-6
-            self._projector = np.linalg.solve(jjt, jstack)
-            self._projector_key = key
-            self._ticks_since_projector = 0
-        self._ticks_since_projector += 1
-        y = self._projector @ tau_posture
-        y += wrenches
-        tau = self.tau
-        np.dot(jstack.T, y, out=tau)
-        np.subtract(tau_posture, tau, out=tau)
-        np.multiply(joint_velocity, g.joint_damping, out=self._scratch_n)
-        tau -= self._scratch_n
-        np.minimum(tau, self.effort_limits, out=tau)
-        np.maximum(tau, self._neg_limits, out=tau)
+        self.torque_map.compute(
+            dyn,
+            (qp_contacts, self._interacting),
+            result.forces,
+            f_int,
+            self.q_ref,
+            q[7:],
+            v[6:],
+            g,
+        )
         t4 = time.perf_counter()
 
         self._last = (result, h, feasible, w_des, (t0, t1, t2, t3, t4))
@@ -627,64 +401,6 @@ class BalanceController:
         if switch is not None and switch.phase == "done":
             self._finish_switch()
         return self.tau
-
-    def _derive_gains(self, g: BalanceGains) -> None:
-        """Per-component gain vectors of the interaction compliances, cached."""
-        self._int_damping[:, :3] = g.hand_damping
-        self._int_damping[:, 3:] = g.hand_rot_damping
-        self._int_stiffness[:, :3] = g.hand_stiffness
-        self._int_stiffness[:, 3:] = g.hand_rot_stiffness
-        self._gains_of_derived = g
-
-    def _layout(
-        self, key: tuple[tuple[str, ...], tuple[str, ...]]
-    ) -> tuple[IntArray | None, IntArray, IntArray]:
-        """Rows of J̄ for (balancing contacts, interaction end-effectors) and where
-        their wrenches go in the stacked wrench vector; cached per configuration.
-
-        Rows keep the dynamics' end-effector order (the null-space projector does
-        not depend on the row order); ``None`` when that is every row, as stacked.
-        """
-        layout = self._layouts.get(key)
-        if layout is None:
-            qp_contacts, interacting = key
-            index = self.dyn.index
-            blocks = sorted(index[n] for n in (*qp_contacts, *interacting))
-            slot = {b: i for i, b in enumerate(blocks)}
-
-            def slots(names: tuple[str, ...]) -> IntArray:
-                starts = [6 * slot[index[n]] for n in names]
-                return (np.array(starts, dtype=np.intp)[:, None] + np.arange(6)).ravel()
-
-            rows_index = None
-            if blocks != list(range(len(index))):
-                rows_index = (6 * np.array(blocks)[:, None] + np.arange(6)).ravel()
-            layout = (rows_index, slots(qp_contacts), slots(interacting))
-            self._layouts[key] = layout
-        return layout
-
-    def _outside_giwc_force(
-        self,
-        pot: BalancePotential,
-        com: FloatArray,
-        com_vel: FloatArray,
-        grad: FloatArray,
-    ) -> FloatArray:
-        """Outside the GIWC (H = inf): spring towards the argmin of H if one exists,
-        else a step down the constraint violation. The target is kept until the
-        CoM is back inside."""
-        g = self.gains
-        if self._fallback_target is None:
-            optimum = pot.argmin(com[:2])
-            if optimum.feasible and optimum.com_xy is not None:
-                self._fallback_target = optimum.com_xy
-            else:
-                step = -grad / max(float(np.linalg.norm(grad)), 1e-12)
-                self._fallback_target = com[:2] + 0.05 * step
-        return (
-            g.com_stiffness_xy * (self._fallback_target - com[:2])
-            - g.com_damping_xy * com_vel[:2]
-        )
 
     def _candidate_values(self, com_xy: FloatArray) -> dict[str, float]:
         """H of every candidate configuration at the current CoM (Fig. 8)."""
@@ -732,112 +448,11 @@ class BalanceController:
             "switch": self.switch.as_json() if self.switch is not None else None,
             "candidate_potentials": self._candidate_values(com_xy),
             "interaction_wrenches": {
-                n: self._f_int[j].tolist() for j, n in enumerate(self.interacting)
+                n: self.compliances.wrenches[j].tolist()
+                for j, n in enumerate(self.interacting)
             },
         }
         return self._info
-
-
-FLAT_GROUND_TILT = np.radians(5.0)
-"""A sole tilted less than this from the floor is in contact with the floor [rad]."""
-
-
-def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a × b for 3-vectors (np.cross costs ~50 µs per call on small arrays)."""
-    return np.array(
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    )
-
-
-def surface_aligned(rotation: FloatArray) -> FloatArray:
-    """The contact frame of a sole on the floor: the floor's normal, the sole's yaw.
-
-    The contact surface is the floor, not the sole's (slightly rolled) link frame:
-    a 0.1° roll of the ankle must not tilt the contact wrench cone.
-    """
-    z_sole = rotation[:, 2]
-    if np.arccos(np.clip(z_sole[2], -1.0, 1.0)) > FLAT_GROUND_TILT:
-        return rotation
-    x = rotation[:, 0].copy()
-    x[2] = 0.0
-    x /= np.linalg.norm(x)
-    z = np.array([0.0, 0.0, 1.0])
-    return np.column_stack([x, cross3(z, x), z])
-
-
-def frame_from_normal(normal: FloatArray, reference: FloatArray) -> FloatArray:
-    """A contact frame whose z is the surface normal (into the robot) and whose x is
-    the reference frame's x projected on the surface."""
-    z = normal / np.linalg.norm(normal)
-    x = reference[:, 0] - (reference[:, 0] @ z) * z
-    if np.linalg.norm(x) < 1e-6:
-        x = reference[:, 1] - (reference[:, 1] @ z) * z
-    x /= np.linalg.norm(x)
-    return np.column_stack([x, cross3(z, x), z])
-
-
-def _yaw_matrix(yaw: float) -> FloatArray:
-    c, s_ = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _clean_rotation(rotation: FloatArray) -> FloatArray:
-    """Zero the round-off left in an almost axis-aligned rotation, re-orthonormalize."""
-    r = np.where(np.abs(rotation) < 1e-9, 0.0, rotation)
-    u, _, vt = np.linalg.svd(r)
-    return u @ vt
-
-
-SAME_YAW = np.radians(1.0)
-"""Feet whose yaws differ by less than this get the mean yaw [rad]."""
-SAME_HEIGHT = 0.002
-"""Feet whose heights differ by less than this get the mean height [m]."""
-
-
-def regularized_ground_poses(
-    poses: dict[str, tuple[FloatArray, FloatArray]],
-) -> dict[str, tuple[FloatArray, FloatArray]]:
-    """Contact frames of soles on the floor, free of near-degeneracies.
-
-    Each sole frame takes the floor's normal (:func:`surface_aligned`). Feet whose
-    yaws differ by under 1° take their mean yaw, and heights within 2 mm their mean:
-    a 0.04° relative yaw splits every GIWC face into near-duplicates that bias
-    H = Σ 1/d_i (DESIGN.md) and defeat floating-point cdd, for a modelling change
-    far below what the sole's friction pyramid resolves.
-    """
-    out = {n: (p.copy(), surface_aligned(r)) for n, (p, r) in poses.items()}
-    flat = [n for n, (_, r) in out.items() if abs(r[2, 2] - 1.0) < 1e-12]
-    if len(flat) < 2:
-        return out
-    yaws = np.array([math.atan2(out[n][1][1, 0], out[n][1][0, 0]) for n in flat])
-    mean_yaw = math.atan2(np.sin(yaws).mean(), np.cos(yaws).mean())
-    if np.abs(np.angle(np.exp(1j * (yaws - mean_yaw)))).max() < SAME_YAW:
-        c, s_ = math.cos(mean_yaw), math.sin(mean_yaw)
-        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        for n in flat:
-            out[n] = (out[n][0], rot.copy())
-    heights = np.array([out[n][0][2] for n in flat])
-    if heights.max() - heights.min() < SAME_HEIGHT:
-        for n in flat:
-            out[n][0][2] = heights.mean()
-    return out
-
-
-def _gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:
-    """k_b of eq. (15) such that k_b ∇²H at the optimum of H (no interaction) has
-    its largest eigenvalue equal to the CoM stiffness K_xy [N/m]."""
-    saved = potential.interaction_wrench_at_origin
-    potential.update_interaction(())
-    optimum = potential.argmin()
-    potential.update_interaction_wrench_at_origin(saved)
-    if not optimum.feasible or optimum.com_xy is None:
-        raise CommandError("No CoM position balances the robot on these contacts")
-    largest = float(np.linalg.eigvalsh(potential.hessian(optimum.com_xy))[-1])
-    return stiffness_xy / max(largest, 1e-12)
 
 
 def _qp_constraint(contact: Contact) -> ContactConstraint:

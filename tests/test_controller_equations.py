@@ -15,10 +15,11 @@ import pinocchio as pin
 import piqp
 import pytest
 
-from server.balance_controller import GRAVITY, PROJECTOR_PERIOD
+from server.balance_controller import GRAVITY
 from server.model_loading import load_models
 from server.scenario_loading import load_scenario
 from server.simulation import Simulation
+from server.torque_mapping import PROJECTOR_PERIOD
 from server.wrench_qp import ContactConstraint, WrenchDistributionQP
 
 TORQUE_TOLERANCE = 1e-8  # [N·m] same numbers, other operation order: round-off only
@@ -100,13 +101,13 @@ def test_tick_matches_the_equations(sim: Simulation) -> None:
     q, v = sim._q.copy(), sim._v.copy()
     sim.map.q_pin(sim.data.qpos, q)
     sim.map.v_pin(sim.data.qpos, sim.data.qvel, v)
-    ctrl._ticks_since_projector = PROJECTOR_PERIOD  # the projector of this state
+    ctrl.torque_map.ticks_since_projector = PROJECTOR_PERIOD  # P of this state
     tau = ctrl.compute(q, v).copy()
     assert ctrl.info()["qp_status"] == "ok"
     plain = plain_tick(ctrl, q, v)
     k = len(ctrl.interacting)
     assert k >= 1
-    assert np.abs(ctrl._f_int[:k] - plain["f_int"]).max() < WRENCH_TOLERANCE
+    assert np.abs(ctrl.compliances.wrenches[:k] - plain["f_int"]).max() < WRENCH_TOLERANCE
     assert np.abs(ctrl._f_c - plain["f_c"]).max() < WRENCH_TOLERANCE
     assert np.abs(ctrl._w_des - plain["w_des"]).max() < WRENCH_TOLERANCE
     assert np.abs(tau - plain["tau"]).max() < TORQUE_TOLERANCE
