@@ -7,9 +7,10 @@ one's ``realtime_factor`` through ``GET /api/state`` every 0.5 s and its CPU tim
 from /proc. A simulation "keeps real time" when its median factor is ≥ 0.98 (the
 lab's own 0.5 s window jitters by about ±2 %).
 
-The CPU share one simulation needs at real time (CPU seconds per wall second)
-predicts the capacity of a quiet machine — cores / share — even when the machine
-measured on is shared, which this table also reports (load average).
+The CPU one simulation needs per simulated second (its CPU seconds per wall
+second divided by its real-time factor) predicts the capacity of a quiet machine
+— cores / that — even when the machine measured on is shared, which this table
+also reports (load average: what else ran).
 
 Run: ``python -m benchmarks bench_capacity`` (``--max-n 4 --seconds 20``).
 """
@@ -69,12 +70,15 @@ def measure_capacity(n: int, seconds: float = 20.0) -> dict[str, Any]:
         for lab in labs:
             lab.stop()
     medians = [float(np.median(s[1:])) for s in samples]
+    # CPU per simulated second: what one real-time simulation needs on its own
+    per_sim_second = [c / m for c, m in zip(cpu, medians, strict=True) if m > 0.05]
     return {
         "n": n,
         "rtf_medians": medians,
         "rtf_worst": min(medians),
         "real_time": sum(m >= REAL_TIME for m in medians),
         "cpu_share_each": float(np.mean(cpu)),
+        "cpu_per_sim_second": float(np.mean(per_sim_second or [np.nan])),
         "load_average": load0,
     }
 
@@ -91,17 +95,18 @@ def main() -> None:
     )
     print(
         "| servers N | median RTF per server | worst | at real time | "
-        "CPU per server [cores] | load avg | quiet-machine estimate |\n"
-        "|---:|---|---:|---:|---:|---:|---:|"
+        "CPU per server [cores] | CPU per simulated s [core·s/s] | load avg | "
+        "quiet-machine estimate [servers] |\n"
+        "|---:|---|---:|---:|---:|---:|---:|---:|"
     )
     for n in range(1, args.max_n + 1):
         r = measure_capacity(n, args.seconds)
         per = ", ".join(f"{m:.2f}" for m in r["rtf_medians"])
-        estimate = cores / r["cpu_share_each"] if r["cpu_share_each"] > 0 else 0
+        estimate = cores / r["cpu_per_sim_second"]
         print(
             f"| {n} | {per} | {r['rtf_worst']:.2f} | {r['real_time']}/{n} | "
-            f"{r['cpu_share_each']:.2f} | {r['load_average']:.1f} | "
-            f"{estimate:.1f} |",
+            f"{r['cpu_share_each']:.2f} | {r['cpu_per_sim_second']:.2f} | "
+            f"{r['load_average']:.1f} | {estimate:.1f} |",
             flush=True,
         )
 

@@ -237,8 +237,13 @@ def measure_load(
     }
 
 
-def soak(seconds: float = 30.0, seed: int = 0) -> dict[str, Any]:
-    """Random use at maximum speed for ``seconds`` after a warm-up; figures."""
+def soak(
+    seconds: float = 30.0, seed: int = 0, scenarios: list[str] | None = None
+) -> dict[str, Any]:
+    """Random use at maximum speed for ``seconds`` after a warm-up; figures.
+
+    ``scenarios``: the ones to switch between (default: all of GET /api/scenarios).
+    """
     rng = random.Random(seed)
     errors: list[str] = []
     actions: dict[str, int] = {}
@@ -252,7 +257,9 @@ def soak(seconds: float = 30.0, seed: int = 0) -> dict[str, Any]:
                 errors.append(f"{method} {path}: {response.status_code}")
             return response
 
-        names = [s["name"] for s in call("GET", "/api/scenarios").json()["scenarios"]]
+        names = scenarios or [
+            s["name"] for s in call("GET", "/api/scenarios").json()["scenarios"]
+        ]
         for name in names:  # warm-up: each model built once
             call("POST", "/api/scenario", {"name": name})
         call("POST", "/api/scenario", {"name": "standing"})

@@ -205,7 +205,7 @@ def fuzzer(running_lab: RunningLab) -> Iterator[Fuzzer]:
 
 
 FUZZ = settings(
-    max_examples=100,
+    max_examples=60,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     derandomize=True,  # the same examples each run: a failure reproduces

@@ -3,21 +3,25 @@
 Injected with real components only: a real push knocks the robot over, NaN is
 written into the real MjData (MuJoCo then raises its own warning), the real
 controller instance gets a ``compute`` that raises or returns NaN. The QP fallback
-(``qp_status`` ``relaxed``) is covered by tests/test_balance_controller.py.
+(``qp_status`` ``relaxed``) is covered by tests/test_balance_controller.py. An
+overlay that raises is injected into the streaming thread of a real lab.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from server.api_routes import snapshot_json
+from server.app import BalanceLab, LabConfig
 from server.errors import CommandError
 from server.model_loading import RobotModels
 from server.simulation import Simulation
+from tests.conftest import free_port
 
 PUSH = [0.0, 2500.0, 0.0]
 """A sideways shove at the torso that no controller recovers from [N]."""
@@ -203,3 +207,29 @@ def test_any_loop_exception_is_survived(running_sim: Simulation) -> None:
     t0 = sim.snapshot.time
     assert wait_for(lambda: sim.snapshot.time > t0 + 0.2)
     assert sim.snapshot.status == "standing"
+
+
+def test_overlay_exception_never_stops_the_simulation_or_the_stream() -> None:
+    """A failing overlay inside the real viser streaming thread of a real lab."""
+    lab = BalanceLab(replace(LabConfig(), api_port=free_port(), viser_port=free_port()))
+    lab.start()
+    overlays = lab.view.overlays
+    calls = {"n": 0}
+
+    def broken(frame: object) -> None:
+        calls["n"] += 1
+        raise RuntimeError("injected overlay failure")
+
+    try:
+        assert wait_for(lambda: lab.view.frames_sent > 0, timeout=30.0)
+        overlays.update = broken  # type: ignore[method-assign]
+        assert wait_for(lambda: calls["n"] >= 3)
+        t0, frames0 = lab.sim.snapshot.time, lab.view.frames_sent
+        assert wait_for(lambda: lab.sim.snapshot.time > t0 + 0.3)
+        assert lab.sim.running and lab.view._thread is not None
+        assert lab.view._thread.is_alive() and calls["n"] >= 5  # retried each frame
+        assert lab.sim.snapshot.status == "standing"
+        del overlays.update
+        assert wait_for(lambda: lab.view.frames_sent > frames0 + 3)
+    finally:
+        lab.stop()

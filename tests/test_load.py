@@ -12,7 +12,7 @@ and drive it like a class would (benchmarks/bench_load.py).
   ``LAB_STRICT_RTF=1`` on a quiet machine to assert ≥ 1 (``python -m benchmarks
   bench_load`` reports the verdict either way).
 * Soak: maximum speed with random pushes, contact switches, modes, resets and
-  scenario changes; ``LAB_SOAK_SECONDS`` (default 15) sets its length.
+  scenario changes; ``LAB_SOAK_SECONDS`` (default CI_SOAK_SECONDS) sets its length.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ RELAXED_RTF = 0.1
 STRICT_RTF = 0.98
 """≥ 1 within the ±2 % of the lab's own 0.5 s measurement window."""
 MAX_RSS_GROWTH_PCT = 10.0
+CI_SOAK_SECONDS = 15.0
+"""Soak length in the suite [s]; ``LAB_SOAK_SECONDS`` overrides it."""
 
 
 def test_twenty_viewers_and_fifty_requests_per_second() -> None:
@@ -46,7 +48,11 @@ def test_twenty_viewers_and_fifty_requests_per_second() -> None:
 
 @pytest.mark.slow
 def test_soak_at_maximum_speed() -> None:
-    r = soak(seconds=float(os.environ.get("LAB_SOAK_SECONDS", "15")))
+    seconds = float(os.environ.get("LAB_SOAK_SECONDS", str(CI_SOAK_SECONDS)))
+    # the short CI run switches between three scenarios (each first load is a
+    # warm-up, not timed); a longer run uses all of them
+    few = ["standing", "contact_switching", "box_carry"]
+    r = soak(seconds=seconds, scenarios=few if seconds <= CI_SOAK_SECONDS else None)
     print(f"soak result: {r}")
     assert r["server_alive"] and r["health"] == "ok"
     assert r["http_5xx"] == 0, r["errors"]
