@@ -32,7 +32,7 @@ import numpy.typing as npt
 import viser
 
 from server.errors import BalanceLabError
-from server.overlays import COLOURS, point_in_body, point_in_world
+from server.overlay_geometry import COLOURS, point_in_body, point_in_world
 from server.simulation import Simulation
 
 log = logging.getLogger(__name__)

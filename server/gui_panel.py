@@ -44,7 +44,8 @@ from server.gui_access import AccessGate
 from server.gui_forces import ForceControls
 from server.gui_scenarios import SHORT, ScenarioControls
 from server.lessons import all_lessons, exercise_for
-from server.overlays import Frame, hex_colour, margin_colour
+from server.overlay_frame import Frame
+from server.overlay_geometry import hex_colour, margin_colour
 from server.simulation import Simulation
 from server.snapshot import StateSnapshot
 

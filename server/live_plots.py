@@ -20,7 +20,7 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 
-from server.overlays import Frame
+from server.overlay_frame import Frame
 
 WINDOW = 10.0
 """Plotted time span [s of simulated time]."""

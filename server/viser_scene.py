@@ -39,13 +39,8 @@ from server.drag_push import DragPush
 from server.gui_panel import ControlPanel
 from server.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
 from server.model_loading import COLLISION_GROUP, VISUAL_GROUP, load_models
-from server.overlays import (
-    DEFAULT_ROBOT_OPACITY,
-    Frame,
-    Overlays,
-    SiteTable,
-    derive_frame,
-)
+from server.overlay_frame import Frame, SiteTable, derive_frame
+from server.overlays import DEFAULT_ROBOT_OPACITY, Overlays
 from server.scenario_loading import load_scenario
 from server.simulation import Simulation
 

@@ -23,21 +23,16 @@ from server.balance_potential import BalancePotential, InteractionWrench
 from server.contact_model import Contact
 from server.drag_push import spring_force
 from server.giwc import compute_giwc
+from server.giwc_slice_overlay import SLICE_CLIP, SLICE_NEWTONS_PER_METRE
 from server.lessons import CONCEPTS, EXERCISES, exercise_for, markdown_to_html
 from server.live_plots import RollingSeries
 from server.model_loading import RobotModels
-from server.overlays import (
+from server.overlay_frame import SiteTable, Stance, derive_frame
+from server.overlay_geometry import (
     COLOURS,
     LEVEL_RESOLUTION,
-    SLICE_CLIP,
-    SLICE_NEWTONS_PER_METRE,
-    SPECS,
-    Overlays,
-    SiteTable,
-    Stance,
     arrow_segments,
     clip_polygon_to_box,
-    derive_frame,
     friction_pyramid_segments,
     level_set_segments,
     loop_segments,
@@ -51,6 +46,7 @@ from server.overlays import (
     wrench_at_origin,
     zmp,
 )
+from server.overlays import SPECS, Overlays
 from server.simulation import Simulation
 from server.viser_scene import PoseWriter, quat_multiply, relative_poses, scene_tree
 
