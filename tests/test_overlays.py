@@ -47,8 +47,9 @@ from server.overlay_geometry import (
     zmp,
 )
 from server.overlays import SPECS, Overlays
+from server.pose_streaming import PoseWriter, quat_multiply, relative_poses
+from server.scene_tree import scene_tree
 from server.simulation import Simulation
-from server.viser_scene import PoseWriter, quat_multiply, relative_poses, scene_tree
 
 TOL = {
     # exact formulas evaluated in double precision on O(1) numbers
