@@ -281,6 +281,11 @@ class SceneObject:
     floor_friction: float | None = None
     """Friction with the floor, if it differs from ``friction`` (MuJoCo would take
     the larger of the two geoms' values; an explicit contact pair sets it)."""
+    attached_to: tuple[str, ...] = ()
+    """Welded at the start to ``world`` (held by someone) and/or hand end-effectors
+    (carried); scenario events attach and release it (a movable object only)."""
+    robot_collision: bool = True
+    """Collides with the robot (off for a carried box welded between the hands)."""
 
 
 def build_mujoco_spec(
@@ -344,12 +349,21 @@ def build_mujoco_spec(
     scene = mujoco.MjSpec.from_file(str(SCENE_PATH))
     frame = scene.worldbody.add_frame()
     frame.attach_body(robot.body(config.base_link), "", "")
+    hand_links = {e.name: e.link for e in config.end_effectors if e.kind == "hand"}
     for obj in objects:
-        _add_object(scene, obj)
+        _add_object(scene, obj, hand_links)
     return scene
 
 
-def _add_object(scene: mujoco.MjSpec, obj: SceneObject) -> None:
+def weld_name(obj: str, target: str) -> str:
+    """Name of the (inactive at build) weld between a movable object and ``target``
+    (``world`` or a hand end-effector); the simulation turns them on and off."""
+    return f"{obj}@{target}"
+
+
+def _add_object(
+    scene: mujoco.MjSpec, obj: SceneObject, hand_links: dict[str, str]
+) -> None:
     half = [s / 2 for s in obj.size]
     parent = (
         scene.worldbody
@@ -365,11 +379,24 @@ def _add_object(scene: mujoco.MjSpec, obj: SceneObject) -> None:
         pos=list(obj.position) if obj.fixed else [0, 0, 0],
         rgba=list(obj.rgba),
         friction=[obj.friction, 0.005, 0.0001],
-        contype=1,
-        conaffinity=3,
+        # contype 4 meets the floor and other objects (conaffinity 1) but not the
+        # robot (contype 2, conaffinity 1)
+        contype=1 if obj.robot_collision else 4,
+        conaffinity=3 if obj.robot_collision else 1,
     )
     if not obj.fixed:
         geom.mass = obj.mass
+        for target, link in {"world": "world", **hand_links}.items():
+            scene.add_equality(
+                name=weld_name(obj.name, target),
+                type=mujoco.mjtEq.mjEQ_WELD,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                # body1 the holder, body2 the object: with the object as body1,
+                # MuJoCo 4.0.1 let a welded box sag (measured: 25 cm in 0.3 s)
+                name1=link,
+                name2=obj.name,
+                active=False,
+            )
     if obj.floor_friction is not None:
         mu = obj.floor_friction
         # the explicit pair replaces the automatic floor contact (which would use

@@ -22,11 +22,13 @@ configuration, the controller mode and gains, and timed events::
 
 Actions: ``force`` (body, force [N], point [m, body frame], duration [s], ramp [s]),
 ``clear_forces``, ``move`` (end_effector, target | offset, duration), ``switch``
-(configuration), ``mode`` (mode). ``[posture]`` overrides start joint angles [rad]
-(e.g. ``arm_left_4_joint = -1.2``). Actions recap: ``switch``
-(configuration: the new balancing end-effectors), ``mode`` (mode). Unknown keys and
-bad values are errors that name what is allowed; names are file stems only, never
-paths.
+(configuration), ``mode`` (mode), ``attach`` (object, to: holders from ``world``,
+``left_hand``, ``right_hand``, welded at the current pose) and ``release`` (object).
+Objects may start ``attached_to`` holders and may not collide with the robot
+(``robot_collision = false``, for a box carried between the hands). ``[posture]``
+overrides start joint angles [rad] (e.g. ``arm_left_4_joint = -1.2``). Unknown keys
+and bad values are errors that name what is allowed; names are file stems only,
+never paths.
 """
 
 from __future__ import annotations
@@ -100,13 +102,19 @@ _OBJECT_KEYS = {
     "fixed",
     "rgba",
     "floor_friction",
+    "attached_to",
+    "robot_collision",
 }
+HOLDERS = ("world", "left_hand", "right_hand")
+"""Who can hold a movable object: a person (``world``) or the hands."""
 _ACTION_KEYS = {
     "force": ({"body", "force"}, {"point", "duration", "ramp"}),
     "clear_forces": (set(), set()),
     "move": ({"end_effector", "duration"}, {"target", "offset"}),
     "switch": ({"configuration"}, set()),
     "mode": ({"mode"}, set()),
+    "attach": ({"object", "to"}, set()),
+    "release": ({"object"}, set()),
 }
 
 
@@ -169,6 +177,19 @@ def _number(
     if not low <= value <= high:
         raise ScenarioError(f"{where} must be in [{low}, {high}], got {value}")
     return float(value)
+
+
+def _holders(value: Any, where: str) -> tuple[str, ...]:
+    if (
+        not isinstance(value, list)
+        or any(v not in HOLDERS for v in value)
+        or len(set(value)) != len(value)
+    ):
+        raise ScenarioError(
+            f"{where} must be a list of distinct names from {list(HOLDERS)}, "
+            f"got {value!r}"
+        )
+    return tuple(value)
 
 
 def _flag(value: Any, where: str) -> bool:
@@ -257,6 +278,10 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
                 mass=_number(obj.get("mass", 1.0), f"{w}.mass", 1e-3, 1000.0),
                 friction=_number(obj.get("friction", 0.8), f"{w}.friction", 0.0, 5.0),
                 fixed=_flag(obj.get("fixed", False), f"{w}.fixed"),
+                attached_to=_holders(obj.get("attached_to", []), f"{w}.attached_to"),
+                robot_collision=_flag(
+                    obj.get("robot_collision", True), f"{w}.robot_collision"
+                ),
                 floor_friction=(
                     _number(obj["floor_friction"], f"{w}.floor_friction", 0.0, 5.0)
                     if "floor_friction" in obj
@@ -268,11 +293,12 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
             )
         )
     for o in objects:
-        if o.fixed and o.floor_friction is not None:
+        if o.fixed and (o.floor_friction is not None or o.attached_to):
             raise ScenarioError(
-                f"{where}.objects '{o.name}': floor_friction is for movable objects "
-                "(fixed = false)"
+                f"{where}.objects '{o.name}': floor_friction and attached_to are for "
+                "movable objects (fixed = false)"
             )
+    movable = [o.name for o in objects if not o.fixed]
     if len({o.name for o in objects}) != len(objects):
         raise ScenarioError(f"{where}.objects: names must be unique")
     events = []
@@ -308,6 +334,14 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
             params["configuration"] = _names(ev["configuration"], f"{w}.configuration")
             if not params["configuration"]:
                 raise ScenarioError(f"{w}.configuration must not be empty")
+        elif action in ("attach", "release"):
+            if ev["object"] not in movable:
+                raise ScenarioError(
+                    f"{w}.object must be a movable object of this scenario: "
+                    f"{', '.join(movable) or 'none'}"
+                )
+            params["object"] = ev["object"]
+            params["to"] = _holders(ev["to"], f"{w}.to") if action == "attach" else ()
         elif action == "mode":
             if ev["mode"] not in MODES:
                 raise ScenarioError(f"{w}.mode must be one of {', '.join(MODES)}")

@@ -37,6 +37,7 @@ from server.external_forces import (
     robot_body_names,
 )
 from server.model_loading import RobotModels, start_configuration
+from server.object_attachment import ObjectAttachments
 from server.robot_dynamics import RobotDynamics
 from server.scenario_loading import Event, Scenario
 from server.snapshot import StateSnapshot, Status, frozen_copy
@@ -136,6 +137,10 @@ class Simulation:
         self._build(models, scenario)
         self.reset()
 
+    @staticmethod
+    def initial_interacting_hands(models: RobotModels) -> tuple[str, ...]:
+        return tuple(e.name for e in models.config.end_effectors if e.kind == "hand")
+
     def _build(self, models: RobotModels, scenario: str | Scenario) -> None:
         """Everything that depends on the compiled model (run before reset)."""
         self.scenario_spec: Scenario | None = (
@@ -207,6 +212,9 @@ class Simulation:
                     self._ee_of_geom[g] = ee.name
         self._floor_geom = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"
+        )
+        self.attachments = ObjectAttachments(
+            self.model, models.objects, self.initial_interacting_hands(models)
         )
         self.q0 = start_configuration(models.config, models.pin_model)
         if self.scenario_spec is not None:
@@ -293,6 +301,7 @@ class Simulation:
         mujoco.mj_forward(self.model, self.data)
         self.forces = []
         self.data.xfrc_applied[:] = 0.0
+        self.attachments.reset(self.data)
         if isinstance(self.controller, BalanceController):
             spec = self.scenario_spec
             if spec is not None:
@@ -468,6 +477,8 @@ class Simulation:
             self.start_contact_switch(p["configuration"])
         elif event.action == "mode":
             self.balance_controller.set_mode(p["mode"])
+        elif event.action in ("attach", "release"):
+            self.attachments.attach(self.data, p["object"], p["to"])
 
     def end_effectors_in_contact(self) -> tuple[str, ...]:
         """End-effectors whose links touch something that is not the robot."""

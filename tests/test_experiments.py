@@ -2,8 +2,9 @@
 
 Oracles: the directions the paper reports (CoM back while holding the box, forward
 and out of the feet's support polygon while pushing the table), the ZMP inside the
-feet's support polygon, and the statics of the box (the hands' commanded forces carry
-its weight).
+feet's support polygon, the statics of the box (the hands' commanded forces carry
+its weight) and Coulomb's law for the table and the pushed object (they slide at
+about μ m g).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ ZMP_MARGIN = 0.002  # [m] sensor noise allowance at the polygon's edge
 
 def column(rows: list[dict], key: str) -> np.ndarray:
     return np.array(
-        [float(r[key]) if r[key] not in ("", None) else math.nan for r in rows]
+        [float(r[key]) if r.get(key) not in ("", None) else math.nan for r in rows]
     )
 
 
@@ -68,7 +69,9 @@ def test_box_weight_is_carried_by_the_hand_compliances(box_run) -> None:
     t = column(rows, "time")
     lift = column(rows, "right_hand_fz") + column(rows, "left_hand_fz")
     spec = load_scenario("box_carry")
-    weight = -sum(e.params["force"][2] for e in spec.events if e.action == "force")
+    box = next(o for o in spec.objects if o.name == "box")
+    assert box.attached_to == ("world",)  # a real box, handed over by welds
+    weight = box.mass * 9.81
     assert lift[(t > 18.0) & (t < 19.4)].mean() == pytest.approx(
         weight, rel=BOX_WEIGHT_TOLERANCE
     )
@@ -126,6 +129,33 @@ def test_contact_switching_ends_on_left_foot_and_right_hand() -> None:
         [r for r in rows if "right_hand" in r["balancing"]], "fz_cmd[right_hand]"
     )
     assert np.nanmax(hand) > 20.0
+    # Fig. 8: H of each configuration, time-averaged over the settled phases
+    t = column(rows, "time")
+    switching = np.array([r["switch_phase"] != "" for r in rows])
+    settled = ~switching & (t > 3.0)  # after the hand has reached the wall
+    names = {
+        "ff": "left_foot+right_foot",
+        "ffh": "left_foot+right_foot+right_hand",
+        "fh": "left_foot+right_hand",
+    }
+    mean_h = {}
+    for short, cname in names.items():
+        h = column(rows, f"H[{cname}]")[settled]
+        mean_h[short] = float(np.mean(h[np.isfinite(h)]))
+    print(
+        "contact_switching: settled mean H "
+        + ", ".join(f"H_{k} {v:.4f}" for k, v in mean_h.items())
+    )
+    # as in the paper, one foot and a hand is the least balanced configuration.
+    # The paper's H_ffh < H_ff is NOT reproduced (README, "Scenarios"): the GIWC of
+    # three contacts has ~5x the faces of the feet's, and the hand near its 60 N
+    # cap puts one of them closer to the balancing wrench than any face of Υ_ff.
+    assert mean_h["fh"] > mean_h["ffh"] and mean_h["fh"] > mean_h["ff"]
+    # Algorithm 1 drives the CoM towards the target's optimum: its H falls
+    starts = np.flatnonzero(np.diff(switching.astype(int)) == 1) + 1
+    ends = np.flatnonzero(np.diff(switching.astype(int)) == -1)
+    h_fh = column(rows, f"H[{names['fh']}]")
+    assert h_fh[ends[-1]] < 0.9 * h_fh[starts[-1]]
 
 
 def test_foot_push_balances_on_a_foot_and_a_hand_while_the_other_foot_pushes() -> None:
