@@ -161,6 +161,9 @@ class BalancePotential:
         self._w = giwc.potential_weights
         self._Gw = np.ascontiguousarray(self._G * self._w[:, None])
         self._d0 = self._d0_base.copy()
+        self._d = np.zeros_like(self._d0)
+        self._inv = np.zeros_like(self._d0)
+        self._neg_gw = -self._Gw
         self._w_int = np.zeros(6)
         self.update_interaction(interaction_wrenches)
 
@@ -209,15 +212,20 @@ class BalancePotential:
 
     def evaluate(self, com_xy: npt.ArrayLike) -> PotentialEvaluation:
         """H (eq. 13), ∇H (eq. 14) and feasibility at (x_c, y_c) [m]."""
-        d = self._d0 + self._G @ np.asarray(com_xy, dtype=float)
+        # per-tick call: written into preallocated buffers (an object evaluates in
+        # one thread at a time: the controller's, a view's or a request's own)
+        d = self._d
+        np.dot(self._G, np.asarray(com_xy, dtype=float), out=d)
+        d += self._d0
         if d.min() <= 0.0:
             grad = -self._G[d <= 0.0].sum(axis=0)
             return PotentialEvaluation(math.inf, grad, False)
-        inv = 1.0 / d
+        inv = self._inv
+        np.divide(1.0, d, out=inv)
+        value = float(inv.dot(self._w))
+        inv *= inv
         # eq. (13)-(14) with face weights: ∂(w_i/d_i)/∂c = −w_i G_i / d_i²
-        return PotentialEvaluation(
-            float(inv @ self._w), -((inv * inv) @ self._Gw), True
-        )
+        return PotentialEvaluation(value, inv.dot(self._neg_gw), True)
 
     def hessian(self, com_xy: npt.ArrayLike) -> FloatArray:
         """(2, 2) ∇²H = 2 Gᵀ diag(w d⁻³) G [1/(N·m²)]; zeros outside the GIWC."""
