@@ -20,13 +20,12 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from pathlib import Path
 from typing import Any
 
 import httpx
 import numpy as np
 
-from benchmarks.lab_process import LabProcess
+from benchmarks.lab_process import LabProcess, cpu_seconds
 
 SETTLE = 5.0
 """Seconds after all N servers are up before sampling [s]."""
@@ -34,13 +33,6 @@ SAMPLE_PERIOD = 0.5
 """[s]"""
 REAL_TIME = 0.98
 """Median real-time factor that counts as keeping real time."""
-CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of process ``pid`` and its threads [s]."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
 
 
 def measure_capacity(n: int, seconds: float = 20.0) -> dict[str, Any]:

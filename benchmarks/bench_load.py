@@ -203,7 +203,9 @@ def measure_load(
         ]
         for s in samplers:
             s.start()
+        cpu0, wall0 = lab.cpu(), time.monotonic()
         api = _api_load(lab.api_url, rate, seconds, seed)
+        cpu_share = (lab.cpu() - cpu0) / (time.monotonic() - wall0)
         for s in samplers:
             s.halt.set()
             s.join()
@@ -228,6 +230,7 @@ def measure_load(
         "rtf_p10": float(np.percentile(window, 10)),
         "rtf_min": float(np.min(window)),
         "rtf_samples": len(window),
+        "server_cpu_cores": cpu_share,
         "fallen": bool(fallen),
         "fall_reasons": sorted(set(fallen))[:3],
         **_rss_summary(rss),
