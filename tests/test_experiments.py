@@ -62,6 +62,26 @@ def test_box_carry_moves_the_com_back_and_never_falls(box_run) -> None:
     )
     assert held < before - 0.005  # the CoM shifts backwards (Fig. 5c)
     assert after > held + 0.003  # and comes back once the box is given back
+    zx, zy = column(rows, "zmp_x"), column(rows, "zmp_y")
+    assert inside_feet_polygon(zx, zy, -0.0088 - 0.105, -0.0088 + 0.105)
+
+
+def test_box_carry_25kg_on_the_strong_arms_variant() -> None:
+    """The paper's 25 kg box, on the variant with raised arm limits (NOT TALOS)."""
+    spec = load_scenario("box_carry_25kg")
+    assert spec.variant == "talos_strong_arms"
+    _, _, rows = run("box_carry_25kg", ARTIFACTS / "experiments")
+    assert all(r["status"] == "standing" for r in rows)
+    t, com_x = column(rows, "time"), column(rows, "com_x")
+    before = com_x[(t > 5.0) & (t < 6.4)].mean()
+    held = com_x[(t > 17.0) & (t < 19.4)].mean()
+    assert held < before - 0.02  # 2.5x the 10 kg shift, roughly
+    lift = column(rows, "right_hand_fz") + column(rows, "left_hand_fz")
+    assert lift[(t > 18.0) & (t < 19.4)].mean() == pytest.approx(
+        25.0 * 9.81, rel=BOX_WEIGHT_TOLERANCE
+    )
+    zx, zy = column(rows, "zmp_x"), column(rows, "zmp_y")
+    assert inside_feet_polygon(zx, zy, -0.0088 - 0.105, -0.0088 + 0.105)
 
 
 def test_box_weight_is_carried_by_the_hand_compliances(box_run) -> None:
