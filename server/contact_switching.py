@@ -46,13 +46,14 @@ SETTLE_DISTANCE = 0.01
 MIN_SHARE = 1e-3
 """Smallest share of a joining/leaving contact's wrench set (keeps the QP regular)."""
 PHASE_TIMEOUT = 3.0
+"""An approach (or settle) phase whose H_cs has not converged after this long counts
+as converged [s]."""
 UNLOAD_TIME = 2.0
 """Time over which a leaving contact's share goes to zero in the settle phase [s]."""
 UNLOADED_SHARE = 0.02
 """The settle phase ends once the leaving contacts carry under 2 % of m g."""
 SETTLE_TIMEOUT = 10.0
 """The settle phase ends after this long whatever the load [s]."""
-"""A phase that has not converged after this long moves on anyway [s]."""
 
 
 @dataclass
