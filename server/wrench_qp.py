@@ -41,6 +41,17 @@ equality, and per tick only the right-hand side h − (C K) w₀ changes. (While
 contacts switch, Q and h change with the contact shares and the constant matrices
 are recomputed.)
 
+A point contact (its moment rows admit only τ = 0) adds τ_k = 0 to the equalities
+and drops those rows: fewer variables, and no bundle of always-tight rows.
+
+**Active-set shortcut.** Between ticks the set of tight contact rows rarely changes.
+Each tick first tries the last piqp solution's active set S: the KKT system of the
+z-QP with S tight (factored once per S and Q) gives a candidate that is the exact
+optimum iff it satisfies every row and every multiplier is ≥ 0 — both checked.
+Standing on two feet S is empty and F = F_def. Only when the check fails (S
+changed, or a new Q while contacts switch) does piqp run (``iterations`` = 0 marks
+a tick that did not need it).
+
 The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
 :meth:`solve` calls ``update`` with the new right-hand side, then ``solve``.
 """
@@ -56,13 +67,23 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 import piqp
+from scipy.spatial import ConvexHull, QhullError
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 QPStatus = Literal["ok", "relaxed", "failed", "no_contacts"]
 
 _SOLVED = piqp.PIQP_SOLVED
 SLACK_TOLERANCE = 1e-3
 """Slack norm [N, N·m] above which eq. (5) is reported as relaxed."""
+ACTIVE_TOLERANCE = 1e-6
+"""A contact row whose slack in piqp's solution is below this is active [N]."""
+PRIMAL_TOLERANCE = 1e-9
+"""Largest row violation an active-set solution may have [N] (piqp: ~1e-8)."""
+DUAL_TOLERANCE = 1e-10
+"""Most negative multiplier an active-set solution may have."""
+KKT_TOLERANCE = 1e-8
+"""Largest entry of KKT·KKT⁻¹ − I accepted when factoring an active set."""
 
 
 @dataclass(frozen=True)
@@ -186,23 +207,50 @@ class WrenchDistributionQP:
         self._a_current = np.zeros((6, nf), order="F")  # G(x_c), the relaxed A
         self._a_current_flat = self._a_current.T.reshape(-1)  # a view, column-major
         assert np.shares_memory(self._a_current_flat, self._a_current)
-        # hard problem in the null space of (5): x = z, F = K w₀ + N z
+        # hard problem in the null space of (5): x = z, F = K w₀ + N z. A contact
+        # whose moment rows admit only τ = 0 (a point contact) adds τ_k = 0 to the
+        # equalities; its moment-only rows are then implied and dropped: no
+        # degenerate bundle of tight rows.
         grasp_at_origin = self._moment_rows_at_origin  # (3, nf) moment rows of G₀
-        g0 = np.vstack([self._force_selector, grasp_at_origin])
-        _, sv, vt = np.linalg.svd(g0)
-        assert sv[-1] > 1e-9, "the grasp matrix has full row rank"
-        self._null = np.ascontiguousarray(vt[6:].T)  # N (nf, nf − 6), orthonormal
-        self._g0 = g0
-        self._c_rows = g_f
-        self._c_null = np.asfortranarray(g_f @ self._null)  # C N
+        equalities = [self._force_selector, grasp_at_origin]
+        kept = np.ones(rows, dtype=bool)
+        for k, (r0, r1) in enumerate(self._row_ranges):
+            a, b = self.contacts[k].a_world, self.contacts[k].b
+            moment_only = (np.abs(a[:, :3]).max(axis=1) == 0.0) & (b == 0.0)
+            if _only_zero_moment(a[moment_only, 3:]):
+                zero_moment = np.zeros((3, nf))
+                zero_moment[:, 6 * k + 3 : 6 * k + 6] = np.eye(3)
+                equalities.append(zero_moment)
+                kept[r0:r1] &= ~moment_only
+        a_eq = np.vstack(equalities)
+        _, sv, vt = np.linalg.svd(a_eq)
+        assert sv[-1] > 1e-9, "the equalities are independent"
+        n_eq = a_eq.shape[0]
+        self._null = np.ascontiguousarray(vt[n_eq:].T)  # N (nf, nf − n_eq)
+        self._a_eq = a_eq
+        self._kept = np.flatnonzero(kept)
+        self._c_rows = np.ascontiguousarray(g_f[self._kept])
+        self._h_kept = h_u[self._kept]
+        self._c_null = np.asfortranarray(self._c_rows @ self._null)  # C N
         self._w0 = np.zeros(6)
-        self._h_z = np.zeros(rows)
-        self._h_shift = np.zeros(rows)
+        self._h_z = np.zeros(len(self._kept))
+        self._h_shift = np.zeros(len(self._kept))
         self._forces = np.zeros(nf)
+        self._active = np.zeros(0, dtype=np.intp)
+        """Rows of the null-space QP tight at piqp's last solution (the guess)."""
+        self._active_maps: tuple[FloatArray, FloatArray] | None = None
+        nz = nf - n_eq
+        self._z_zero = np.zeros(nz)
         self._reduce(q_diag)
-        nz = nf - 6
         self._hard = _solver(
-            self._p_null, np.zeros(nz), None, None, self._c_null, h_l, h_u, None
+            self._p_null,
+            np.zeros(nz),
+            None,
+            None,
+            self._c_null,
+            np.full(len(self._kept), -np.inf),
+            self._h_kept,
+            None,
         )
         # relaxed problem: x = (F, s⁺, s⁻), G F + s⁺ − s⁻ = w_des, s ≥ 0
         n = nf + 12
@@ -242,19 +290,23 @@ class WrenchDistributionQP:
             if keep_min is not None and keep_min[k]:
                 scaled = base  # a joining contact keeps its set; only its weight grows
             self._h_u[r0:r1] = scaled
+        self._h_kept[:] = self._h_u[self._kept]
         diag = self._q_diag / np.repeat(shares, 6) ** 2
         nf = 6 * self.num_contacts
         self._p_relaxed[np.arange(nf), np.arange(nf)] = diag
         self._reduce(diag)
+        self._cache_active_set(self._active)  # new Q: refactor the guess
         self._hard.update(P=self._p_null)  # h_u is set by every solve
         self._relaxed.update(P=self._p_relaxed, h_u=self._h_u)
 
     def _reduce(self, q_diag: FloatArray) -> None:
         """The null-space problem's matrices for the weights Q = diag(q_diag)."""
-        g0, null = self._g0, self._null
-        q_inv_gt = g0.T / q_diag[:, None]
+        a_eq, null = self._a_eq, self._null
+        q_inv_at = a_eq.T / q_diag[:, None]
+        # the Q-weighted minimum-norm solution of (5) and τ_k = 0: only the w₀
+        # columns matter (the zero moments have a zero right-hand side)
         self._k_min_norm = np.ascontiguousarray(
-            q_inv_gt @ np.linalg.inv(g0 @ q_inv_gt)
+            (q_inv_at @ np.linalg.inv(a_eq @ q_inv_at))[:, :6]
         )  # K (nf, 6)
         self._c_k = np.ascontiguousarray(self._c_rows @ self._k_min_norm)  # C K
         self._p_null = np.asfortranarray(null.T @ (q_diag[:, None] * null))
@@ -274,6 +326,60 @@ class WrenchDistributionQP:
             self._moment_rows_at_origin, self._moment_shift, out=self._grasp[3:]
         )
         return self._grasp
+
+    def _cache_active_set(self, active: IntArray) -> None:
+        """Take ``active`` as the active-set guess; factor its KKT system once.
+
+        With the rows S held tight, [[NᵀQN, G_Sᵀ], [G_S, 0]] (z, λ) = (0, h_S)
+        gives the candidate optimum, linear in h_S: its inverse is kept while S
+        and Q stay (a tick then costs two small matrix-vector products).
+        """
+        self._active = active
+        self._active_maps = None
+        g = self._c_null
+        n, k = g.shape[1], len(active)
+        if k == 0 or k > n:  # nothing to factor, or degenerate
+            return
+        kkt = np.zeros((n + k, n + k))
+        kkt[:n, :n] = self._p_null
+        g_s = g[active]
+        kkt[:n, n:] = g_s.T
+        kkt[n:, :n] = g_s
+        try:
+            inverse = np.linalg.inv(kkt)
+        except np.linalg.LinAlgError:  # dependent rows: piqp decides
+            return
+        if not np.all(np.isfinite(inverse)) or (
+            np.abs(kkt @ inverse - np.eye(n + k)).max() > KKT_TOLERANCE
+        ):
+            return
+        self._active_maps = (
+            np.ascontiguousarray(inverse[:n, n:]),
+            np.ascontiguousarray(inverse[n:, n:]),
+        )
+
+    def _active_set_solution(self, h_z: FloatArray) -> FloatArray | None:
+        """z of the null-space QP if the last solution's active set is still optimal.
+
+        The candidate of :meth:`_cache_active_set` is the optimum (the QP is
+        strictly convex) iff every row holds (G z ≤ h) and every λ ≥ 0 — both
+        checked, else None and piqp solves. With S empty the candidate is z = 0,
+        i.e. F = F_def, whenever F_def satisfies the contact model. An exact
+        solution, cheaper than one interior-point iteration.
+        """
+        active = self._active
+        if not len(active):
+            return self._z_zero if h_z.min() >= -PRIMAL_TOLERANCE else None
+        if self._active_maps is None:
+            return None
+        to_z, to_multipliers = self._active_maps
+        h_s = h_z[active]
+        if (to_multipliers @ h_s).min() < -DUAL_TOLERANCE:
+            return None
+        z = to_z @ h_s
+        if (self._c_null @ z - h_z).max() > PRIMAL_TOLERANCE:
+            return None
+        return z
 
     @staticmethod
     def _column_major(matrix: FloatArray) -> FloatArray:
@@ -313,7 +419,14 @@ class WrenchDistributionQP:
         )
         h_z = self._h_z
         np.dot(self._c_k, w0, out=self._h_shift)
-        np.subtract(self._h_u, self._h_shift, out=h_z)  # h − C K w₀
+        np.subtract(self._h_kept, self._h_shift, out=h_z)  # h − C K w₀
+        z_known = self._active_set_solution(h_z)
+        if z_known is not None:  # the last tick's active set is still optimal
+            forces = self._forces
+            np.dot(self._k_min_norm, w0, out=forces)
+            forces += self._null @ z_known  # F = K w₀ + N z
+            elapsed = (time.perf_counter() - start) * 1e6
+            return QPResult(forces.reshape(psi, 6).copy(), "ok", 0.0, elapsed, 0)
         hard = self._hard
         hard.update(h_u=h_z)
         status = hard.solve()
@@ -321,6 +434,8 @@ class WrenchDistributionQP:
         z = result.x
         iterations = int(result.info.iter)
         if status == _SOLVED and math.isfinite(float(z.sum())):
+            slack = h_z - self._c_null @ z
+            self._cache_active_set(np.flatnonzero(slack < ACTIVE_TOLERANCE))
             forces = self._forces
             np.dot(self._k_min_norm, w0, out=forces)
             forces += self._null @ z  # F = K w₀ + N z
@@ -352,6 +467,20 @@ class WrenchDistributionQP:
         return QPResult(
             x[:nf].reshape(psi, 6).copy(), status_text, slack_norm, elapsed, iterations
         )
+
+
+def _only_zero_moment(rows: FloatArray) -> bool:
+    """Do homogeneous rows (k, 3) on a moment admit only τ = 0 ({τ: Aτ ≤ 0} = {0})?
+
+    True iff the rows positively span R³: the origin strictly inside their hull.
+    """
+    if len(rows) < 4:
+        return False
+    try:
+        hull = ConvexHull(rows)
+    except QhullError:  # flat or degenerate: they do not span
+        return False
+    return bool(np.all(hull.equations[:, -1] < -1e-9))
 
 
 def _solver(

@@ -107,7 +107,9 @@ def test_tick_matches_the_equations(sim: Simulation) -> None:
     plain = plain_tick(ctrl, q, v)
     k = len(ctrl.interacting)
     assert k >= 1
-    assert np.abs(ctrl.compliances.wrenches[:k] - plain["f_int"]).max() < WRENCH_TOLERANCE
+    assert (
+        np.abs(ctrl.compliances.wrenches[:k] - plain["f_int"]).max() < WRENCH_TOLERANCE
+    )
     assert np.abs(ctrl._f_c - plain["f_c"]).max() < WRENCH_TOLERANCE
     assert np.abs(ctrl._w_des - plain["w_des"]).max() < WRENCH_TOLERANCE
     assert np.abs(tau - plain["tau"]).max() < TORQUE_TOLERANCE
@@ -155,3 +157,35 @@ def test_null_space_qp_is_the_full_space_qp(seed: int) -> None:
     assert result.status == "ok"
     expected = full_space_qp(qp, com, w_des, shares)
     assert np.abs(result.forces.ravel() - expected).max() < QP_TOLERANCE
+
+
+def test_active_set_shortcut_is_the_qp_optimum() -> None:
+    """1 kHz-like sequences: most ticks reuse the last active set (no piqp call);
+    every answer matches a fresh full-space solve of eq. (4)-(6)."""
+    from tests.test_wrench_qp import feet, wall_hand
+
+    rng = np.random.default_rng(11)
+    for contacts in (feet(), [*feet(), wall_hand()]):
+        qp = WrenchDistributionQP()
+        qp.set_contacts(
+            [
+                ContactConstraint(c.name, c.position, *c.hrep_world_axes)
+                for c in contacts
+            ]
+        )
+        shares = np.ones(len(contacts))
+        com = np.array([0.02, 0.0, 0.9])
+        w_des = np.array([-20.0, 0.0, 90.0 * 9.81, 0.0, 2.0, 0.0])
+        reused = 0
+        for tick in range(150):
+            com += rng.normal(0.0, 1e-4, 3)  # a slowly drifting state
+            w_des += np.concatenate([rng.normal(0, 0.2, 3), rng.normal(0, 0.02, 3)])
+            if tick == 100:  # weights and sets change as while switching
+                shares = np.linspace(1.0, 0.6, len(contacts))
+                qp.set_shares(shares)
+            result = qp.solve(com, w_des)
+            assert result.status == "ok", (tick, len(contacts))
+            reused += result.iterations == 0
+            expected = full_space_qp(qp, com, w_des, shares)
+            assert np.abs(result.forces.ravel() - expected).max() < QP_TOLERANCE
+        assert reused > 100, reused  # the shortcut is actually taken
