@@ -34,6 +34,8 @@ from server.snapshot import StateSnapshot
 
 log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+CONTACTS_MAX_AGE = 0.1
+"""GET /api/contacts answers are reused for this long in simulated time [s]."""
 MAX_BODY_BYTES = 64 * 1024
 """Largest request body accepted [bytes]; the biggest valid one (an analysis
 request with 8 contacts and 16 wrenches) is a few KiB."""
@@ -171,6 +173,50 @@ def _validation_message(exc: RequestValidationError) -> str:
     return "; ".join(parts)
 
 
+class ContactsCache:
+    """The last ``GET /api/contacts`` answer, while it is still the current one.
+
+    The answer evaluates H and its minimizer for every candidate configuration,
+    ≈ 15 ms inside the simulation thread: 10 clients polling it would cost the
+    1 kHz loop a sixth of its time. It is reused within CONTACTS_MAX_AGE of
+    simulated time as long as nothing changed it: no state-changing request
+    (:meth:`invalidate`), the same scene, configuration, switch and status, and
+    simulated time has not gone back (a reset).
+    """
+
+    def __init__(self, sim: Simulation) -> None:
+        self.sim = sim
+        self.generation = 0
+        self._key: tuple | None = None
+        self._time = 0.0
+        self._value: dict[str, Any] = {}
+
+    def invalidate(self) -> None:
+        self.generation += 1
+
+    def _current_key(self) -> tuple:
+        sim, ctrl = self.sim, self.sim.balance_controller
+        snap = sim.snapshot
+        return (
+            self.generation,
+            sim.scene_version,
+            sim.scenario,
+            int(snap.time // CONTACTS_MAX_AGE),
+            tuple(ctrl.balancing),
+            tuple(ctrl.interacting),
+            ctrl.switch is None,
+            snap.status,
+        )
+
+    def get(self) -> dict[str, Any]:
+        key = self._current_key()
+        now = self.sim.snapshot.time
+        if key != self._key or now < self._time:
+            self._value = _jsonable(self.sim.submit(lambda s: s.contact_state()))
+            self._key, self._time = key, now
+        return self._value
+
+
 class BodySizeLimit:
     """ASGI middleware: 413 for a request body over ``limit`` bytes.
 
@@ -283,8 +329,9 @@ def create_app(
             status_code=503, content={"detail": "simulation busy, retry"}
         )
 
-    app.include_router(_simulation_router(sim))
-    app.include_router(_scenario_router(sim, lab))
+    cache = ContactsCache(sim)
+    app.include_router(_simulation_router(sim, cache))
+    app.include_router(_scenario_router(sim, lab, cache))
     app.include_router(analysis_router)
     _mount_web(app)
     # outermost first: the token is checked before any body is read
@@ -300,12 +347,18 @@ def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     ]
 
 
-def _simulation_router(sim: Simulation) -> APIRouter:
+def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
     router = APIRouter(prefix="/api", tags=["simulation"])
 
     def run(command: Callable[[Simulation], Any]) -> dict[str, Any]:
-        sim.submit(command)
+        submit(command)
         return snapshot_json(sim.snapshot)
+
+    def submit(command: Callable[[Simulation], Any]) -> Any:
+        try:
+            return sim.submit(command)
+        finally:
+            cache.invalidate()
 
     @router.get("/health")
     def health() -> dict[str, str]:
@@ -356,7 +409,7 @@ def _simulation_router(sim: Simulation) -> APIRouter:
             if body.mode is not None:
                 ctrl.set_mode(body.mode)
 
-        sim.submit(command)
+        submit(command)
         return controller()
 
     @router.get("/bodies")
@@ -372,15 +425,13 @@ def _simulation_router(sim: Simulation) -> APIRouter:
     @router.post("/forces")
     def add_force(body: ForceRequest) -> dict[str, Any]:
         """Apply a force to a robot link; a refused request changes nothing."""
-        sim.submit(
-            lambda s: s.add_force(body.body, body.force, body.point, body.duration)
-        )
+        submit(lambda s: s.add_force(body.body, body.force, body.point, body.duration))
         return {"forces": list(sim.snapshot.forces)}
 
     @router.delete("/forces")
     def clear_forces() -> dict[str, Any]:
         """Remove all external forces."""
-        sim.submit(lambda s: s.clear_forces())
+        submit(lambda s: s.clear_forces())
         return {"forces": []}
 
     @router.post("/simulation")
@@ -391,28 +442,38 @@ def _simulation_router(sim: Simulation) -> APIRouter:
     return router
 
 
-def _scenario_router(sim: Simulation, lab: Any | None) -> APIRouter:
+def _scenario_router(
+    sim: Simulation, lab: Any | None, cache: ContactsCache
+) -> APIRouter:
     router = APIRouter(prefix="/api", tags=["contacts and scenarios"])
 
     @router.get("/contacts")
     def contacts() -> dict[str, Any]:
         """End-effectors in contact, the active configuration, and every candidate
         configuration with whether it is reachable now (and why not)."""
-        return _jsonable(sim.submit(lambda s: s.contact_state()))
+        return cache.get()
 
     @router.post("/contacts/switch")
     def switch(body: SwitchRequest) -> dict[str, Any]:
         """Start a contact switch (Algorithm 1); refused with a reason if impossible."""
-        return _jsonable(
-            sim.submit(lambda s: s.start_contact_switch(body.configuration))
-        )
+        try:
+            return _jsonable(
+                sim.submit(lambda s: s.start_contact_switch(body.configuration))
+            )
+        finally:
+            cache.invalidate()
 
     @router.post("/end_effectors/move")
     def move(body: MoveRequest) -> dict[str, Any]:
         """Move an interaction end-effector's compliance target along a line."""
-        sim.submit(
-            lambda s: s.move_end_effector(body.end_effector, body.target, body.duration)
-        )
+        try:
+            sim.submit(
+                lambda s: s.move_end_effector(
+                    body.end_effector, body.target, body.duration
+                )
+            )
+        finally:
+            cache.invalidate()
         return {"ok": True}
 
     @router.get("/scenarios")
@@ -440,7 +501,10 @@ def _scenario_router(sim: Simulation, lab: Any | None) -> APIRouter:
         load_scenario(body.name)  # validate before touching anything
         if lab is None:
             raise CommandError("scenario loading needs the full lab (python -m server)")
-        lab.load_scenario(body.name)
+        try:
+            lab.load_scenario(body.name)
+        finally:
+            cache.invalidate()
         return snapshot_json(sim.snapshot)
 
     return router

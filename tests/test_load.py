@@ -11,6 +11,7 @@ and drive it like a class would (benchmarks/bench_load.py).
   time kept moving (median ≥ RELAXED_RTF) and prints the figure; set
   ``LAB_STRICT_RTF=1`` on a quiet machine to assert ≥ 1 (``python -m benchmarks
   bench_load`` reports the verdict either way).
+* ``GET /api/contacts`` is shared by polling clients (it is the expensive read).
 * Soak: maximum speed with random pushes, contact switches, modes, resets and
   scenario changes; ``LAB_SOAK_SECONDS`` (default CI_SOAK_SECONDS) sets its length.
 """
@@ -22,6 +23,9 @@ import os
 import pytest
 
 from benchmarks.bench_load import measure_load, soak
+from server.api_routes import CONTACTS_MAX_AGE, ContactsCache
+from server.model_loading import RobotModels
+from server.simulation import Simulation
 
 RELAXED_RTF = 0.1
 """Simulated time keeps moving under load on a contended machine (see above)."""
@@ -60,3 +64,25 @@ def test_soak_at_maximum_speed() -> None:
     assert r["server_log_tracebacks"] == 0
     assert r["simulated_seconds"] > 0
     assert r["rss_growth_pct"] < MAX_RSS_GROWTH_PCT, r
+
+
+def test_polled_contacts_are_computed_once_per_window(models: RobotModels) -> None:
+    """GET /api/contacts costs ~15 ms in the simulation thread: polling clients share
+    one answer per CONTACTS_MAX_AGE unless something changed."""
+    sim = Simulation(models, realtime_factor=0.0)
+    sim.step(100)
+    cache = ContactsCache(sim)
+    first = cache.get()
+    assert cache.get() is first
+    sim.step(10)  # within the window
+    assert cache.get() is first
+    cache.invalidate()  # what every state-changing route does
+    second = cache.get()
+    assert second is not first and second["active"] == first["active"]
+    sim.step(int(2 * CONTACTS_MAX_AGE / sim.dt))
+    third = cache.get()
+    assert third is not second
+    sim.reset()  # simulated time went back
+    assert cache.get() is not third
+    sim.start_contact_switch(["left_foot"])  # a switch is a new answer at once
+    assert cache.get()["switch"] is not None
