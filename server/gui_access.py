@@ -3,9 +3,11 @@
 Without a token (the default) every viewer may use every control. With a token
 (``python -m server --token …``, the same one that protects the state-changing API
 endpoints), the controls that change the simulation — run/pause/reset, speed,
-controller, forces, shift-drag, scenario loading, contact switches — are disabled
-for every viewer until that viewer types the token into its own *Lecture token*
-field; viewers without it still watch (3-D view, status, plots, overlays, lessons).
+controller, forces, shift-drag, scenario loading, contact switches, and the
+shared view choices (overlay toggles, arrow scales, the lesson shown) — are
+disabled for every viewer until that viewer types the token into its own *Lecture
+token* field; viewers without it still watch (their own camera, the status, the
+plots, the overlays and lesson the teacher chose).
 
 Why per viewer, and how: viser's panel is shared by all viewers, so a shared text
 field would broadcast the typed token to every browser. The token field is

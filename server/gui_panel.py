@@ -253,8 +253,12 @@ class ControlPanel:
             first = current or lessons[0]
             self.lesson_text = gui.add_markdown(first.text)
 
+        self.gate.gate(self.lesson_pick)
+
         @self.lesson_pick.on_update
         def _(event: viser.GuiEvent) -> None:
+            if event.client is not None and not self.gate.allowed(event.client_id):
+                return
             for lesson in lessons:
                 if lesson.title == event.target.value:
                     self.lesson_text.content = lesson.text

@@ -158,6 +158,10 @@ class ScenarioControls:
 
         @self.picker.on_update
         def _(event: viser.GuiEvent) -> None:
+            if event.client is not None and not self.panel.gate.allowed(
+                event.client_id
+            ):
+                return
             name = self.labels.get(str(event.target.value))
             if name is not None:
                 self.description.content = self._text_of(name)

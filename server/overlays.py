@@ -180,6 +180,10 @@ class Overlays:
         self.checkboxes: dict[str, viser.GuiCheckboxHandle] = {}
         self.on_robot_opacity: Callable[[float], None] | None = None
         """Called with the robot-opacity slider's value (set by the scene view)."""
+        self.allowed: Callable[[int | None], bool] = lambda client_id: True
+        """Whether a viewer may change the shared view (the lecture-token gate)."""
+        self.controls: list[viser.GuiInputHandle] = []
+        """The overlay tab's widgets (gated like the other controls)."""
         self.stance: Stance | None = None
         self._stance_key: object = None
         self._region_throttle = _Throttle(REBUILD_HZ)
@@ -217,7 +221,7 @@ class Overlays:
 
         @opacity.on_update
         def _(event: viser.GuiEvent) -> None:
-            if self.on_robot_opacity is not None:
+            if self.on_robot_opacity is not None and self.allowed(event.client_id):
                 self.on_robot_opacity(float(event.target.value))
 
         for spec in SPECS:
@@ -229,6 +233,8 @@ class Overlays:
             self.checkboxes[spec.key] = box
 
             def on_toggle(event: viser.GuiEvent, key: str = spec.key) -> None:
+                if not self.allowed(event.client_id):
+                    return
                 self.set_visible(key, bool(event.target.value))
 
             box.on_update(on_toggle)
@@ -249,12 +255,18 @@ class Overlays:
             hint="Pushes, loads, shift-drag and −k_b∇H: newtons per metre of arrow.",
         )
 
+        self.controls = [opacity, *self.checkboxes.values(), contact_scale, push_scale]
+
         @contact_scale.on_update
         def _(event: viser.GuiEvent) -> None:
+            if not self.allowed(event.client_id):
+                return
             self.newtons_per_metre = float(event.target.value)
 
         @push_scale.on_update
         def _(event: viser.GuiEvent) -> None:
+            if not self.allowed(event.client_id):
+                return
             self.push_newtons_per_metre = float(event.target.value)
 
     def set_visible(self, key: str, visible: bool) -> None:

@@ -67,6 +67,9 @@ OBJECT_OPACITY = 0.55
 """Scene objects (tables, walls, boxes) are see-through: from the default camera
 the wall of contact_switching hides the hand on it, the table of table_push the
 hands and the GIWC slice."""
+LABEL_PERIOD = 3.0
+"""Every this many seconds [s] the text labels are resent (see
+:meth:`SceneView.resend_labels`)."""
 CAMERA_POSITION = (2.75, -2.45, 2.0)
 CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
 CAMERA_FOV = 0.85
@@ -127,6 +130,10 @@ class SceneView:
         )
         self.panel.load_scenario = self.load_scenario
         self.drag.allowed = self.panel.gate.allowed
+        # the overlays and the lesson shown are shared by all viewers: the
+        # teacher's choice on the projector, gated like the controls
+        self.overlays.allowed = self.panel.gate.allowed
+        self.panel.gate.gate(*self.overlays.controls)
         if lab is not None:
             self.attach_lab(lab)
         self._poses = PoseWriter()
@@ -273,6 +280,32 @@ class SceneView:
         client.camera.up_direction = (0.0, 0.0, 1.0)
         client.camera.fov = CAMERA_FOV
 
+    def resend_labels(self) -> None:
+        """Resend the overlay text labels' positions to each viewer.
+
+        viser's client (1.1.1) does not draw labels that existed before it joined
+        (the GIWC slice title, the floor-map title, the slice axes) until their
+        pose changes, and a page in software WebGL needs 10 s or more before it
+        takes such a message; so every :data:`LABEL_PERIOD` each viewer gets the
+        positions again (≈ 10 small messages; a visibility toggle does not help,
+        and a broadcast of an unchanged value is dropped, hence per viewer).
+        """
+        try:
+            from viser import _messages
+
+            labels = [
+                (h.name, tuple(float(x) for x in h.position))
+                for handles in self.overlays.nodes.values()
+                for h in handles
+                if isinstance(h, viser.LabelHandle) and h.visible
+            ]
+            for client in self.server.get_clients().values():
+                queue = client.scene._websock_interface.queue_message
+                for name, position in labels:
+                    queue(_messages.SetPositionMessage(name, position))
+        except AttributeError:  # other viser internals: labels may stay hidden
+            log.debug("cannot resend labels with this viser version")
+
     # -- the streaming thread --
 
     def _find_lab(self) -> None:
@@ -315,7 +348,13 @@ class SceneView:
 
     def _run(self) -> None:
         period = 1.0 / STREAM_HZ
-        last = {"overlay": 0.0, "status": 0.0, "sample": 0.0, "push": 0.0}
+        last = {
+            "overlay": 0.0,
+            "status": 0.0,
+            "sample": 0.0,
+            "push": 0.0,
+            "labels": 0.0,
+        }
         next_frame = time.monotonic()
         while not self._stop.is_set():
             start = time.monotonic()
@@ -349,6 +388,9 @@ class SceneView:
         if now - last["push"] >= 1.0 / PUSH_HZ:
             self.plots.push()
             last["push"] = now
+        if now - last["labels"] >= LABEL_PERIOD:
+            self.resend_labels()
+            last["labels"] = now
         if now - last["status"] >= 1.0 / STATUS_HZ:
             self.panel.update_status(self.sim.snapshot, self.last_frame)
             last["status"] = now

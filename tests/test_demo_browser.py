@@ -444,6 +444,7 @@ def test_contact_switch_button_starts_the_switch(
         30,
         "switch phase and α in the status panel",
     )
+    switch.scroll_into_view_if_needed()  # the buttons and their reasons in view
     page.screenshot(path=str(ARTIFACTS / "demo_contact_switch.png"), timeout=120_000)
 
 
@@ -486,6 +487,8 @@ def test_lecture_token_gates_the_controls(running_lab: RunningLab, page: Any) ->
         pause = button(page, "Pause")
         load = button(page, "Load scenario")
         wait_for(lambda: pause.is_disabled() and load.is_disabled(), 20, "locked")
+        # the overlays shown are shared too: the teacher's choice
+        assert page.get_by_label("Friction pyramids").first.is_disabled()
         page.get_by_text("Watching only", exact=False).first.wait_for(timeout=10_000)
         field.fill("wrong-token", force=True)
         page.wait_for_timeout(1000)
