@@ -50,7 +50,11 @@ def listening_addresses(port: int) -> set[str]:
 @pytest.fixture(scope="module")
 def lecture_lab() -> Iterator[RunningLab]:
     config = LabConfig(
-        host="0.0.0.0", api_port=free_port(), viser_port=free_port(), token=TOKEN
+        host="0.0.0.0",
+        api_port=free_port(),
+        viser_port=free_port(),
+        token=TOKEN,
+        auto_reset=5.0,
     )
     lab = RunningLab(config)
     lab.start()
@@ -127,6 +131,7 @@ def test_watching_stays_open_with_a_token(lecture_lab: RunningLab) -> None:
     api = lecture_lab.api_url
     for path in ("/api/state", "/api/health", "/api/controller", "/api/contacts"):
         assert httpx.get(f"{api}{path}").status_code == 200, path
+    assert httpx.get(f"{api}/api/state").json()["auto_reset"] == 5.0  # --auto-reset
     assert httpx.get(f"{api}/").status_code == 200
     assert httpx.get(lecture_lab.viser_url).status_code == 200  # the 3-D view
     # the analysis computes and changes nothing: open too
