@@ -251,11 +251,17 @@ class ScenarioControls:
     def _run(self) -> None:
         while not self._stop.wait(1.0 / POLL_HZ):
             try:
-                state = self.panel.sim.submit(lambda s: s.contact_state(), timeout=3.0)
-                self.show_contacts(state)
                 self.panel.gate.refresh()
-            except BalanceLabError as exc:
-                log.debug("contact state unavailable: %s", exc)
+            except Exception:
+                log.exception("Refreshing the lecture-token gate failed")
+            sim = self.panel.sim
+            if not sim.running:  # contact_state must run in the simulation thread
+                continue
+            try:
+                state = sim.submit(lambda s: s.contact_state(), timeout=3.0)
+                self.show_contacts(state)
+            except (BalanceLabError, TimeoutError) as exc:  # e.g. a scenario loading
+                log.debug("contact state unavailable: %r", exc)
             except Exception:  # never let the poller die
                 log.exception("Updating the contact-switch buttons failed")
 

@@ -488,7 +488,10 @@ def test_lecture_token_gates_the_controls(running_lab: RunningLab, page: Any) ->
         load = button(page, "Load scenario")
         wait_for(lambda: pause.is_disabled() and load.is_disabled(), 20, "locked")
         # the overlays shown are shared too: the teacher's choice
-        assert page.get_by_label("Friction pyramids").first.is_disabled()
+        page.get_by_role("tab", name="Overlays").click(force=True)
+        friction = page.get_by_label("Friction pyramids").first
+        wait_for(lambda: friction.is_disabled(), 20, "overlay toggles locked")
+        page.get_by_role("tab", name="Controls").click(force=True)
         page.get_by_text("Watching only", exact=False).first.wait_for(timeout=10_000)
         field.fill("wrong-token", force=True)
         page.wait_for_timeout(1000)
