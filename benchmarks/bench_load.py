@@ -44,6 +44,8 @@ RSS_SAMPLE_PERIOD = 1.0
 """[s]"""
 API_WORKERS = 4
 """Threads sharing the request rate, so one slow answer does not stall it."""
+SOAK_SCENARIO_PERIOD = 15.0
+"""A long soak changes the scenario at least this often [s of wall time]."""
 MIB = 1024 * 1024
 STANCE = {
     "contacts": [
@@ -270,13 +272,14 @@ def soak(
         rss = [lab.rss()]
         last_time = call("GET", "/api/state").json()["time"]
         start = time.monotonic()
-        next_scenario = start + seconds / 4
+        scenario_period = min(seconds / 4, SOAK_SCENARIO_PERIOD)
+        next_scenario = start + scenario_period
         while time.monotonic() - start < seconds:
             r = rng.random()
             if time.monotonic() >= next_scenario:
                 action = "scenario"
                 call("POST", "/api/scenario", {"name": rng.choice(names)})
-                next_scenario += seconds / 4
+                next_scenario += scenario_period
                 rss.append(lab.rss())
             elif r < 0.45:
                 action = "push"
