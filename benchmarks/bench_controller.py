@@ -13,8 +13,9 @@ Stances, each in steady state:
   the right hand on the wall balance, the left hand is a compliance. Measured
   between the end of that switch and the scenario's second switch (17 s).
 
-Each tick is timed in wall time and in this thread's CPU time: on a shared machine
-the difference is time spent waiting for a core.
+Each tick is timed in wall time and in this thread's CPU time, and the real-time
+factor is given per wall second and per CPU second of the simulating thread: on a
+shared machine the difference is time spent waiting for a core.
 """
 
 from __future__ import annotations
@@ -61,9 +62,10 @@ def three_contact_stance() -> Simulation:
 def measure(sim: Simulation, ticks: int) -> dict[str, np.ndarray | float]:
     """Per-tick samples [µs] of the controller (and breakdown) and mj_step."""
     ctrl = sim.balance_controller
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     sim.step(int(RTF_SECONDS / sim.dt))
     rtf = RTF_SECONDS / (time.perf_counter() - start)
+    rtf_cpu = RTF_SECONDS / (time.thread_time() - cpu_start)
     samples = {k: np.empty(ticks) for k in KEYS}
     cpu = np.empty(ticks)
     step = np.empty(ticks)
@@ -81,7 +83,7 @@ def measure(sim: Simulation, ticks: int) -> dict[str, np.ndarray | float]:
         start = time.perf_counter()
         mujoco.mj_step(m, d)
         step[i] = (time.perf_counter() - start) * 1e6
-    return {**samples, "cpu_us": cpu, "step_us": step, "rtf": rtf}
+    return {**samples, "cpu_us": cpu, "step_us": step, "rtf": rtf, "rtf_cpu": rtf_cpu}
 
 
 def table_rows(ticks: int = TICKS) -> list[str]:
@@ -110,7 +112,8 @@ def table_rows(ticks: int = TICKS) -> list[str]:
             row("  torques eq. (7) + posture (glue)", r["torques_us"]),
             row(f"physics step mj_step, {label}", r["step_us"]),
             f"| real-time factor headless, {label} | {r['rtf']:.2f} × | | "
-            f"target ≥ 3, one core, {RTF_SECONDS:.0f} s simulated |",
+            f"target ≥ 3, one core; {RTF_SECONDS:.0f} s simulated; per CPU second of "
+            f"this thread: {r['rtf_cpu']:.2f} × |",
         ]
     return rows
 
