@@ -14,13 +14,12 @@ racing to catch up.
 
 from __future__ import annotations
 
-import itertools
 import logging
 import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any, Literal, TypeVar
 
@@ -29,7 +28,8 @@ import numpy as np
 import numpy.typing as npt
 
 from server.balance_controller import BalanceController, BalanceGains, EndEffector
-from server.errors import BalanceLabError, CommandError
+from server.contact_state import ContactStateMixin
+from server.errors import CommandError
 from server.external_forces import (
     ExternalForce,
     apply_forces,
@@ -39,7 +39,9 @@ from server.external_forces import (
 from server.model_loading import RobotModels, start_configuration
 from server.object_attachment import ObjectAttachments
 from server.robot_dynamics import RobotDynamics
-from server.scenario_loading import Event, Scenario
+from server.robot_monitoring import RobotMonitoringMixin
+from server.scenario_events import ScenarioEventsMixin
+from server.scenario_loading import Scenario
 from server.snapshot import StateSnapshot, Status, frozen_copy
 from server.standing_controller import StandingController
 from server.state_mapping import StateMap
@@ -48,11 +50,6 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 FloatArray = npt.NDArray[np.float64]
 
-FALL_HEIGHT_RATIO = 0.6
-"""Fallen when the base is below this share of its start height."""
-FALL_TILT_DEG = 60.0
-"""Fallen when the base tilts more than this from upright [deg] (a bowing pelvis
-recovers from 40°; lying robots are caught by the floor-contact test first)."""
 FALL_CHECK_PERIOD = 10
 """Ticks between fall checks (a fall takes hundreds of ms; the check scans contacts)."""
 MAX_SLEEP_AHEAD = 0.002
@@ -62,8 +59,6 @@ MAX_LATENESS = 0.1
 PUBLISH_PERIOD = 0.001
 """Publish at most this often in wall time [s]: every tick at real time, every
 few ticks when running faster (readers cannot use more)."""
-GRAVITY = 9.81
-"""[m/s²], as in models/scene.xml."""
 RTF_WINDOW = 0.5
 """Wall-clock window over which the real-time factor is measured [s]."""
 PHYSICS_WARNINGS = tuple(
@@ -89,7 +84,7 @@ FAULT_LOG_PERIOD = 1.0
 FaultKind = Literal["controller", "physics", "loop", "fall"]
 
 
-class Simulation:
+class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
     """Owns MjData, the controller and the loop thread."""
 
     def __init__(
@@ -390,220 +385,6 @@ class Simulation:
         self.scene_version += 1
         self.reset()
 
-    def move_end_effector(self, name: str, target: object, duration: float) -> None:
-        """Move an interaction end-effector's compliance target to ``target`` [m]
-        (world) along a smooth straight line in ``duration`` [s]."""
-        ctrl = self.balance_controller
-        if name not in ctrl.ee:
-            raise CommandError(
-                f"Unknown end-effector '{name}'; valid: {', '.join(ctrl.ee)}"
-            )
-        if name not in ctrl.interacting:
-            raise CommandError(
-                f"'{name}' is balancing; only interaction end-effectors "
-                f"({', '.join(ctrl.interacting) or 'none'}) can move"
-            )
-        goal = np.asarray(target, dtype=float)
-        if (
-            goal.shape != (3,)
-            or not np.all(np.isfinite(goal))
-            or np.abs(goal).max() > 5.0
-        ):
-            raise CommandError(
-                f"target must be 3 finite numbers within 5 m, got {target!r}"
-            )
-        if not (math.isfinite(duration) and 0 < duration <= 600):
-            raise CommandError(f"duration must be in (0, 600] s, got {duration!r}")
-        start = ctrl.ee[name].target_position.copy()
-        self._moves[name] = (start, goal, self.data.time, float(duration))
-
-    def _advance_moves(self) -> None:
-        now = self.data.time
-        done = []
-        for name, (start, goal, t0, duration) in self._moves.items():
-            s = min(1.0, max(0.0, (now - t0) / duration))
-            s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
-            self.balance_controller.ee[name].target_position[:] = start + s * (
-                goal - start
-            )
-            if now - t0 >= duration:
-                done.append(name)
-        for name in done:
-            del self._moves[name]
-
-    def _run_events(self) -> None:
-        spec = self.scenario_spec
-        assert spec is not None
-        while (
-            self._next_event < len(spec.events)
-            and spec.events[self._next_event].time <= self.data.time + 1e-9
-        ):
-            event = spec.events[self._next_event]
-            self._next_event += 1
-            try:
-                self._apply_event(event)
-                self.event_log.append(
-                    f"{self.data.time:.3f} {event.action} {event.params}"
-                )
-            except BalanceLabError as exc:  # a scenario event must never stop the loop
-                log.warning("Scenario event at t = %.2f s refused: %s", event.time, exc)
-                self.event_log.append(
-                    f"{self.data.time:.3f} {event.action} refused: {exc}"
-                )
-
-    def _apply_event(self, event: Event) -> None:
-        p = event.params
-        if event.action == "force":
-            self.add_force(
-                p["body"],
-                p["force"],
-                p.get("point"),
-                p.get("duration"),
-                source=f"scenario:{p['body']}",
-                replace_same_source=True,
-                ramp=p.get("ramp", 0.0),
-            )
-        elif event.action == "clear_forces":
-            self.clear_forces()
-        elif event.action == "move":
-            name = p["end_effector"]
-            goal = (
-                np.array(p["target"])
-                if "target" in p
-                else self._move_start[name] + np.array(p["offset"])
-            )
-            self.move_end_effector(name, goal, p["duration"])
-        elif event.action == "switch":
-            self.start_contact_switch(p["configuration"])
-        elif event.action == "mode":
-            self.balance_controller.set_mode(p["mode"])
-        elif event.action in ("attach", "release"):
-            self.attachments.attach(self.data, p["object"], p["to"])
-
-    def end_effectors_in_contact(self) -> tuple[str, ...]:
-        """End-effectors whose links touch something that is not the robot."""
-        if self._in_contact_cache[0] == self.step_count:
-            return self._in_contact_cache[1]
-        d = self.data
-        touching = set()
-        normals: dict[str, FloatArray] = {}
-        for i in range(d.ncon):
-            con = d.contact[i]
-            g1, g2 = con.geom[0], con.geom[1]
-            for mine, other, sign in ((g1, g2, -1.0), (g2, g1, 1.0)):
-                if self._robot_geom[mine] and not self._robot_geom[other]:
-                    ee = self._ee_of_geom.get(int(mine))
-                    if ee is not None:
-                        touching.add(ee)
-                        # MuJoCo's normal points from geom 1 to geom 2: flip it so
-                        # it points from the environment into the robot.
-                        normals[ee] = (
-                            normals.get(ee, np.zeros(3)) + sign * con.frame[:3]
-                        )
-        self.balance_controller.surface_normals = {
-            n: v / np.linalg.norm(v)
-            for n, v in normals.items()
-            if np.linalg.norm(v) > 0
-        }
-        order = tuple(n for n in self.balance_controller.ee if n in touching)
-        self._in_contact_cache = (self.step_count, order)
-        return order
-
-    def refresh_candidates(self) -> None:
-        """Potentials of every configuration the in-contact end-effectors allow."""
-        in_contact = self.end_effectors_in_contact()
-        ctrl = self.balance_controller
-        key = tuple(sorted(set(in_contact) | set(ctrl.balancing)))
-        if key == self._candidate_key:
-            return
-        self._candidate_key = key
-        candidates: dict[tuple[str, ...], Any] = {}
-        names = [n for n in ctrl.ee if n in key]
-        for r in range(1, len(names) + 1):
-            for combo in itertools.combinations(names, r):
-                if not any(ctrl.ee[n].kind == "foot" for n in combo):
-                    continue
-                try:
-                    candidates[combo] = ctrl.potential_of(ctrl.make_contacts(combo))
-                except BalanceLabError:
-                    continue
-        ctrl.candidates = candidates
-
-    def contact_state(self) -> dict[str, Any]:
-        """What GET /api/contacts reports (run in the simulation thread)."""
-        ctrl = self.balance_controller
-        in_contact = self.end_effectors_in_contact()
-        self.refresh_candidates()
-        w_int = (
-            ctrl.potential.interaction_wrench_at_origin
-            if ctrl.potential
-            else np.zeros(6)
-        )
-        com_xy = self.dynamics.com[:2].copy()
-        reachable = []
-        for combo, cand in ctrl.candidates.items():
-            entry: dict[str, Any] = {"configuration": list(combo)}
-            missing = [
-                n for n in combo if n not in in_contact and n not in ctrl.balancing
-            ]
-            cand.update_interaction_wrench_at_origin(w_int)
-            optimum = cand.argmin(com_xy)
-            if set(combo) == set(ctrl.balancing):
-                entry.update(reachable=False, reason="active configuration")
-            elif missing:
-                entry.update(
-                    reachable=False, reason=f"not in contact: {', '.join(missing)}"
-                )
-            elif not optimum.feasible:
-                entry.update(
-                    reachable=False, reason="no feasible CoM under the current forces"
-                )
-            elif ctrl.switch is not None:
-                entry.update(reachable=False, reason="a switch is in progress")
-            else:
-                entry.update(reachable=True, reason=None)
-            entry["potential"] = cand.evaluate(com_xy).value
-            entry["optimal_com_xy"] = (
-                optimum.com_xy.tolist() if optimum.com_xy is not None else None
-            )
-            reachable.append(entry)
-        return {
-            "in_contact": list(in_contact),
-            "active": list(ctrl.balancing),
-            "interacting": list(ctrl.interacting),
-            "switch": ctrl.switch.as_json() if ctrl.switch is not None else None,
-            "configurations": reachable,
-        }
-
-    def start_contact_switch(self, configuration: Sequence[str]) -> dict[str, Any]:
-        """Validate and start Algorithm 1 towards ``configuration``."""
-        ctrl = self.balance_controller
-        target = tuple(configuration)
-        unknown = sorted(set(target) - set(ctrl.ee))
-        if unknown:
-            raise CommandError(
-                f"Unknown end-effector(s) {unknown}; valid: {', '.join(ctrl.ee)}"
-            )
-        if not target or len(set(target)) != len(target):
-            raise CommandError(
-                "configuration must list distinct end-effectors, at least one"
-            )
-        if not any(ctrl.ee[n].kind == "foot" for n in target):
-            raise CommandError("configuration needs at least one foot")
-        in_contact = self.end_effectors_in_contact()
-        missing = [n for n in target if n not in in_contact]
-        if missing:
-            raise CommandError(
-                f"Not in contact now: {', '.join(missing)} "
-                f"(in contact: {', '.join(in_contact) or 'none'})"
-            )
-        order = tuple(n for n in ctrl.ee if n in target)
-        contacts = ctrl.make_contacts(order)
-        potential = ctrl.potential_of(contacts)
-        ctrl.start_switch(order, potential, contacts, self.dt)
-        self.refresh_candidates()
-        return ctrl.switch.as_json() if ctrl.switch is not None else {}
-
     def step(self, n: int = 1) -> None:
         """Advance n ticks synchronously (tests, headless runs; not while running)."""
         for _ in range(n):
@@ -681,39 +462,6 @@ class Simulation:
                 return
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
-
-    def _check_fall(self) -> None:
-        """Fallen: a link other than a foot touches the floor, the base sinks below
-        FALL_HEIGHT_RATIO of its start height, or it tilts past FALL_TILT_DEG."""
-        if self.fall_reason is not None:
-            return
-        d = self.data
-        for i in range(d.ncon):
-            contact = d.contact[i]
-            g1, g2 = contact.geom[0], contact.geom[1]
-            other = (
-                g2 if g1 == self._floor_geom else g1 if g2 == self._floor_geom else -1
-            )
-            if other >= 0 and self._robot_geom[other] and not self._foot_geom[other]:
-                body = self.model.body(self.model.geom_bodyid[other]).name
-                self.fall_reason = f"{body} touches the floor"
-                break
-        height = d.qpos[self.map.root_qadr + 2]
-        if self.fall_reason is None and height < FALL_HEIGHT_RATIO * self.q0[2]:
-            self.fall_reason = (
-                f"base height {height:.2f} m < {FALL_HEIGHT_RATIO * self.q0[2]:.2f} m"
-            )
-        if self.fall_reason is None:
-            quat = d.qpos[self.map.root_qadr + 3 : self.map.root_qadr + 7]
-            # z axis of the base in the world: cos(tilt) = R[2, 2].
-            cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
-            tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
-            if tilt > FALL_TILT_DEG:
-                self.fall_reason = f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
-        if self.fall_reason is not None:
-            log.warning("Robot fell at t = %.2f s: %s", d.time, self.fall_reason)
-            self._fall_time = float(d.time)
-            self._record_fault("fall", self.fall_reason)
 
     # --- faults -------------------------------------------------------------------
     def _control(self) -> None:
@@ -827,29 +575,6 @@ class Simulation:
         if self.controller_fault is not None:
             return "fault"
         return "paused" if self.paused else "standing"
-
-    def _foot_wrenches(self) -> dict[str, FloatArray]:
-        """Ground wrench on each foot at its sole frame, world axes, from F/T data.
-
-        MuJoCo's force/torque sensor gives the wrench the parent link exerts on the
-        foot's subtree, in the site frame. In statics the ground wrench on the foot
-        is minus that, minus the foot's own weight (moment taken at the sole).
-        """
-        m, d = self.model, self.data
-        out = {}
-        for foot, (site, fadr, tadr, body) in self._foot_ids.items():
-            rot = d.site_xmat[site].reshape(3, 3)
-            force = -rot @ d.sensordata[fadr : fadr + 3]
-            moment = -rot @ d.sensordata[tadr : tadr + 3]
-            # Remove the foot's weight (0, 0, -w) acting at its CoM c: moment
-            # about the sole p is (c - p) x (0, 0, -w) = w (-(c_y - p_y), c_x - p_x, 0).
-            weight = m.body_subtreemass[body] * GRAVITY
-            lever = d.subtree_com[body] - d.site_xpos[site]
-            force[2] += weight
-            moment[0] -= weight * lever[1]
-            moment[1] += weight * lever[0]
-            out[foot] = frozen_copy(np.concatenate([force, moment]))
-        return out
 
     def _publish(self) -> None:
         d = self.data

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from server.model_loading import RobotModels
-from server.simulation import GRAVITY
+from server.robot_monitoring import GRAVITY
 from tests.sim_helpers import (
     HANDS,
     holds_hand_force,

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from server.model_loading import RobotModels
-from server.simulation import GRAVITY, Simulation
+from server.robot_monitoring import GRAVITY
+from server.simulation import Simulation
 
 HEIGHT_TOLERANCE = 0.02  # [m] the bound on base height drift
 TILT_TOLERANCE_DEG = 2.0  # [deg] the bound on base tilt
