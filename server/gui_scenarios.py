@@ -374,6 +374,12 @@ def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
         + "</li>"
         for e in entries
     )
+    reasons = {e["reason"] for e in entries}
+    if len(entries) > 1 and len(reasons) == 1 and None not in reasons:
+        # one shared reason (a switch in progress): one line, not one per button
+        items = (
+            f"<li><span style='color:#cf222e'>✘</span> all: <i>{reasons.pop()}</i></li>"
+        )
     if not entries:
         items = "<li><i>no other configuration: only the feet touch anything</i></li>"
     return (
