@@ -34,6 +34,7 @@ from server.support_areas import support_polygon
 
 FloatArray = npt.NDArray[np.float64]
 
+
 @dataclass(frozen=True)
 class SiteTable:
     """End-effector sites of a compiled model: name -> (body id, body-frame offset)."""
@@ -217,5 +218,3 @@ def derive_frame(
         hand_force_by_name=by_name,
         external=external,
     )
-
-

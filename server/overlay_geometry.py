@@ -316,5 +316,3 @@ def mesh_feature_edges(
     sharp = mesh.face_adjacency_angles > angle
     edges = mesh.face_adjacency_edges[sharp]
     return mesh.vertices[edges]
-
-

@@ -101,3 +101,27 @@ class PoseWriter:
             handle.position = position
         if wxyz is not None:
             handle.wxyz = wxyz
+
+
+def resend_label_positions(
+    server: viser.ViserServer, labels: list[viser.LabelHandle]
+) -> None:
+    """Send each viewer the positions of ``labels`` again.
+
+    viser's client (1.1.1) does not draw labels that existed before it joined
+    (the GIWC slice title, the floor-map title, the slice axes) until their pose
+    changes, and a page in software WebGL takes many seconds before it would
+    accept such a message; the scene view calls this every few seconds. A
+    visibility toggle does not help, and a broadcast of an unchanged value is
+    dropped, hence one message per viewer and label (≈ 10 small messages).
+    """
+    try:
+        from viser import _messages
+
+        positions = [(h.name, tuple(float(x) for x in h.position)) for h in labels]
+        for client in server.get_clients().values():
+            queue = client.scene._websock_interface.queue_message
+            for name, position in positions:
+                queue(_messages.SetPositionMessage(name, position))
+    except AttributeError:  # other viser internals: labels may stay hidden
+        log.debug("cannot resend labels with this viser version")

@@ -40,7 +40,7 @@ from server.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
 from server.model_loading import load_models
 from server.overlay_frame import Frame, SiteTable, derive_frame
 from server.overlays import DEFAULT_ROBOT_OPACITY, Overlays
-from server.pose_streaming import PoseWriter, relative_poses
+from server.pose_streaming import PoseWriter, relative_poses, resend_label_positions
 from server.scenario_loading import load_scenario
 from server.scene_tree import BodyNode, scene_tree, static_world_boxes
 from server.simulation import Simulation
@@ -281,30 +281,15 @@ class SceneView:
         client.camera.fov = CAMERA_FOV
 
     def resend_labels(self) -> None:
-        """Resend the overlay text labels' positions to each viewer.
-
-        viser's client (1.1.1) does not draw labels that existed before it joined
-        (the GIWC slice title, the floor-map title, the slice axes) until their
-        pose changes, and a page in software WebGL needs 10 s or more before it
-        takes such a message; so every :data:`LABEL_PERIOD` each viewer gets the
-        positions again (≈ 10 small messages; a visibility toggle does not help,
-        and a broadcast of an unchanged value is dropped, hence per viewer).
-        """
-        try:
-            from viser import _messages
-
-            labels = [
-                (h.name, tuple(float(x) for x in h.position))
-                for handles in self.overlays.nodes.values()
-                for h in handles
-                if isinstance(h, viser.LabelHandle) and h.visible
-            ]
-            for client in self.server.get_clients().values():
-                queue = client.scene._websock_interface.queue_message
-                for name, position in labels:
-                    queue(_messages.SetPositionMessage(name, position))
-        except AttributeError:  # other viser internals: labels may stay hidden
-            log.debug("cannot resend labels with this viser version")
+        """Resend the overlay text labels to each viewer (see
+        :func:`~server.pose_streaming.resend_label_positions`)."""
+        labels = [
+            h
+            for handles in self.overlays.nodes.values()
+            for h in handles
+            if isinstance(h, viser.LabelHandle) and h.visible
+        ]
+        resend_label_positions(self.server, labels)
 
     # -- the streaming thread --
 
