@@ -15,7 +15,10 @@ COPY scenarios ./scenarios
 COPY web ./web
 RUN make install
 
-ENV PYTHONUNBUFFERED=1
+# MALLOC_ARENA_MAX: glibc's per-thread malloc arenas grew RSS in steps when
+# scenarios were loaded again and again (+19 % over 9 rounds, live objects constant);
+# two arenas keep it flat (benchmarks/bench_load.py soak).
+ENV PYTHONUNBUFFERED=1 MALLOC_ARENA_MAX=2
 EXPOSE 8000 8080
 HEALTHCHECK --interval=30s --timeout=5s CMD .venv/bin/python -c "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/api/health')"
 CMD ["make", "demo", "ARGS=--host 0.0.0.0 --api-port 8000 --viser-port 8080"]
