@@ -145,7 +145,7 @@ class AccessGate:
             )
 
     def refresh(self) -> None:
-        """Follow the token and repair per-viewer state (called twice a second).
+        """Follow the token and repair per-viewer state (called every poll, 1 Hz).
 
         Resends the authorised viewers' states (a per-viewer update may overtake
         the creation of a new control); gives viewers that joined before a token

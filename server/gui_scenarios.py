@@ -36,8 +36,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-POLL_HZ = 2.0
-"""How often the switch buttons follow the contact state [Hz]."""
+POLL_HZ = 1.0
+"""How often the switch buttons follow the contact state [Hz]: each poll costs
+the simulation thread ≈ 15 ms (the candidates' optimal CoMs), so 1.5 % of it."""
 MOVE_DURATION = 2.0
 """Time the "hand onto the wall" move takes [s] (as in contact_switching.toml)."""
 REAL_ROBOT = "talos"

@@ -401,6 +401,9 @@ def test_contact_switch_button_starts_the_switch(
     if lab.sim.scenario != "contact_switching":
         lab.load_scenario("contact_switching")
     api(running_lab, "POST", "/api/reset")
+    # half speed: 3 s of wall time between the hand touching (t ≈ 2.5 s) and the
+    # scenario's own switch (t = 4 s), for a loaded machine
+    api(running_lab, "POST", "/api/simulation", json={"realtime_factor": 0.5})
     target = ["left_foot", "right_foot", "right_hand"]
     label = "Switch to left foot + right foot + right hand"
     # the button exists but is disabled while the hand is off the wall
@@ -431,6 +434,7 @@ def test_contact_switch_button_starts_the_switch(
             lambda: contacts(running_lab)["switch"], 15, "the switch in /api/contacts"
         )
         assert started["target"] == target
+        api(running_lab, "POST", "/api/simulation", json={"realtime_factor": 1.0})
     # running again: the controller reports the switch and the status panel its
     # phase and α (the scenario's own switch at t = 4 s is refused: one at a time)
     switching = wait_for(
