@@ -65,7 +65,7 @@ class BalanceLab:
         self.viser = viser.ViserServer(
             host=config.host, port=config.viser_port, verbose=False
         )
-        self.view = SceneView(self.viser, self.sim)
+        self.view = SceneView(self.viser, self.sim, lab=self)
         self.app = create_app(
             self.sim,
             viser_port=config.viser_port,

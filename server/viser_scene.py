@@ -22,7 +22,6 @@ the GUI stays.
 
 from __future__ import annotations
 
-import gc
 import logging
 import threading
 import time
@@ -293,28 +292,7 @@ class SceneView:
 
     # -- the streaming thread --
 
-    def _find_lab(self) -> None:
-        """Without ``lab=`` (an older app.py), find the lab that owns this view,
-        so that its lecture token still gates the GUI (a token that protected the
-        API but not the panel would be worse than none)."""
-        if self._lab is not None:
-            return
-        # Python ≥ 3.11 keeps instance attributes inline: the referrer is the
-        # owner itself; older versions give its __dict__
-        for holder in gc.get_referrers(self):
-            owners = [holder]
-            if isinstance(holder, dict) and holder.get("view") is self:
-                owners = [o for o in gc.get_referrers(holder) if hasattr(o, "view")]
-            for owner in owners:
-                if getattr(owner, "view", None) is self and hasattr(
-                    owner, "load_scenario"
-                ):
-                    log.info("3-D view found its lab without lab=: using it")
-                    self.attach_lab(owner)
-                    return
-
     def start(self) -> None:
-        self._find_lab()
         self._stop.clear()
         self.drag.start()
         self.panel.scenarios.start()
