@@ -30,6 +30,7 @@ can mirror changes made through the API without echoing them back.
 
 from __future__ import annotations
 
+import html
 import logging
 import math
 from collections.abc import Callable
@@ -57,7 +58,12 @@ GAINS = (
     ("hand_stiffness", "Hand stiffness [N/m]", 0.0, 2000.0, 10.0),
 )
 """(gain name, label, min, max, step) of the gain sliders."""
-STATUS_COLOURS = {"standing": "#1a7f37", "fallen": "#cf222e", "paused": "#9a6700"}
+STATUS_COLOURS = {
+    "standing": "#1a7f37",
+    "fallen": "#cf222e",
+    "fault": "#bc4c00",
+    "paused": "#9a6700",
+}
 
 
 class ControlPanel:
@@ -269,6 +275,9 @@ class ControlPanel:
         """Status block and widgets that mirror the simulation (4 Hz)."""
         ctrl = snap.controller
         reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
+        if snap.status == "fault" and snap.controller_fault:
+            # the controller raised: safe torques are applied until it recovers
+            reason = f" — {html.escape(str(snap.controller_fault))[:120]}"
         target = snap.target_realtime_factor
         target_text = "max" if target == 0 else f"{target:g}"
         margin = frame.margin if frame is not None else ctrl.get("margin")

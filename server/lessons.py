@@ -139,12 +139,18 @@ EXERCISES: tuple[Lesson, ...] = (
     Lesson(
         "box_carry",
         "Exercise — carrying a box",
-        """1. Apply −50 N in z at each hand (a 10 kg box): the CoM region moves
-   **backwards**, because the load in front of the feet must be balanced by the body
-   behind them.
-2. Predict the shift: a load F at a distance d ≈ 0.35 m in front of the feet moves
-   the CoM back by about F d / (m g). Compare with the CoM plot.
-3. Watch the red dot in the GIWC slice rise: the feet now carry the box too.""",
+        """At 6.5 s a person hands the robot a 10 kg box (the brown box between
+the hands); at 19.5 s they take it back. The controller is not told.
+
+1. Watch the hands sag as they take the box: their compliances now feel its weight,
+   and the CoM region moves **backwards**, because the load in front of the feet
+   must be balanced by the body behind them.
+2. Predict the shift: a load F at a distance d ≈ 0.14 m in front of the feet moves
+   the CoM back by about F d / (m g) ≈ 98 × 0.14 / 886 ≈ 1.5 cm. Compare with the
+   CoM plot.
+3. Watch the red dot in the GIWC slice rise: the feet now carry the box too.
+4. Press **Reset** and try a load by hand: *External forces*, −60 N in z at each
+   hand.""",
     ),
     Lesson(
         "box_carry_25kg",
@@ -152,12 +158,11 @@ EXERCISES: tuple[Lesson, ...] = (
         """The paper's robot carried 25 kg (245 N). Stock TALOS's arms are much
 weaker (their torque limits, not balance, bound the load; DESIGN.md).
 
-1. Press **25 kg box in the hands**: the hands sag under the load, yet the CoM
-   moves back, the margin stays large and the robot keeps standing — balance is not
-   the limit here, the elbows are.
-2. Run the lab with ``--variant talos_strong_arms`` (raised arm limits — *not the
-   real robot*) and repeat: the hands now hold their pose and the CoM moves back by
-   up to 245 × 0.35 / 886 ≈ 10 cm.""",
+1. This scenario runs on ``talos_strong_arms``, a variant with raised arm and
+   torso limits — *not the real robot*. At 6.5 s the 25 kg box is handed over: the
+   CoM moves back by about 4 cm and the margin stays large.
+2. Load ``box_carry`` (stock TALOS) and press **25 kg box in the hands**: now the
+   elbows give way — balance is not the limit, the arms are.""",
     ),
     Lesson(
         "table_push",
