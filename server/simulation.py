@@ -56,9 +56,11 @@ MAX_SLEEP_AHEAD = 0.002
 """Sleep only when this far ahead of the pacing target [s]."""
 MAX_LATENESS = 0.1
 """Lateness above this is forgiven (re-anchor the pacing clock) [s]."""
-PUBLISH_PERIOD = 0.001
-"""Publish at most this often in wall time [s]: every tick at real time, every
-few ticks when running faster (readers cannot use more)."""
+PUBLISH_PERIOD = 0.005
+"""Publish at most this often in wall time [s] (200 Hz: the 3-D view streams at
+30 Hz, API clients poll at most ~50 Hz). A snapshot costs ~60 µs, ~185 µs with the
+candidate potentials of a three-contact stance (measured): at every tick it was as
+much as the controller itself. Commands still publish the state they made at once."""
 RTF_WINDOW = 0.5
 """Wall-clock window over which the real-time factor is measured [s]."""
 PHYSICS_WARNINGS = tuple(
