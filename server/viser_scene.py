@@ -54,6 +54,23 @@ OVERLAY_HZ = 15.0
 """Overlay refresh rate [Hz] (≈ 20 small messages per refresh and viewer)."""
 STATUS_HZ = 4.0
 """Status panel refresh rate [Hz]."""
+VIEWER_FRAME_BUDGET = 240.0
+"""Viewer-frames per second the stream may send in all [1/s]. viser serializes and
+sends every frame to every viewer in this process, next to the simulation (one
+GIL): with 20 viewers at 30 Hz its thread took ~25 % of a core and the simulation
+fell to 0.6 × real time (py-spy, bench_load). Above 8 viewers the pose and overlay
+rates drop so that viewers × rate stays within this budget (12 Hz at 20 viewers)."""
+MIN_STREAM_HZ = 12.0
+"""The pose rate never drops below this [Hz]."""
+
+
+def stream_rate(viewers: int) -> float:
+    """Pose rate [Hz] for ``viewers`` connected clients (see VIEWER_FRAME_BUDGET)."""
+    if viewers <= 0:
+        return STREAM_HZ
+    return max(MIN_STREAM_HZ, min(STREAM_HZ, VIEWER_FRAME_BUDGET / viewers))
+
+
 POSE_TOLERANCE = (5e-4, 4e-4)
 """A node is resent when its position in its parent moved more than 0.5 mm or
 its relative quaternion changed by more than 4e-4 (≈ 0.05°; a chain of 7 joints
@@ -310,7 +327,7 @@ class SceneView:
             self._thread = None
 
     def _run(self) -> None:
-        period = 1.0 / STREAM_HZ
+        self.overlay_period = 1.0 / OVERLAY_HZ
         last = {
             "overlay": 0.0,
             "status": 0.0,
@@ -321,6 +338,9 @@ class SceneView:
         next_frame = time.monotonic()
         while not self._stop.is_set():
             start = time.monotonic()
+            rate = stream_rate(len(self.server.get_clients()))
+            period = 1.0 / rate
+            self.overlay_period = STREAM_HZ / (rate * OVERLAY_HZ)
             try:
                 with self._lock, self.server.atomic():
                     self._iteration(start, last)
@@ -340,7 +360,7 @@ class SceneView:
             self.rebind(self.sim)  # the simulation reloaded its model in place
         self.push_frame()
         frame = None
-        if now - last["overlay"] >= 1.0 / OVERLAY_HZ:
+        if now - last["overlay"] >= self.overlay_period:
             frame = self.update_overlays()
             last["overlay"] = now
         if frame is not None and now - last["sample"] >= 1.0 / SAMPLE_HZ:

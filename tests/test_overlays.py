@@ -271,3 +271,21 @@ def test_infinite_h_is_drawn_above_the_finite_values() -> None:
     assert drawn_h[1] == drawn_c[2] == pytest.approx(H_INF_RATIO * 0.5)
     np.testing.assert_allclose(drawn_h[[0, 2]], [0.04, 0.05])
     assert _label("left_foot+right_hand") == "H LF+RH"
+
+
+def test_the_stream_rate_keeps_the_viewer_frame_budget() -> None:
+    """Up to 8 viewers get 30 Hz; beyond, viewers × rate stays within the budget,
+    never below the floor rate, and the rate never rises with more viewers."""
+    from server.viser_scene import (
+        MIN_STREAM_HZ,
+        STREAM_HZ,
+        VIEWER_FRAME_BUDGET,
+        stream_rate,
+    )
+
+    rates = [stream_rate(n) for n in range(0, 41)]
+    assert rates[0] == rates[1] == rates[8] == STREAM_HZ
+    assert all(a >= b for a, b in zip(rates, rates[1:], strict=False))  # monotone
+    for n, rate in enumerate(rates[1:], start=1):
+        assert MIN_STREAM_HZ <= rate <= STREAM_HZ
+        assert n * rate <= VIEWER_FRAME_BUDGET + 1e-9 or rate == MIN_STREAM_HZ
