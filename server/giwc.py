@@ -1,4 +1,4 @@
-"""The GIWC (paper eq. 8) and the balance potential H on it (eq. 9–16).
+"""The GIWC (paper eq. 8) of a stance, in a normalized wrench space.
 
 **GIWC.** The set of total wrenches the balancing contacts can exert on the robot is
 the Minkowski sum of the contacts' wrench sets (eq. 8), each mapped to the world.
