@@ -276,20 +276,18 @@ class BalanceController:
 
     # --- the tick ---------------------------------------------------------------
     def compute(self, q: FloatArray, v: FloatArray) -> FloatArray:
-        """Joint torques (n,) [N·m], Pinocchio joint order. Never raises."""
+        """Joint torques (n,) [N·m], Pinocchio joint order.
+
+        A failure is marked in :meth:`info` (``qp_status`` ``error``) and raised:
+        the simulation's fault handling (server/simulation.py ``_control``) applies
+        safe torques, rate-limits the log and reports status ``fault``.
+        """
         try:
             return self._compute(q, v)
-        except Exception:  # the loop must go on: hold still with safe torques
-            log.exception("Balance controller failed; sending damping torques")
+        except Exception:
             self._last = None
             self._info = {"mode": self.mode, "qp_status": "error"}
-            np.clip(
-                -self.gains.joint_damping * 10 * v[6:],
-                -self.effort_limits,
-                self.effort_limits,
-                out=self.tau,
-            )
-            return self.tau
+            raise
 
     def _compute(self, q: FloatArray, v: FloatArray) -> FloatArray:
         t0 = time.perf_counter()

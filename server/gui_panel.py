@@ -277,7 +277,7 @@ class ControlPanel:
         reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
         if snap.status == "fault" and snap.controller_fault:
             # the controller raised: safe torques are applied until it recovers
-            reason = f" — {html.escape(str(snap.controller_fault))[:120]}"
+            reason = f" — {html.escape(str(snap.controller_fault)[:120])}"
         target = snap.target_realtime_factor
         target_text = "max" if target == 0 else f"{target:g}"
         margin = frame.margin if frame is not None else ctrl.get("margin")

@@ -48,10 +48,6 @@ class ObjectAttachments:
             }
         self.state: dict[str, tuple[str, ...]] = {}
 
-    @property
-    def objects(self) -> tuple[str, ...]:
-        return tuple(self._welds)
-
     def reset(self, data: mujoco.MjData) -> None:
         """The start attachments of the scene (after ``mj_resetData``)."""
         self.state = {name: () for name in self._welds}

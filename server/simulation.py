@@ -134,10 +134,6 @@ class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
         self._build(models, scenario)
         self.reset()
 
-    @staticmethod
-    def initial_interacting_hands(models: RobotModels) -> tuple[str, ...]:
-        return tuple(e.name for e in models.config.end_effectors if e.kind == "hand")
-
     def _build(self, models: RobotModels, scenario: str | Scenario) -> None:
         """Everything that depends on the compiled model (run before reset)."""
         self.scenario_spec: Scenario | None = (
@@ -176,9 +172,10 @@ class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
             else self.standing_controller
         )
         self.initial_balancing: tuple[str, ...] = self.feet
-        self.initial_interacting: tuple[str, ...] = tuple(
+        hands = tuple(
             ee.name for ee in models.config.end_effectors if ee.kind == "hand"
         )
+        self.initial_interacting: tuple[str, ...] = hands
         if self.scenario_spec is not None:
             self.initial_balancing = self.scenario_spec.balancing
             self.initial_interacting = self.scenario_spec.interacting
@@ -210,9 +207,7 @@ class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
         self._floor_geom = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"
         )
-        self.attachments = ObjectAttachments(
-            self.model, models.objects, self.initial_interacting_hands(models)
-        )
+        self.attachments = ObjectAttachments(self.model, models.objects, hands)
         self.q0 = start_configuration(models.config, models.pin_model)
         if self.scenario_spec is not None:
             pm = models.pin_model
