@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import linprog
 
 from server.contact_model import Contact
 from server.errors import GeometryError
 from server.giwc import GRAVITY
+from server.linear_programs import solve_lp
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,17 +64,18 @@ def static_equilibrium_lp(
         a_ub[r : r + len(b_i), 6 * i : 6 * i + 6] = a_i
         b_ub[r : r + len(b_i)] = b_i
         r += len(b_i)
-    res = linprog(
+    # Forces in units of the weight, so every LP is O(1) whatever the mass.
+    scale = max(weight, 1e-9)
+    res = solve_lp(
         np.zeros(6 * k),
         A_ub=a_ub,
-        b_ub=b_ub,
+        b_ub=b_ub / scale,
         A_eq=a_eq,
-        b_eq=required,
+        b_eq=required / scale,
         bounds=[(None, None)] * (6 * k),
-        method="highs",
     )
     if res.status == 0:
-        return EquilibriumLP(True, res.x.reshape(k, 6), "feasible")
+        return EquilibriumLP(True, scale * res.x.reshape(k, 6), "feasible")
     if res.status == 2:
         return EquilibriumLP(False, None, "infeasible")
     raise GeometryError(f"equilibrium LP failed: {res.message}")

@@ -41,11 +41,11 @@ from typing import Literal
 import cdd
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
 from server.errors import GeometryError
 from server.facet_cleaning import clean_facets, dedupe_rows
+from server.linear_programs import solve_lp
 from server.wrench_polyhedra import HRep, VRep, minkowski_sum_vrep
 
 FloatArray = npt.NDArray[np.float64]
@@ -200,12 +200,11 @@ def _interior_direction(gens: FloatArray) -> FloatArray:
     if norm > 0 and (unit @ c).min() > 1e-3 * norm:
         return c / norm
     d = gens.shape[1]
-    res = linprog(
+    res = solve_lp(
         np.r_[np.zeros(d), -1.0],
         A_ub=np.c_[-unit, np.ones(len(unit))],
         b_ub=np.zeros(len(unit)),
         bounds=[(-1.0, 1.0)] * d + [(None, 1.0)],
-        method="highs",
     )
     if res.status != 0 or -res.fun <= 1e-9:
         raise GeometryError("qhull route: the homogenized cone is not pointed")

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import cdd
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import linprog
 
 from server.errors import GeometryError
+from server.linear_programs import solve_lp
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -261,12 +261,11 @@ def chebyshev_center(
     norms = np.linalg.norm(a, axis=1)
 
     def solve(cap: float | None) -> object:
-        return linprog(
+        return solve_lp(
             np.r_[np.zeros(n), -1.0],
             A_ub=np.c_[a, norms],
             b_ub=b,
             bounds=[(None, None)] * n + [(None, cap)],
-            method="highs",
         )
 
     res = solve(radius_cap)

@@ -94,17 +94,22 @@ def oracle_feasible(b: dict[str, Any]) -> bool:
         p, f = np.array(w["point"], dtype=float), np.array(w["force"], dtype=float)
         t = np.array(w.get("torque", (0.0, 0.0, 0.0)), dtype=float)
         need -= np.r_[f, t + np.cross(p, f)]
-    res = linprog(
-        np.zeros(n),
-        A_ub=np.array(ub),
-        b_ub=np.array(rhs),
-        A_eq=np.hstack(cols),
-        b_eq=need,
-        bounds=(None, None),
-        method="highs",
-    )
-    assert res.status in (0, 2)
-    return res.status == 0
+    # In units of the weight; HiGHS' simplex can stop undecided (status 4) on
+    # nearly coincident contacts, its interior point method then decides.
+    scale = max(weight, 1e-9)
+    for method in ("highs-ds", "highs-ipm"):
+        res = linprog(
+            np.zeros(n),
+            A_ub=np.array(ub),
+            b_ub=np.array(rhs) / scale,
+            A_eq=np.hstack(cols),
+            b_eq=need / scale,
+            bounds=(None, None),
+            method=method,
+        )
+        if res.status in (0, 2):
+            return res.status == 0
+    raise AssertionError(f"oracle LP undecided: {res.message}")
 
 
 def test_two_feet_centred(client: TestClient) -> None:
