@@ -90,6 +90,14 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         ),
     )
     parser.add_argument(
+        "--in-process",
+        action="store_true",
+        help=(
+            "run the simulation in the server's own process (debugging); by default "
+            "it runs in a child process, off the GIL of the views and the API"
+        ),
+    )
+    parser.add_argument(
         "--log-level", default="info", choices=["debug", "info", "warning", "error"]
     )
     args = parser.parse_args(argv)
@@ -117,6 +125,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         token=args.token,
         root_path=args.root_path.rstrip("/"),
         view_url=args.view_url,
+        sim_process=not args.in_process,
     )
 
 

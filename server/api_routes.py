@@ -195,16 +195,17 @@ class ContactsCache:
         self.generation += 1
 
     def _current_key(self) -> tuple:
-        sim, ctrl = self.sim, self.sim.balance_controller
+        sim = self.sim
+        ctrl = sim.controller_view()
         snap = sim.snapshot
         return (
             self.generation,
             sim.scene_version,
             sim.scenario,
             int(snap.time // CONTACTS_MAX_AGE),
-            tuple(ctrl.balancing),
-            tuple(ctrl.interacting),
-            ctrl.switch is None,
+            ctrl.balancing,
+            ctrl.interacting,
+            ctrl.switching,
             snap.status,
         )
 
@@ -388,11 +389,11 @@ def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
     @router.get("/controller")
     def controller() -> dict[str, Any]:
         """Controller mode, the valid modes and the current gains (with names)."""
-        ctrl = sim.balance_controller
+        ctrl = sim.controller_view()
         return {
             "mode": ctrl.mode,
             "modes": list(MODES),
-            "active": sim.controller is ctrl,
+            "active": ctrl.active,
             "gains": asdict(ctrl.gains),
             "k_b": ctrl.k_b,
         }
@@ -400,14 +401,14 @@ def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
     @router.post("/controller")
     def set_controller(body: ControllerSettings) -> dict[str, Any]:
         """Switch mode (no reset) and/or change gains; all-or-nothing."""
-        ctrl = sim.balance_controller
-        ctrl.gains.updated(body.gains)  # validate before touching anything
+        sim.controller_view().gains.updated(body.gains)  # validate first
+        gains, mode = body.gains, body.mode
 
         def command(s: Simulation) -> None:
-            if body.gains:
-                ctrl.set_gains(body.gains)
-            if body.mode is not None:
-                ctrl.set_mode(body.mode)
+            if gains:
+                s.balance_controller.set_gains(gains)
+            if mode is not None:
+                s.balance_controller.set_mode(mode)
 
         submit(command)
         return controller()

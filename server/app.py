@@ -1,4 +1,5 @@
-"""Wire the parts into one process: simulation thread, viser view, FastAPI app.
+"""Wire the parts together: the simulation (in a child process by default), the
+viser view, the FastAPI app.
 
 :class:`BalanceLab` is what ``python -m server`` runs and what the tests start on
 free ports: it owns the simulation, the viser server and its streaming thread; the
@@ -17,6 +18,7 @@ from server.api_routes import create_app
 from server.model_loading import load_models
 from server.scenario_loading import load_scenario
 from server.simulation import Simulation
+from server.simulation_process import SimulationProcess
 from server.viser_scene import SceneView
 
 log = logging.getLogger(__name__)
@@ -42,6 +44,10 @@ class LabConfig:
     view_url: str | None = None
     """Where the landing page links the 3-D view (``view/`` behind a proxy);
     None = this host at ``viser_port``."""
+    sim_process: bool = True
+    """Run the simulation in a child process (server/simulation_process.py), off
+    the GIL of the views and the API; False keeps it in this process (tests that
+    inject faults into it, debugging)."""
     token: str | None = field(default=None, repr=False)
     """Shared lecture token protecting the state-changing endpoints and GUI
     controls (server/access_token.py); None = open to whoever reaches the ports."""
@@ -59,9 +65,15 @@ class BalanceLab:
         scenario = load_scenario(config.scenario)
         variant = config.variant if config.variant != "talos" else scenario.variant
         models = load_models(variant, scenario.objects)
-        self.sim = Simulation(
-            models, config.realtime_factor, scenario, auto_reset=config.auto_reset
-        )
+        self.sim: Simulation | SimulationProcess
+        if config.sim_process:
+            self.sim = SimulationProcess(
+                models, scenario, config.realtime_factor, config.auto_reset
+            )
+        else:
+            self.sim = Simulation(
+                models, config.realtime_factor, scenario, auto_reset=config.auto_reset
+            )
         self.viser = viser.ViserServer(
             host=config.host, port=config.viser_port, verbose=False
         )
@@ -82,7 +94,10 @@ class BalanceLab:
         """Switch the running lab to scenario ``name`` (validated first)."""
         scenario = load_scenario(name)
         models = load_models(scenario.variant, scenario.objects)
-        self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
+        if isinstance(self.sim, SimulationProcess):
+            self.sim.load_scenario(scenario, models)
+        else:
+            self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
         rebind = getattr(self.view, "rebind", None)
         if rebind is not None:
             rebind(self.sim)

@@ -240,10 +240,10 @@ class DragPush:
         force = spring_force(
             grab.target, point, v, self.stiffness, self.damping, self.max_force
         )
-        local = grab.local_point.copy()
+        link, local = grab.link, grab.local_point.copy()
         sim.submit(
             lambda s: s.add_force(
-                grab.link, force, point=local, source="drag", replace_same_source=True
+                link, force, point=local, source="drag", replace_same_source=True
             )
         )
         self.pushes_sent += 1

@@ -210,7 +210,7 @@ class ControlPanel:
 
     def build_controller_folder(self) -> None:
         gui = self.server.gui
-        ctrl = self.sim.balance_controller
+        ctrl = self.sim.controller_view()
         with gui.add_folder("Controller"):
             self.mode = gui.add_dropdown(
                 "Mode",
@@ -344,7 +344,7 @@ class ControlPanel:
             self.mode.value = mode
         if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
             self.speed.value = target
-        gains = self.sim.balance_controller.gains
+        gains = self.sim.controller_view().gains
         for name, slider in self.gain_sliders.items():
             value = float(getattr(gains, name))
             if abs(slider.value - value) > 1e-9 and slider.min <= value <= slider.max:

@@ -42,7 +42,7 @@ from server.robot_dynamics import RobotDynamics
 from server.robot_monitoring import RobotMonitoringMixin
 from server.scenario_events import ScenarioEventsMixin
 from server.scenario_loading import Scenario
-from server.snapshot import StateSnapshot, Status, frozen_copy
+from server.snapshot import ControllerView, StateSnapshot, Status, frozen_copy
 from server.standing_controller import StandingController
 from server.state_mapping import StateMap
 
@@ -253,6 +253,23 @@ class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
     def snapshot(self) -> StateSnapshot:
         """The newest published state (never blocks)."""
         return self._snapshot
+
+    def controller_view(self) -> ControllerView:
+        """The balance controller as a value (for readers in other threads)."""
+        ctrl = self.balance_controller
+        pot = ctrl.potential
+        return ControllerView(
+            mode=ctrl.mode,
+            gains=ctrl.gains,
+            k_b=float(ctrl.k_b),
+            balancing=tuple(ctrl.balancing),
+            interacting=tuple(ctrl.interacting),
+            switching=ctrl.switch is not None,
+            contacts=tuple(ctrl.contacts),
+            giwc=pot.giwc if pot is not None else None,
+            mass=float(ctrl.mass),
+            active=self.controller is ctrl,
+        )
 
     def start(self) -> None:
         if self._thread is not None:

@@ -79,3 +79,43 @@ class StateSnapshot:
     """Active external forces (JSON-ready)."""
     wall_time: float = 0.0
     """time.monotonic() at publication [s]."""
+
+
+@dataclass(frozen=True)
+class ControllerView:
+    """What readers outside the simulation thread may know of the balance
+    controller: a value, rebuilt when the controller changes, never the live object
+    (which the simulation thread mutates, and which lives in another process when
+    the simulation runs in its own, server/simulation_process.py)."""
+
+    mode: str
+    gains: Any
+    """The :class:`~server.controller_config.BalanceGains` in force (frozen)."""
+    k_b: float
+    """Gradient gain of eq. (15) for the current stance [N²]."""
+    balancing: tuple[str, ...]
+    interacting: tuple[str, ...]
+    switching: bool
+    """A contact switch (Algorithm 1) is in progress."""
+    contacts: tuple[Any, ...]
+    """The balancing :class:`~server.contact_model.Contact` s."""
+    giwc: Any
+    """The stance's :class:`~server.giwc.Giwc` (None without a potential); the same
+    object until the stance changes, so readers may key caches on its identity."""
+    mass: float
+    """Robot mass [kg]."""
+    active: bool
+    """The balance controller drives the robot (not the standing controller)."""
+
+    def key(self) -> tuple:
+        """Changes whenever any field does (the GIWC by identity)."""
+        return (
+            self.mode,
+            self.gains,
+            self.k_b,
+            self.balancing,
+            self.interacting,
+            self.switching,
+            id(self.giwc),
+            self.active,
+        )

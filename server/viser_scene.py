@@ -415,13 +415,8 @@ class SceneView:
         snap = sim.snapshot
         if len(snap.body_xpos) != self._nbody:
             return None
-        ctrl = sim.balance_controller
-        potential = ctrl.potential
-        self.overlays.set_stance(
-            tuple(ctrl.contacts),
-            potential.giwc if potential is not None else None,
-            ctrl.mass,
-        )
+        ctrl = sim.controller_view()
+        self.overlays.set_stance(ctrl.contacts, ctrl.giwc, ctrl.mass)
         frame = derive_frame(snap, self._sites, self.overlays.stance, float(ctrl.k_b))
         with self.server.atomic():
             self.overlays.update(frame)

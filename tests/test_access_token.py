@@ -80,6 +80,11 @@ def test_default_mode_needs_no_token(running_lab: RunningLab) -> None:
     assert running_lab.lab.token_matches(None) and running_lab.lab.token_matches("x")
 
 
+def settings(sim: Simulation) -> tuple:
+    """What a refused request must not change (run in the simulation)."""
+    return (sim.paused, sim.target_rtf, sim.balance_controller.mode, sim.scenario)
+
+
 @pytest.mark.parametrize(
     ("method", "path", "body"),
     [
@@ -98,7 +103,7 @@ def test_token_protects_state_changing_endpoints(
 ) -> None:
     api = lecture_lab.api_url
     sim = lecture_lab.lab.sim
-    before = (sim.paused, sim.target_rtf, sim.balance_controller.mode, sim.scenario)
+    before = sim.submit(settings)
     step_before = sim.snapshot.step
     missing = httpx.request(method, f"{api}{path}", json=body)
     assert missing.status_code == 401
@@ -113,7 +118,7 @@ def test_token_protects_state_changing_endpoints(
         wrong = httpx.request(method, f"{api}{path}", json=body, headers=headers)
         assert wrong.status_code in (401, 403), headers
         assert "token" in wrong.json()["detail"]
-    after = (sim.paused, sim.target_rtf, sim.balance_controller.mode, sim.scenario)
+    after = sim.submit(settings)
     assert after == before
     assert sim.snapshot.step >= step_before  # still running, not reset
 

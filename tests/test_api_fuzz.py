@@ -28,6 +28,7 @@ from hypothesis import strategies as st
 from server.api_routes import MAX_BODY_BYTES
 from server.scenario_loading import scenario_names
 from server.simulation import Simulation
+from server.simulation_process import SimulationProcess
 from tests.conftest import RunningLab
 
 VALID_BODIES: dict[tuple[str, str], dict[str, Any] | None] = {
@@ -122,8 +123,12 @@ def routes(app: Any) -> list[tuple[str, str]]:
     return sorted(out)
 
 
-def fingerprint(sim: Simulation) -> tuple:
-    """Everything a request could change (read while the simulation is paused)."""
+def fingerprint(sim: Simulation | SimulationProcess) -> tuple:
+    """Everything a request could change (read in the simulation, paused)."""
+    return sim.submit(_fingerprint)
+
+
+def _fingerprint(sim: Simulation) -> tuple:
     snap = sim.snapshot
     ctrl = sim.balance_controller
     return (

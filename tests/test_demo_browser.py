@@ -263,10 +263,19 @@ def test_shift_drag_pushes_and_plain_drag_orbits(
         page.mouse.move(x, y)
         page.keyboard.down("Shift")
         try:
-            page.mouse.down()
-            for k in range(1, 5):
-                page.mouse.move(x - 20 * k, y)
-            (force,) = wait_for(drag_force, 20, "a drag force in GET /api/state")
+            # a loaded machine's SwiftShader may miss the first press: try again
+            for attempt in range(3):
+                page.mouse.down()
+                for k in range(1, 5):
+                    page.mouse.move(x - 20 * k, y)
+                try:
+                    (force,) = wait_for(drag_force, 10, "a drag force in the state")
+                    break
+                except AssertionError:
+                    page.mouse.up()
+                    if attempt == 2:
+                        raise
+                    page.mouse.move(x, y + 4 * (attempt + 1))
             assert force["body"] == "torso_2_link"
             assert np.linalg.norm(force["force"]) > 5.0
             settle(page, 1000)

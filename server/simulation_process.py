@@ -1,0 +1,358 @@
+"""The simulation in its own process: what ``python -m server`` runs by default.
+
+In one process, the simulation thread, viser's websocket thread and the HTTP
+server share one GIL. Measured on the 2-core machine with 20 viewers and 50 API
+requests/s: the server used 0.89–0.9 of a core and the simulation fell to 0.7–0.8
+× real time in places (README, Benchmarks). Here the child process owns the
+:class:`~server.simulation.Simulation` (MuJoCo, Pinocchio, the controller, its
+1 kHz thread) and the parent keeps the views and the API.
+
+:class:`SimulationProcess` is the parent's stand-in with the interface readers use
+(``snapshot``, ``controller_view()``, ``submit``, ``scenario``, ``model``...):
+
+* Snapshots and controller views flow child → parent over one pipe, at most every
+  :data:`FORWARD_PERIOD` and after each command, so a reader sees what its
+  command did (the reply follows the snapshot on the same pipe).
+* ``submit(command)`` pickles the command with cloudpickle (lambdas and closures
+  by value), runs it in the child's simulation thread, and returns its result or
+  raises its exception, as :meth:`Simulation.submit` does.
+* The GIWC in a view is unpickled once per stance change, so readers may key
+  caches on its identity, as with the in-process controller.
+* A child that dies is logged and restarted on the same scenario (the state is
+  lost: the robot starts over); commands waiting on it fail with
+  :class:`~server.errors.CommandError`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import multiprocessing
+import pickle
+import signal
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from multiprocessing.connection import Connection
+from typing import Any, TypeVar
+
+import cloudpickle
+import mujoco
+
+from server.errors import BalanceLabError, CommandError
+from server.external_forces import robot_body_names
+from server.model_loading import RobotModels, load_models
+from server.scenario_loading import Scenario, load_scenario
+from server.snapshot import ControllerView, StateSnapshot
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+FORWARD_PERIOD = 0.01
+"""The child forwards the newest snapshot at most this often [s] (100 Hz: the view
+streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)."""
+START_TIMEOUT = 120.0
+"""Time for a child to import, load its models and publish [s]."""
+MAX_RESTARTS = 5
+"""Restarts of a dying child before the lab gives up on it."""
+
+
+# --- the child -------------------------------------------------------------------
+
+
+def _child_load(sim: Any, name: str) -> None:
+    """Command: load scenario ``name`` (models built here, in the child)."""
+    scenario = load_scenario(name)
+    sim.load(load_models(scenario.variant, scenario.objects), scenario)
+
+
+def _dumps(message: tuple) -> bytes:
+    try:
+        return pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception:  # a lambda or local class in a result: by value
+        return cloudpickle.dumps(message)
+
+
+def _child_main(
+    conn: Connection,
+    scenario: str,
+    variant: str,
+    realtime_factor: float,
+    auto_reset: float | None,
+    log_level: int,
+) -> None:
+    """The child: build the simulation, forward its state, run commands.
+
+    It ignores Ctrl-C (the terminal sends it to the whole process group): the
+    parent shuts it down, and it exits by itself when the parent's end of the pipe
+    closes, however the parent died.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.basicConfig(
+        level=log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    from server.simulation import Simulation  # the heavy imports, child only
+
+    spec = load_scenario(scenario)
+    models = load_models(variant if variant != "talos" else spec.variant, spec.objects)
+    sim = Simulation(models, realtime_factor, spec, auto_reset=auto_reset)
+    lock = threading.RLock()  # sends; held across "state, then reply"
+    stop = threading.Event()
+    sent: dict[str, Any] = {"snap": None, "view": None}
+
+    def send(message: tuple) -> None:
+        data = _dumps(message)
+        with lock:
+            conn.send_bytes(data)
+
+    def forward() -> None:
+        """Send the newest snapshot (and the view when it changed)."""
+        snap = sim.snapshot
+        view = sim.controller_view()
+        key = view.key()
+        new_view = None if key == sent["view"] else view
+        if snap is sent["snap"] and new_view is None:
+            return
+        sent["snap"], sent["view"] = snap, key
+        send(("state", snap, new_view, sim.running, sim.scene_version))
+
+    def forwarder() -> None:
+        while not stop.wait(FORWARD_PERIOD):
+            try:
+                forward()
+            except (OSError, EOFError):  # the parent is gone
+                stop.set()
+            except Exception:
+                log.exception("forwarding the simulation state failed")
+
+    forward()
+    threading.Thread(target=forwarder, name="forwarder", daemon=True).start()
+    try:
+        while not stop.is_set():
+            try:
+                message = pickle.loads(conn.recv_bytes())
+            except (OSError, EOFError):
+                break
+            kind = message[0]
+            if kind == "stop":
+                break
+            if kind == "start":
+                sim.start()
+                continue
+            _, ident, payload, timeout = message
+            try:
+                result = sim.submit(pickle.loads(payload), timeout)
+                reply: tuple = ("reply", ident, True, result)
+            except Exception as exc:  # the command's own error, for the caller
+                reply = ("reply", ident, False, exc)
+            with lock:  # the state the command made, then its answer
+                sent["snap"] = None
+                forward()
+            try:
+                send(reply)
+            except Exception as exc:  # an unpicklable result or exception
+                send(("reply", ident, False, CommandError(f"{type(exc).__name__}")))
+    finally:
+        stop.set()
+        sim.stop()
+
+
+# --- the parent ------------------------------------------------------------------
+
+
+class SimulationProcess:
+    """The simulation in a child process, seen through the interface of
+    :class:`~server.simulation.Simulation` that the views and the API use."""
+
+    def __init__(
+        self,
+        models: RobotModels,
+        scenario: Scenario,
+        realtime_factor: float = 1.0,
+        auto_reset: float | None = None,
+    ) -> None:
+        self._settings = (realtime_factor, auto_reset)
+        self._lock = threading.Lock()  # sends, and the process handle
+        self._ids = itertools.count()
+        self._pending: dict[int, Future] = {}
+        self._stopping = False
+        self._started = False
+        self.restarts = 0
+        self._set_scene(models, scenario)
+        self._snapshot: StateSnapshot | None = None
+        self._view: ControllerView | None = None
+        self._child_running = False
+        self._child_scene = 0
+        self.scene_version = 0
+        """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
+        self._spawn()
+
+    # -- what readers use --
+
+    @property
+    def snapshot(self) -> StateSnapshot:
+        assert self._snapshot is not None
+        return self._snapshot
+
+    def controller_view(self) -> ControllerView:
+        assert self._view is not None
+        return self._view
+
+    @property
+    def scenario(self) -> str:
+        return self.snapshot.scenario
+
+    @property
+    def target_rtf(self) -> float:
+        return self.snapshot.target_realtime_factor
+
+    @property
+    def running(self) -> bool:
+        proc = self._proc
+        return proc.is_alive() and self._child_running
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id."""
+        return self._proc.pid
+
+    def submit(self, command: Callable[[Any], T], timeout: float = 5.0) -> T:
+        """Run ``command(sim)`` in the child's simulation thread; its result."""
+        payload = cloudpickle.dumps(command)
+        future: Future = Future()
+        ident = next(self._ids)
+        self._pending[ident] = future
+        try:
+            self._send(("call", ident, payload, timeout))
+            return future.result(timeout + 1.0)
+        finally:
+            self._pending.pop(ident, None)
+
+    def load_scenario(self, scenario: Scenario, models: RobotModels) -> None:
+        """Load ``scenario`` in the child (its own models) and ``models`` here."""
+        name = scenario.name
+        self.submit(lambda s: _child_load(s, name), timeout=60.0)
+        self._set_scene(models, scenario)
+        self.scene_version += 1
+
+    def start(self) -> None:
+        self._started = True
+        self._send(("start",))
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stopping = True
+        try:
+            self._send(("stop",))
+        except CommandError:
+            pass
+        self._proc.join(timeout)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(1.0)
+
+    # -- internals --
+
+    def _set_scene(self, models: RobotModels, scenario: Scenario) -> None:
+        self.models = models
+        self.model = models.mj_model
+        self.scenario_spec = scenario
+        base = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_BODY, models.config.base_link
+        )
+        self.robot_bodies = robot_body_names(self.model, base)
+
+    def _send(self, message: tuple) -> None:
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        with self._lock:
+            try:
+                self._conn.send_bytes(data)
+            except (OSError, EOFError, ValueError) as exc:
+                raise CommandError(f"the simulation process is down: {exc}") from None
+
+    def _spawn(self) -> None:
+        ctx = multiprocessing.get_context("spawn")
+        parent, child = ctx.Pipe()
+        rtf, auto_reset = self._settings
+        snap = self._snapshot
+        if snap is not None:  # a restart keeps the pacing
+            rtf = snap.target_realtime_factor
+        self._conn = parent
+        self._first = threading.Event()
+        self._proc = ctx.Process(
+            target=_child_main,
+            args=(
+                child,
+                self.scenario_spec.name,
+                self.models.variant,
+                rtf,
+                auto_reset,
+                logging.getLogger().getEffectiveLevel(),
+            ),
+            name="simulation",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._reader = threading.Thread(
+            target=self._read, args=(parent,), name="sim-reader", daemon=True
+        )
+        self._reader.start()
+        deadline = time.monotonic() + START_TIMEOUT
+        while not self._first.wait(0.1):
+            if not self._proc.is_alive() or time.monotonic() > deadline:
+                raise BalanceLabError(
+                    f"the simulation process did not start "
+                    f"(exit code {self._proc.exitcode})"
+                )
+        if self._started:
+            self._send(("start",))
+
+    def _read(self, conn: Connection) -> None:
+        while True:
+            try:
+                message = pickle.loads(conn.recv_bytes())
+            except (OSError, EOFError):
+                break
+            if message[0] == "state":
+                _, snap, view, running, _scene = message
+                if view is not None:
+                    self._view = view
+                self._snapshot = snap
+                self._child_running = running
+                self._first.set()
+            else:
+                _, ident, ok, value = message
+                future = self._pending.get(ident)
+                if future is not None and not future.done():
+                    if ok:
+                        future.set_result(value)
+                    else:
+                        future.set_exception(value)
+        self._child_running = False
+        for future in list(self._pending.values()):
+            if not future.done():
+                future.set_exception(CommandError("the simulation process stopped"))
+        if not self._stopping and self._first.is_set():
+            self._restart()
+
+    def _restart(self) -> None:
+        code = self._proc.exitcode
+        self._proc.join(1.0)
+        if self.restarts >= MAX_RESTARTS:
+            log.error(
+                "simulation process died (exit code %s); %d restarts, giving up",
+                code,
+                self.restarts,
+            )
+            return
+        self.restarts += 1
+        log.error(
+            "simulation process died (exit code %s); restarting it on '%s'",
+            self._proc.exitcode,
+            self.scenario_spec.name,
+        )
+        try:
+            self._spawn()
+        except BalanceLabError:
+            log.exception("restarting the simulation process failed")

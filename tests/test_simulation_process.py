@@ -1,0 +1,118 @@
+"""The simulation in its own process (server/simulation_process.py), for real: a
+child process with MuJoCo, Pinocchio and the controller, driven through the same
+interface the views and the API use. The rest of the suite drives it through the
+API and the browser (the labs of tests/conftest.py run it this way)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from server.errors import CommandError
+from server.model_loading import load_models
+from server.scenario_loading import load_scenario
+from server.simulation import Simulation
+from server.simulation_process import SimulationProcess
+
+
+def wait_for(predicate, timeout: float = 20.0) -> bool:  # noqa: ANN001
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.fixture(scope="module")
+def proc() -> Iterator[SimulationProcess]:
+    scenario = load_scenario("standing")
+    sim = SimulationProcess(load_models(scenario.variant, scenario.objects), scenario)
+    sim.start()
+    yield sim
+    sim.stop()
+
+
+def test_the_simulation_runs_in_another_process_at_real_time(
+    proc: SimulationProcess,
+) -> None:
+    assert proc.submit(lambda s: os.getpid()) == proc.pid != os.getpid()
+    t0, w0 = proc.snapshot.time, time.monotonic()
+    assert wait_for(lambda: proc.snapshot.time > t0 + 1.0)
+    rate = (proc.snapshot.time - t0) / (time.monotonic() - w0)
+    assert 0.7 < rate < 1.3 and proc.running
+    assert proc.snapshot.status == "standing"
+
+
+def test_a_command_returns_its_result_and_the_state_it_made(
+    proc: SimulationProcess,
+) -> None:
+    ext = proc.submit(lambda s: s.add_force("torso", [20.0, 0.0, 0.0], duration=None))
+    assert ext.name == "torso" and np.allclose(ext.force, [20.0, 0.0, 0.0])
+    # the reply follows the snapshot the command published: read-your-writes
+    assert [f["body"] for f in proc.snapshot.forces] == ["torso"]
+    proc.submit(lambda s: s.clear_forces())
+    assert proc.snapshot.forces == ()
+
+
+def test_a_refused_command_raises_its_own_error_and_changes_nothing(
+    proc: SimulationProcess,
+) -> None:
+    before = proc.submit(lambda s: (len(s.forces), s.target_rtf, s.paused))
+    with pytest.raises(CommandError, match="Unknown body 'nope'; valid"):
+        proc.submit(lambda s: s.add_force("nope", [1.0, 0.0, 0.0]))
+    with pytest.raises(CommandError, match=r"realtime_factor must be .* \[0, 100\]"):
+        proc.submit(lambda s: s.set_realtime_factor(float("nan")))
+    assert proc.submit(lambda s: (len(s.forces), s.target_rtf, s.paused)) == before
+    assert proc.running
+
+
+def test_the_controller_view_matches_the_child_and_keeps_its_giwc(
+    proc: SimulationProcess,
+) -> None:
+    view = proc.controller_view()
+    child = proc.submit(lambda s: s.controller_view())
+    assert view.key()[:6] == child.key()[:6] and view.active
+    assert view.balancing == ("left_foot", "right_foot")
+    assert np.array_equal(view.giwc.A, child.giwc.A)
+    time.sleep(0.2)  # many forwarded snapshots later: the same object
+    assert proc.controller_view().giwc is view.giwc
+    proc.submit(lambda s: s.balance_controller.set_mode("com_compliance"))
+    assert proc.controller_view().mode == "com_compliance"
+    proc.submit(lambda s: s.balance_controller.set_mode("giwc"))
+    assert proc.controller_view().mode == "giwc"
+
+
+def test_loading_a_scenario_loads_it_on_both_sides(proc: SimulationProcess) -> None:
+    version = proc.scene_version
+    scenario = load_scenario("table_push")
+    proc.load_scenario(scenario, load_models(scenario.variant, scenario.objects))
+    assert proc.scenario == "table_push" and proc.scene_version == version + 1
+    assert "table" in proc.snapshot.body_names
+    assert proc.model.nbody == len(proc.snapshot.body_names)
+    scenario = load_scenario("standing")
+    proc.load_scenario(scenario, load_models(scenario.variant, scenario.objects))
+    assert proc.scenario == "standing"
+
+
+def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> None:
+    restarts, old = proc.restarts, proc.pid
+    assert old is not None
+    os.kill(old, signal.SIGKILL)
+    assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
+    assert proc.pid != old and proc.scenario == "standing"
+    t0 = proc.snapshot.time
+    assert wait_for(lambda: proc.snapshot.time > t0 + 0.3)
+    assert proc.submit(lambda s: os.getpid()) == proc.pid
+
+
+def test_the_in_process_simulation_offers_the_same_view(models) -> None:  # noqa: ANN001
+    sim = Simulation(models, realtime_factor=0.0)
+    view = sim.controller_view()
+    assert view.balancing == ("left_foot", "right_foot") and view.active
+    assert view.giwc is sim.balance_controller.potential.giwc
