@@ -171,7 +171,11 @@ def _rss_summary(rss: list[int]) -> dict[str, float]:
 
 
 def measure_load(
-    viewers: int = 20, rate: float = 50.0, seconds: float = 60.0, seed: int = 0
+    viewers: int = 20,
+    rate: float = 50.0,
+    seconds: float = 60.0,
+    seed: int = 0,
+    server_args: tuple[str, ...] = (),
 ) -> dict[str, Any]:
     """The lab under ``viewers`` websocket viewers and ``rate`` API requests/s.
 
@@ -181,7 +185,7 @@ def measure_load(
     growth [%], whether the robot fell, and whether the server survived.
     """
     load_before = os.getloadavg()[0]
-    with LabProcess() as lab:
+    with LabProcess(*server_args) as lab:
         viewer_proc = ViewerProcess(
             lab.viser_port, viewers, VIEWER_WARMUP + seconds + 2.0, VIEWER_WARMUP
         )

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import httpx
@@ -45,6 +46,30 @@ def rss_bytes(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) * 1024
     raise RuntimeError(f"no VmRSS for pid {pid}")
+
+
+def process_tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (the simulation runs in a child of the server)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        for task in Path(f"/proc/{p}/task").glob("*/children"):
+            try:
+                todo.extend(int(c) for c in task.read_text().split())
+            except OSError:  # the task ended meanwhile
+                pass
+    return out
+
+
+def _alive_sum(measure: Callable[[int], float], pid: int) -> float:
+    total = 0.0
+    for p in process_tree(pid):
+        try:
+            total += measure(p)
+        except (OSError, RuntimeError):  # ended meanwhile
+            pass
+    return total
 
 
 class LabProcess:
@@ -103,10 +128,12 @@ class LabProcess:
         return self.proc.pid
 
     def rss(self) -> int:
-        return rss_bytes(self.pid)
+        """RSS of the server and its simulation process [bytes]."""
+        return int(_alive_sum(rss_bytes, self.pid))
 
     def cpu(self) -> float:
-        return cpu_seconds(self.pid)
+        """CPU time of the server and its simulation process [s]."""
+        return _alive_sum(cpu_seconds, self.pid)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None

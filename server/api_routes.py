@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from server.access_token import TokenMiddleware
 from server.analysis_routes import router as analysis_router
 from server.balance_controller import MODES
-from server.errors import BalanceLabError, CommandError
+from server.errors import BalanceLabError, CommandError, SimulationUnavailable
 from server.external_forces import BODY_ALIASES
 from server.lessons import lessons_html
 from server.scenario_loading import load_scenario, scenario_names
@@ -323,6 +323,10 @@ def create_app(
     @app.exception_handler(BalanceLabError)
     async def _on_refused(_: Request, exc: BalanceLabError) -> JSONResponse:
         return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+    @app.exception_handler(SimulationUnavailable)
+    async def _on_down(_: Request, exc: SimulationUnavailable) -> JSONResponse:
+        return JSONResponse(status_code=503, content={"detail": str(exc)})
 
     @app.exception_handler(FutureTimeout)
     async def _on_timeout(_: Request, exc: FutureTimeout) -> JSONResponse:

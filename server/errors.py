@@ -24,3 +24,7 @@ class GeometryError(BalanceLabError):
 
 class CommandError(BalanceLabError):
     """A command to the simulation was refused; nothing was changed."""
+
+
+class SimulationUnavailable(BalanceLabError):
+    """The simulation process is down (being restarted): retry (HTTP 503)."""

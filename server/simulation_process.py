@@ -20,7 +20,7 @@ requests/s: the server used 0.89â€“0.9 of a core and the simulation fell to 0.7â
   caches on its identity, as with the in-process controller.
 * A child that dies is logged and restarted on the same scenario (the state is
   lost: the robot starts over); commands waiting on it fail with
-  :class:`~server.errors.CommandError`.
+  :class:`~server.errors.SimulationUnavailable` (HTTP 503).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from typing import Any, TypeVar
 import cloudpickle
 import mujoco
 
-from server.errors import BalanceLabError, CommandError
+from server.errors import BalanceLabError, CommandError, SimulationUnavailable
 from server.external_forces import robot_body_names
 from server.model_loading import RobotModels, load_models
 from server.scenario_loading import Scenario, load_scenario
@@ -152,7 +152,8 @@ def _child_main(
             try:
                 send(reply)
             except Exception as exc:  # an unpicklable result or exception
-                send(("reply", ident, False, CommandError(f"{type(exc).__name__}")))
+                error = CommandError(f"unsendable result: {exc!r:.200}")
+                send(("reply", ident, False, error))
     finally:
         stop.set()
         sim.stop()
@@ -244,7 +245,7 @@ class SimulationProcess:
         self._stopping = True
         try:
             self._send(("stop",))
-        except CommandError:
+        except SimulationUnavailable:
             pass
         self._proc.join(timeout)
         if self._proc.is_alive():
@@ -268,7 +269,9 @@ class SimulationProcess:
             try:
                 self._conn.send_bytes(data)
             except (OSError, EOFError, ValueError) as exc:
-                raise CommandError(f"the simulation process is down: {exc}") from None
+                raise SimulationUnavailable(
+                    f"the simulation process is down ({exc}); retry"
+                ) from None
 
     def _spawn(self) -> None:
         ctx = multiprocessing.get_context("spawn")
@@ -332,7 +335,9 @@ class SimulationProcess:
         self._child_running = False
         for future in list(self._pending.values()):
             if not future.done():
-                future.set_exception(CommandError("the simulation process stopped"))
+                future.set_exception(
+                    SimulationUnavailable("the simulation process stopped; retry")
+                )
         if not self._stopping and self._first.is_set():
             self._restart()
 
