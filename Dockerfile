@@ -8,7 +8,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends make \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
-COPY pyproject.toml README.md Makefile ./
+COPY pyproject.toml constraints.txt README.md Makefile ./
 COPY server ./server
 COPY models ./models
 COPY scenarios ./scenarios
