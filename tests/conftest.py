@@ -11,9 +11,17 @@ from dataclasses import replace
 import httpx
 import pytest
 import uvicorn
+from hypothesis import settings
 
 from server.app import LabConfig
 from server.model_loading import RobotModels, load_models
+
+# The property tests draw the same examples on every run of the suite (a CI run
+# then fails only when the code changed); ``--hypothesis-profile=explore`` draws
+# new ones (it found the undecided-LP case server/linear_programs.py handles).
+settings.register_profile("default", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile("default")
 
 
 def free_port() -> int:
