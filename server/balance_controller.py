@@ -99,8 +99,7 @@ class BalanceController:
         self.compliances = InteractionCompliances(n_ee)
         self._f_c = np.zeros(6)
         self._w_des = np.zeros(6)
-        self._w_int_at_origin = np.zeros(6)
-        self._int_rows = np.zeros(0, dtype=np.intp)
+        self._int_rows: tuple[int, ...] = ()
         self.switch: ContactSwitch | None = None
         self.last_switch: ContactSwitch | None = None
         self._switch_union: tuple[str, ...] = ()
@@ -122,9 +121,7 @@ class BalanceController:
     @interacting.setter
     def interacting(self, names: Sequence[str]) -> None:
         self._interacting = tuple(names)
-        self._int_rows = np.array(
-            [self.dyn.index[n] for n in self._interacting], dtype=np.intp
-        )
+        self._int_rows = tuple(self.dyn.index[n] for n in self._interacting)
 
     def reset(
         self, q: FloatArray, balancing: Sequence[str], interacting: Sequence[str]
@@ -307,22 +304,22 @@ class BalanceController:
             dyn, self.ee, self._interacting, self._int_rows, g, (cx, cy, cz)
         )
         f_int = self.compliances.wrenches[:k]
-        # the same total at the world origin, for the potential (eq. 9, 12)
-        w_int_at_origin = self._w_int_at_origin
-        w_int_at_origin[:] = (
-            sfx,
-            sfy,
-            sfz,
-            smx + cy * sfz - cz * sfy,
-            smy + cz * sfx - cx * sfz,
-            smz + cx * sfy - cy * sfx,
-        )
 
         # 3. CoM wrench F_c (world axes, at the CoM)
         pot = self.potential
         assert pot is not None
-        pot.update_interaction_wrench_at_origin(w_int_at_origin)
-        h, grad, feasible = pot.evaluate(com[:2])
+        # the interaction total at the world origin, for the potential (eq. 9, 12)
+        pot.update_interaction_wrench_at_origin(
+            (
+                sfx,
+                sfy,
+                sfz,
+                smx + cy * sfz - cz * sfy,
+                smy + cz * sfx - cx * sfz,
+                smz + cx * sfy - cy * sfx,
+            )
+        )
+        h, grad, feasible = pot.evaluate((cx, cy))
         switch = self.switch
         if switch is not None:  # Algorithm 1, eq. (17)-(18)
             fcx, fcy = switch.com_force(

@@ -161,10 +161,19 @@ class BalancePotential:
         self._w = giwc.potential_weights
         self._Gw = np.ascontiguousarray(self._G * self._w[:, None])
         self._d0 = self._d0_base.copy()
-        self._d = np.zeros_like(self._d0)
-        self._inv = np.zeros_like(self._d0)
-        self._neg_gw = -self._Gw
-        self._w_int = np.zeros(6)
+        self._d0_stale = False
+        m = len(self._d0)
+        # per tick, d (eq. 11) in one product: d = [A N | G | d0_base] (w_int, c, 1)
+        self._affine = np.ascontiguousarray(np.c_[self._an, self._G, self._d0_base])
+        self._x = np.zeros(9)
+        """(w_int (6), x_c, y_c, 1): w_int the interaction wrench at the origin
+        (no separate view of it: the object must survive pickling)."""
+        self._x[8] = 1.0
+        self._d = np.zeros(m)
+        # rows (1/d, 1/d²) times columns (w, −G w): H (eq. 13) and ∇H (eq. 14)
+        self._powers = np.zeros((2, m))
+        self._weights_and_slopes = np.ascontiguousarray(np.c_[self._w, -self._Gw])
+        self._sums = np.zeros((2, 3))
         self.update_interaction(interaction_wrenches)
 
     # -- interaction updates (per tick) --
@@ -172,12 +181,21 @@ class BalancePotential:
     @property
     def interaction_wrench_at_origin(self) -> FloatArray:
         """(6,) current total interaction wrench at the world origin [N, N·m]."""
-        return self._w_int.copy()
+        return self._x[:6].copy()
 
     @property
     def offsets(self) -> FloatArray:
         """(m,) d0: face distances at (x_c, y_c) = (0, 0) [N]."""
-        return self._d0.copy()
+        return self._offsets().copy()
+
+    def _offsets(self) -> FloatArray:
+        """d0 = d0_base + (A N) w_int (m,) [N], formed when first needed after an
+        interaction update (the tick's :meth:`evaluate` does without it)."""
+        if self._d0_stale:
+            np.dot(self._an, self._x[:6], out=self._d0)
+            self._d0 += self._d0_base
+            self._d0_stale = False
+        return self._d0
 
     @property
     def slopes(self) -> FloatArray:
@@ -194,17 +212,15 @@ class BalancePotential:
 
     def update_interaction_wrench_at_origin(self, wrench: npt.ArrayLike) -> None:
         """Replace the interaction wrenches by their total (6,) at the world origin."""
-        w = np.asarray(wrench, dtype=float)
-        self._w_int[:] = w
-        # d0 = b − A ŵ_bal(0) = d0_base + (A N) w_int
-        np.dot(self._an, w, out=self._d0)
-        self._d0 += self._d0_base
+        # d0 = b − A ŵ_bal(0) = d0_base + (A N) w_int, formed by _offsets on demand
+        self._x[:6] = wrench
+        self._d0_stale = True
 
     # -- evaluation (per tick) --
 
     def face_distances(self, com_xy: npt.ArrayLike) -> FloatArray:
         """(m,) d_i (eq. 11) [N] at the CoM position (x_c, y_c) [m]."""
-        return self._d0 + self._G @ np.asarray(com_xy, dtype=float)
+        return self._offsets() + self._G @ np.asarray(com_xy, dtype=float)
 
     def margin(self, com_xy: npt.ArrayLike) -> float:
         """min_i d_i [N]: > 0 inside the GIWC, ≤ 0 outside."""
@@ -214,18 +230,20 @@ class BalancePotential:
         """H (eq. 13), ∇H (eq. 14) and feasibility at (x_c, y_c) [m]."""
         # per-tick call: written into preallocated buffers (an object evaluates in
         # one thread at a time: the controller's, a view's or a request's own)
-        d = self._d
-        np.dot(self._G, np.asarray(com_xy, dtype=float), out=d)
-        d += self._d0
-        if d.min() <= 0.0:
+        x, d = self._x, self._d
+        x[6] = com_xy[0]  # type: ignore[index]
+        x[7] = com_xy[1]  # type: ignore[index]
+        np.dot(self._affine, x, out=d)  # d = d0 + G c (eq. 11)
+        if d[d.argmin()] <= 0.0:  # argmin: a third of the cost of min()
             grad = -self._G[d <= 0.0].sum(axis=0)
             return PotentialEvaluation(math.inf, grad, False)
-        inv = self._inv
-        np.divide(1.0, d, out=inv)
-        value = float(inv.dot(self._w))
-        inv *= inv
+        powers = self._powers
+        np.divide(1.0, d, out=powers[0])
+        np.multiply(powers[0], powers[0], out=powers[1])
+        sums = self._sums
+        np.dot(powers, self._weights_and_slopes, out=sums)
         # eq. (13)-(14) with face weights: ∂(w_i/d_i)/∂c = −w_i G_i / d_i²
-        return PotentialEvaluation(value, inv.dot(self._neg_gw), True)
+        return PotentialEvaluation(float(sums[0, 0]), sums[1, 1:].copy(), True)
 
     def hessian(self, com_xy: npt.ArrayLike) -> FloatArray:
         """(2, 2) ∇²H = 2 Gᵀ diag(w d⁻³) G [1/(N·m²)]; zeros outside the GIWC."""
@@ -242,7 +260,7 @@ class BalancePotential:
         x, y = float(com_xy[0]), float(com_xy[1])  # type: ignore[index]
         weight = self.mass * GRAVITY
         grav = np.array([0.0, 0.0, weight, weight * y, -weight * x, 0.0])
-        return grav - self._w_int
+        return grav - self._x[:6]
 
     # -- eq. (16) --
 
@@ -268,7 +286,7 @@ class BalancePotential:
         ref_xy = self.giwc.reference_point[:2]
         if start is None:
             start, radius = chebyshev_center(
-                -self._G, self._d0, radius_cap=1e3 * length
+                -self._G, self._offsets(), radius_cap=1e3 * length
             )
             if not radius > 1e-12 * length or self.margin(start) <= 0.0:
                 return ArgminResult(False, False, None, math.inf, -math.inf, None, 0)

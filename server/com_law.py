@@ -98,8 +98,9 @@ def upright_wrench(
     """
     g = gains
     fz = g.com_stiffness_z * (z_desired - cz) - g.com_damping_z * vz
-    ex, ey, ez = pin.log3(rot_desired @ rot_hip.T).tolist()
-    wx, wy, wz = (rot_hip @ omega_hip_base).tolist()  # world axes
+    # np.dot: half the call overhead of @ on 3 × 3
+    ex, ey, ez = pin.log3(np.dot(rot_desired, rot_hip.T)).tolist()
+    wx, wy, wz = np.dot(rot_hip, omega_hip_base).tolist()  # world axes
     ko, do = g.orientation_stiffness, g.orientation_damping
     return (fz, ko * ex - do * wx, ko * ey - do * wy, ko * ez - do * wz)
 

@@ -7,8 +7,10 @@ expects the environment to answer with the opposite wrench, so the interaction
 wrench ON the robot used in eq. (5) and (9) is ``F_int = −F_cmd`` — commanded, not
 measured, as in the paper.
 
-Per tick, for k end-effectors: one pose read and one ``log3`` each, then a handful
-of numpy calls on (k, 6) arrays and the total at the CoM in plain floats.
+Per tick, for each of the k (at most a few) end-effectors: one 3 × 3 product and one
+``log3``, the rest in plain floats (numpy calls on 3- and 6-vectors cost more than
+the arithmetic), one row written into the wrench array; the total at the CoM in
+plain floats.
 """
 
 from __future__ import annotations
@@ -23,7 +25,6 @@ from server.controller_config import BalanceGains, EndEffector
 from server.robot_dynamics import RobotDynamics
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.intp]
 Wrench6 = tuple[float, float, float, float, float, float]
 
 
@@ -34,10 +35,9 @@ class InteractionCompliances:
         self.wrenches = np.zeros((capacity, 6))
         """F_int on the robot (k, 6) [N, N·m] of the last :meth:`compute`, rows in the
         order of its ``names``; force at the frame origin, world axes."""
-        self._position = np.zeros((capacity, 3))
-        self._error = np.zeros((capacity, 6))
-        self._damping = np.zeros((capacity, 6))
-        self._stiffness = np.zeros((capacity, 6))
+        self._rot_error = np.zeros((3, 3))
+        self._gain_floats = (0.0, 0.0, 0.0, 0.0)
+        """(K, D, K_rot, D_rot) of ``_gains``."""
         self._gains: BalanceGains | None = None
 
     def compute(
@@ -45,40 +45,44 @@ class InteractionCompliances:
         dyn: RobotDynamics,
         end_effectors: Mapping[str, EndEffector],
         names: Sequence[str],
-        rows: IntArray,
+        rows: Sequence[int],
         gains: BalanceGains,
         com: tuple[float, float, float],
     ) -> Wrench6:
         """F_int of ``names`` (``rows``: their indices in ``dyn.twists``) and their
         total (force, moment at the CoM ``com`` [m]) in world axes [N, N·m]."""
         k = len(names)
-        f_int = self.wrenches[:k]
         if not k:
             return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         if gains is not self._gains:
-            self._damping[:, :3] = gains.hand_damping
-            self._damping[:, 3:] = gains.hand_rot_damping
-            self._stiffness[:, :3] = gains.hand_stiffness
-            self._stiffness[:, 3:] = gains.hand_rot_stiffness
+            self._gain_floats = (
+                gains.hand_stiffness,
+                gains.hand_damping,
+                gains.hand_rot_stiffness,
+                gains.hand_rot_damping,
+            )
             self._gains = gains
-        position = self._position[:k]
-        error = self._error[:k]
-        for j, name in enumerate(names):
-            ee = end_effectors[name]
-            pose = dyn.frame_pose(name)
-            position[j] = pose[:3, 3]
-            error[j, :3] = ee.target_position
-            error[j, 3:] = pin.log3(ee.target_rotation @ pose[:3, :3].T)
-        # F_int = −F_cmd = D ẋ − K (x_d − x)
-        np.multiply(dyn.twists[rows], self._damping[:k], out=f_int)
-        error[:, :3] -= position
-        error *= self._stiffness[:k]
-        f_int -= error
+        kp, kd, kr, dr = self._gain_floats
+        rot_error = self._rot_error
+        twists = dyn.twists
+        wrenches = self.wrenches
         cx, cy, cz = com
         sfx = sfy = sfz = smx = smy = smz = 0.0
-        for (px, py, pz), (fx, fy, fz, mx, my, mz) in zip(
-            position.tolist(), f_int.tolist(), strict=True
-        ):
+        for j, name in enumerate(names):
+            ee = end_effectors[name]
+            px, py, pz = dyn.frame_position(name).tolist()
+            tx, ty, tz = ee.target_position.tolist()
+            np.dot(ee.target_rotation, dyn.frame_rotation(name).T, out=rot_error)
+            ex, ey, ez = pin.log3(rot_error).tolist()
+            vx, vy, vz, wx, wy, wz = twists[rows[j]].tolist()
+            # F_int = −F_cmd = D ẋ − K (x_d − x)
+            fx = kd * vx - kp * (tx - px)
+            fy = kd * vy - kp * (ty - py)
+            fz = kd * vz - kp * (tz - pz)
+            mx = dr * wx - kr * ex
+            my = dr * wy - kr * ey
+            mz = dr * wz - kr * ez
+            wrenches[j] = (fx, fy, fz, mx, my, mz)
             rx, ry, rz = px - cx, py - cy, pz - cz
             sfx += fx
             sfy += fy
