@@ -50,7 +50,9 @@ z-QP with S tight (factored once per S and Q) gives a candidate that is the exac
 optimum iff it satisfies every row and every multiplier is ≥ 0 — both checked.
 Standing on two feet S is empty and F = F_def. Only when the check fails (S
 changed, or a new Q while contacts switch) does piqp run (``iterations`` = 0 marks
-a tick that did not need it).
+a tick that did not need it). The candidate, its row violations and multipliers
+are affine in w₀, so the check and F cost one (r + |S| + 6ψ) × 6 matrix-vector
+product per tick (:class:`TickMap`).
 
 The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
 :meth:`solve` calls ``update`` with the new right-hand side, then ``solve``.
@@ -62,7 +64,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -99,8 +101,10 @@ class ContactConstraint:
     """(r,) right-hand side [N, N·m]."""
 
 
-@dataclass(frozen=True)
-class QPResult:
+class QPResult(NamedTuple):
+    """One tick's balancing wrenches (a NamedTuple: built every tick, a tenth of
+    a frozen dataclass's construction time)."""
+
     forces: FloatArray
     """(ψ, 6) balancing wrenches on the robot at the contact points, world axes."""
     status: QPStatus
@@ -109,6 +113,24 @@ class QPResult:
     solve_us: float
     """Wall time of update + solve [µs]."""
     iterations: int
+
+
+class TickMap(NamedTuple):
+    """The active-set candidate of one tick as an affine map of w₀ (6,):
+    ``values = slope @ w₀ + offset``, read through three views."""
+
+    slope: FloatArray
+    """(r + k + 6ψ, 6)."""
+    offset: FloatArray
+    """(r + k + 6ψ,)."""
+    values: FloatArray
+    """(r + k + 6ψ,) written each tick."""
+    violations: FloatArray
+    """(r,) view: C N z − h_z [N], ≤ 0 where the contact rows hold."""
+    multipliers: FloatArray
+    """(k,) view: λ of the active rows, ≥ 0 at the optimum."""
+    forces: FloatArray
+    """(ψ, 6) view: F = K w₀ + N z [N, N·m]."""
 
 
 @dataclass(frozen=True)
@@ -239,9 +261,10 @@ class WrenchDistributionQP:
         self._active = np.zeros(0, dtype=np.intp)
         """Rows of the null-space QP tight at piqp's last solution (the guess)."""
         self._active_maps: tuple[FloatArray, FloatArray] | None = None
+        self._tick_map: TickMap | None = None
         nz = nf - n_eq
-        self._z_zero = np.zeros(nz)
         self._reduce(q_diag)
+        self._cache_active_set(self._active)
         self._hard = _solver(
             self._p_null,
             np.zeros(nz),
@@ -332,13 +355,17 @@ class WrenchDistributionQP:
 
         With the rows S held tight, [[NᵀQN, G_Sᵀ], [G_S, 0]] (z, λ) = (0, h_S)
         gives the candidate optimum, linear in h_S: its inverse is kept while S
-        and Q stay (a tick then costs two small matrix-vector products).
+        and Q stay, and folded into :meth:`_build_tick_map`.
         """
         self._active = active
         self._active_maps = None
+        self._tick_map = None
         g = self._c_null
         n, k = g.shape[1], len(active)
-        if k == 0 or k > n:  # nothing to factor, or degenerate
+        if k == 0:  # the candidate is z = 0: F = F_def
+            self._build_tick_map()
+            return
+        if k > n:  # degenerate
             return
         kkt = np.zeros((n + k, n + k))
         kkt[:n, :n] = self._p_null
@@ -357,9 +384,44 @@ class WrenchDistributionQP:
             np.ascontiguousarray(inverse[:n, n:]),
             np.ascontiguousarray(inverse[n:, n:]),
         )
+        self._build_tick_map()
 
-    def _active_set_solution(self, h_z: FloatArray) -> FloatArray | None:
-        """z of the null-space QP if the last solution's active set is still optimal.
+    def _build_tick_map(self) -> None:
+        """The active-set candidate as one affine map of w₀ (see :class:`TickMap`).
+
+        With h_z = h − C K w₀ and h_S its active rows, the candidate is
+        z = Z h_S, λ = M h_S (the KKT inverse), so the row violations
+        C N z − h_z, the multipliers λ and the wrenches F = K w₀ + N z are all
+        affine in w₀: stacked, one matrix-vector product per tick.
+        """
+        active, ck, h = self._active, self._c_k, self._h_kept
+        k_min_norm, null, c_null = self._k_min_norm, self._null, self._c_null
+        if not len(active):  # z = 0: violations C K w₀ − h, F = K w₀
+            slope = np.vstack([ck, k_min_norm])
+            offset = np.concatenate([-h, np.zeros(k_min_norm.shape[0])])
+        else:
+            assert self._active_maps is not None
+            to_z, to_multipliers = self._active_maps
+            h_s, ck_s = h[active], ck[active]
+            z0, z_w = to_z @ h_s, -(to_z @ ck_s)
+            slope = np.vstack(
+                [c_null @ z_w + ck, -(to_multipliers @ ck_s), k_min_norm + null @ z_w]
+            )
+            offset = np.concatenate([c_null @ z0 - h, to_multipliers @ h_s, null @ z0])
+        values = np.zeros(len(offset))
+        rows, k = len(h), len(active)
+        self._tick_map = TickMap(
+            np.ascontiguousarray(slope),
+            offset,
+            values,
+            values[:rows],
+            values[rows : rows + k],
+            values[rows + k :].reshape(-1, 6),
+        )
+
+    def _active_set_solution(self, w0: FloatArray) -> FloatArray | None:
+        """F (ψ, 6) if the last solution's active set is still optimal for w₀, a
+        view of the tick map's values (copy it to keep it), else None.
 
         The candidate of :meth:`_cache_active_set` is the optimum (the QP is
         strictly convex) iff every row holds (G z ≤ h) and every λ ≥ 0 — both
@@ -367,19 +429,19 @@ class WrenchDistributionQP:
         i.e. F = F_def, whenever F_def satisfies the contact model. An exact
         solution, cheaper than one interior-point iteration.
         """
-        active = self._active
-        if not len(active):
-            return self._z_zero if h_z.min() >= -PRIMAL_TOLERANCE else None
-        if self._active_maps is None:
+        tick = self._tick_map
+        if tick is None:
             return None
-        to_z, to_multipliers = self._active_maps
-        h_s = h_z[active]
-        if (to_multipliers @ h_s).min() < -DUAL_TOLERANCE:
+        values = tick.values
+        np.dot(tick.slope, w0, out=values)
+        values += tick.offset
+        violation = tick.violations  # argmax/argmin: cheaper than max()/min()
+        if violation[violation.argmax()] > PRIMAL_TOLERANCE:
             return None
-        z = to_z @ h_s
-        if (self._c_null @ z - h_z).max() > PRIMAL_TOLERANCE:
+        multipliers = tick.multipliers
+        if len(multipliers) and (multipliers[multipliers.argmin()] < -DUAL_TOLERANCE):
             return None
-        return z
+        return tick.forces
 
     @staticmethod
     def _column_major(matrix: FloatArray) -> FloatArray:
@@ -417,16 +479,13 @@ class WrenchDistributionQP:
             my + cz * fx - cx * fz,
             mz + cx * fy - cy * fx,
         )
+        known = self._active_set_solution(w0)
+        if known is not None:  # the last tick's active set is still optimal
+            elapsed = (time.perf_counter() - start) * 1e6
+            return QPResult(known.copy(), "ok", 0.0, elapsed, 0)
         h_z = self._h_z
         np.dot(self._c_k, w0, out=self._h_shift)
         np.subtract(self._h_kept, self._h_shift, out=h_z)  # h − C K w₀
-        z_known = self._active_set_solution(h_z)
-        if z_known is not None:  # the last tick's active set is still optimal
-            forces = self._forces
-            np.dot(self._k_min_norm, w0, out=forces)
-            forces += self._null @ z_known  # F = K w₀ + N z
-            elapsed = (time.perf_counter() - start) * 1e6
-            return QPResult(forces.reshape(psi, 6).copy(), "ok", 0.0, elapsed, 0)
         hard = self._hard
         hard.update(h_u=h_z)
         status = hard.solve()
