@@ -75,6 +75,14 @@ class StateMap:
         self.mj_actuator = np.array(act)
         """(n,) MuJoCo actuator driving each Pinocchio joint."""
         self.nq, self.nv = pin_model.nq, pin_model.nv
+        r = self.root_qadr
+        self._q_take = np.concatenate(
+            [np.arange(r, r + 3), np.arange(r + 4, r + 7), [r + 3], self.mj_qadr]
+        )
+        """(nq,) MuJoCo qpos index of each Pinocchio q entry (x-y-z-w quaternion)."""
+        d = self.root_dofadr
+        self._v_take = np.concatenate([np.arange(d + 3, d + 6), self.mj_dofadr])
+        """(nv − 3,) MuJoCo qvel index of Pinocchio v[3:] (angular base, joints)."""
         self.n_joints = len(self.joint_names)
         # Pinocchio dof index of each MuJoCo dof (for matrices).
         perm = np.empty(self.nv, dtype=int)
@@ -87,11 +95,7 @@ class StateMap:
     def q_pin(self, qpos: FloatArray, out: FloatArray | None = None) -> FloatArray:
         """MuJoCo qpos -> Pinocchio q (nq,)."""
         q = np.empty(self.nq) if out is None else out
-        r = self.root_qadr
-        q[0:3] = qpos[r : r + 3]
-        q[3:6] = qpos[r + 4 : r + 7]
-        q[6] = qpos[r + 3]
-        q[7:] = qpos[self.mj_qadr]
+        q[:] = qpos[self._q_take]  # one gather (faster than np.take with out)
         return q
 
     def v_pin(
@@ -100,11 +104,19 @@ class StateMap:
         """MuJoCo (qpos, qvel) -> Pinocchio v (nv,), base twist in the base frame."""
         v = np.empty(self.nv) if out is None else out
         r, d = self.root_qadr, self.root_dofadr
-        rot = np.empty(9)
-        mujoco.mju_quat2Mat(rot, qpos[r + 3 : r + 7])
-        v[0:3] = rot.reshape(3, 3).T @ qvel[d : d + 3]
-        v[3:6] = qvel[d + 3 : d + 6]
-        v[6:] = qvel[self.mj_dofadr]
+        # Rᵀ v_world in floats, R as mju_quat2Mat forms it (numpy and MuJoCo calls
+        # on 3-vectors cost more than the arithmetic)
+        w, x, y, z = qpos[r + 3 : r + 7].tolist()
+        a, b, c = qvel[d : d + 3].tolist()
+        q00, q01, q02, q03 = w * w, w * x, w * y, w * z
+        q11, q12, q13 = x * x, x * y, x * z
+        q22, q23, q33 = y * y, y * z, z * z
+        v[0:3] = (
+            (q00 + q11 - q22 - q33) * a + 2 * (q12 + q03) * b + 2 * (q13 - q02) * c,
+            2 * (q12 - q03) * a + (q00 - q11 + q22 - q33) * b + 2 * (q23 + q01) * c,
+            2 * (q13 + q02) * a + 2 * (q23 - q01) * b + (q00 - q11 - q22 + q33) * c,
+        )
+        v[3:] = qvel[self._v_take]
         return v
 
     def write_mj(
