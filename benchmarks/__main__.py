@@ -116,25 +116,36 @@ def equilibrium_rows(args: argparse.Namespace) -> list[str]:
 
 
 def load_rows(args: argparse.Namespace) -> list[str]:
+    """The load case with the simulation in its own process (the default) and,
+    alternately, in the server's process (``--in-process``): side by side."""
     from benchmarks.bench_load import measure_load
 
     viewers, rate = 20, 50.0
     seconds = 10.0 if args.quick else 60.0 if args.long else 20.0
-    r = measure_load(viewers=viewers, rate=rate, seconds=seconds)
-    note = (
-        f"{viewers} viewers + {r['rate_achieved']:.0f} req/s for {seconds:.0f} s: "
-        f"RTF median {r['rtf_median']:.3f} (min {r['rtf_min']:.3f}), "
-        f"{r['viewers_dropped']} viewers dropped, "
-        f"{r['http_5xx_or_failed']} failed requests"
-    )
-    return [
-        text_row(
-            "API round trip under load (mostly GET /api/state)",
-            f"{r['latency_median_ms']:.1f} ms",
-            f"{r['latency_p99_ms']:.1f} ms",
-            note,
+    rows = []
+    for label, server_args in (
+        ("simulation process", ()),
+        ("one process, --in-process", ("--in-process",)),
+    ):
+        r = measure_load(
+            viewers=viewers, rate=rate, seconds=seconds, server_args=server_args
         )
-    ]
+        note = (
+            f"{viewers} viewers + {r['rate_achieved']:.0f} req/s for {seconds:.0f} s: "
+            f"RTF median {r['rtf_median']:.3f} (p10 {r['rtf_p10']:.3f}, min "
+            f"{r['rtf_min']:.3f}), server {r['server_cpu_cores']:.2f} cores, RSS "
+            f"{r['rss_growth_pct']:+.1f} %, {r['viewers_dropped']} viewers dropped, "
+            f"{r['http_5xx_or_failed']} failed requests"
+        )
+        rows.append(
+            text_row(
+                f"API round trip under load, {label}",
+                f"{r['latency_median_ms']:.1f} ms",
+                f"{r['latency_p99_ms']:.1f} ms",
+                note,
+            )
+        )
+    return rows
 
 
 ROWS = {

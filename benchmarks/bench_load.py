@@ -83,6 +83,23 @@ def _request_mix(rng: random.Random) -> tuple[str, str, dict[str, Any] | None]:
     return "POST", "/api/analysis/equilibrium", STANCE
 
 
+def _warm_up(api_url: str) -> None:
+    """Each kind of request of :func:`_request_mix` once, before memory is
+    measured: the first ``GET /api/contacts`` builds the candidate stances' GIWCs
+    (≈ 27 MiB in the simulation process, once), which is start-up, not growth."""
+    rng = random.Random(1)
+    seen: set[tuple[str, str]] = set()
+    with httpx.Client(base_url=api_url, timeout=30.0) as client:
+        for _ in range(500):
+            method, path, body = _request_mix(rng)
+            if (method, path) not in seen:
+                seen.add((method, path))
+                client.request(method, path, json=body)
+            if len(seen) == 6:
+                break
+    time.sleep(1.0)
+
+
 class _Sampler(threading.Thread):
     """Calls ``sample()`` every ``period`` seconds until stopped."""
 
@@ -192,6 +209,7 @@ def measure_load(
         if viewers:
             viewer_proc.start()
         time.sleep(VIEWER_WARMUP)
+        _warm_up(lab.api_url)
         rtf: list[float] = []
         fallen: list[str] = []
         rss: list[int] = []
