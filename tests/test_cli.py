@@ -7,10 +7,12 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import httpx
 import pytest
 
+from benchmarks.lab_process import process_tree
 from tests.conftest import free_port
 
 
@@ -64,11 +66,59 @@ def test_starts_serves_and_stops(sig: signal.Signals) -> None:
             host_ip = socket.gethostbyname(socket.gethostname())
             if host_ip != "127.0.0.1" and not host_ip.startswith("127."):
                 assert sock.connect_ex((host_ip, api)) != 0
+        children = process_tree(proc.pid)[1:]
+        assert children, "the simulation runs in a child process"
         started = time.monotonic()
         proc.send_signal(sig)
         assert proc.wait(timeout=10) == 0
         assert time.monotonic() - started < 5.0
         assert port_is_free(api) and port_is_free(view)
+        assert wait_gone(children), "a child process outlived the server"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def wait_gone(pids: list[int], timeout: float = 10.0) -> bool:
+    """Have all ``pids`` exited (zombies count as exited)?"""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        alive = []
+        for pid in pids:
+            try:
+                state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if state[0] != "Z":
+                alive.append(pid)
+        if not alive:
+            return True
+        time.sleep(0.1)
+    return False
+
+
+def test_the_simulation_process_ends_with_a_killed_server() -> None:
+    """SIGKILL leaves no time to clean up: the child sees its pipe close and exits."""
+    api = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server", "--api-port", str(api)]
+        + ["--viser-port", str(free_port())],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"http://127.0.0.1:{api}/api/health").is_success:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        children = process_tree(proc.pid)[1:]
+        assert children
+        proc.kill()
+        proc.wait(timeout=10)
+        assert wait_gone(children), "the simulation process outlived a killed server"
     finally:
         if proc.poll() is None:
             proc.kill()
