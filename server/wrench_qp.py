@@ -117,12 +117,10 @@ class QPResult(NamedTuple):
 
 class TickMap(NamedTuple):
     """The active-set candidate of one tick as an affine map of w₀ (6,):
-    ``values = slope @ w₀ + offset``, read through three views."""
+    ``values = table @ (w₀, 1)``, read through three views."""
 
-    slope: FloatArray
-    """(r + k + 6ψ, 6)."""
-    offset: FloatArray
-    """(r + k + 6ψ,)."""
+    table: FloatArray
+    """(r + k + 6ψ, 7): the slopes on w₀, then the constant term."""
     values: FloatArray
     """(r + k + 6ψ,) written each tick."""
     violations: FloatArray
@@ -197,6 +195,12 @@ class WrenchDistributionQP:
             self._row_ranges.append((r, r + contact.a_world.shape[0]))
             r += contact.a_world.shape[0]
         self._shares = np.ones(psi)
+        self._row_contact = np.repeat(
+            np.arange(psi), [c.a_world.shape[0] for c in self.contacts]
+        )
+        """(rows,) the contact of each contact-model row."""
+        self._solvers_stale = False
+        """set_shares changed P (and h_u) since the solvers last got them."""
         self._positions = np.array([c.position for c in self.contacts])
         self._grasp = np.zeros((6, nf))
         for k in range(psi):
@@ -254,13 +258,17 @@ class WrenchDistributionQP:
         self._c_rows = np.ascontiguousarray(g_f[self._kept])
         self._h_kept = h_u[self._kept]
         self._c_null = np.asfortranarray(self._c_rows @ self._null)  # C N
-        self._w0 = np.zeros(6)
+        self._w0_and_one = np.zeros(7)
+        """(w₀, 1): the tick map's argument."""
+        self._w0_and_one[6] = 1.0
+        self._w0 = self._w0_and_one[:6]
         self._h_z = np.zeros(len(self._kept))
         self._h_shift = np.zeros(len(self._kept))
         self._forces = np.zeros(nf)
         self._active = np.zeros(0, dtype=np.intp)
         """Rows of the null-space QP tight at piqp's last solution (the guess)."""
-        self._active_maps: tuple[FloatArray, FloatArray] | None = None
+        self._active_map: FloatArray | None = None
+        """(n + k, k): (z, λ) of the candidate per unit h_S (KKT inverse columns)."""
         self._tick_map: TickMap | None = None
         nz = nf - n_eq
         self._reduce(q_diag)
@@ -307,20 +315,18 @@ class WrenchDistributionQP:
         # keep_min[k]: contact k is joining: it keeps its wrench set (and so its
         # minimum normal force: a hand keeps pressing) and only its weight changes
         self._shares = shares.copy()
-        for k, (r0, r1) in enumerate(self._row_ranges):
-            base = self._h_u_base[r0:r1]
-            scaled = base * shares[k]
-            if keep_min is not None and keep_min[k]:
-                scaled = base  # a joining contact keeps its set; only its weight grows
-            self._h_u[r0:r1] = scaled
+        # a joining contact keeps its set; only its weight grows
+        scale = shares if keep_min is None else np.where(keep_min, 1.0, shares)
+        np.multiply(self._h_u_base, scale[self._row_contact], out=self._h_u)
         self._h_kept[:] = self._h_u[self._kept]
         diag = self._q_diag / np.repeat(shares, 6) ** 2
         nf = 6 * self.num_contacts
         self._p_relaxed[np.arange(nf), np.arange(nf)] = diag
         self._reduce(diag)
         self._cache_active_set(self._active)  # new Q: refactor the guess
-        self._hard.update(P=self._p_null)  # h_u is set by every solve
-        self._relaxed.update(P=self._p_relaxed, h_u=self._h_u)
+        # the solvers get the new P (and h_u) only before they next solve: while
+        # contacts switch the shares change every tick, piqp runs on few of them
+        self._solvers_stale = True
 
     def _reduce(self, q_diag: FloatArray) -> None:
         """The null-space problem's matrices for the weights Q = diag(q_diag)."""
@@ -358,7 +364,7 @@ class WrenchDistributionQP:
         and Q stay, and folded into :meth:`_build_tick_map`.
         """
         self._active = active
-        self._active_maps = None
+        self._active_map = None
         self._tick_map = None
         g = self._c_null
         n, k = g.shape[1], len(active)
@@ -380,10 +386,7 @@ class WrenchDistributionQP:
             np.abs(kkt @ inverse - np.eye(n + k)).max() > KKT_TOLERANCE
         ):
             return
-        self._active_maps = (
-            np.ascontiguousarray(inverse[:n, n:]),
-            np.ascontiguousarray(inverse[n:, n:]),
-        )
+        self._active_map = np.ascontiguousarray(inverse[:, n:])
         self._build_tick_map()
 
     def _build_tick_map(self) -> None:
@@ -396,32 +399,36 @@ class WrenchDistributionQP:
         """
         active, ck, h = self._active, self._c_k, self._h_kept
         k_min_norm, null, c_null = self._k_min_norm, self._null, self._c_null
-        if not len(active):  # z = 0: violations C K w₀ − h, F = K w₀
-            slope = np.vstack([ck, k_min_norm])
-            offset = np.concatenate([-h, np.zeros(k_min_norm.shape[0])])
-        else:
-            assert self._active_maps is not None
-            to_z, to_multipliers = self._active_maps
-            h_s, ck_s = h[active], ck[active]
-            z0, z_w = to_z @ h_s, -(to_z @ ck_s)
-            slope = np.vstack(
-                [c_null @ z_w + ck, -(to_multipliers @ ck_s), k_min_norm + null @ z_w]
-            )
-            offset = np.concatenate([c_null @ z0 - h, to_multipliers @ h_s, null @ z0])
-        values = np.zeros(len(offset))
-        rows, k = len(h), len(active)
+        rows, k, nf = len(h), len(active), k_min_norm.shape[0]
+        n = c_null.shape[1]
+        table = np.zeros((rows + k + nf, 7))
+        table[:rows, :6] = ck  # with z = 0: violations C K w₀ − h, F = K w₀
+        table[:rows, 6] = -h
+        table[rows + k :, :6] = k_min_norm
+        if k:
+            assert self._active_map is not None
+            # h_S = h[S] − (C K)[S] w₀ as a (k, 7) map of (w₀, 1)
+            h_s = np.empty((k, 7))
+            np.negative(ck[active], out=h_s[:, :6])
+            h_s[:, 6] = h[active]
+            z_and_multipliers = self._active_map @ h_s  # (n + k, 7)
+            z = z_and_multipliers[:n]
+            table[:rows] += c_null @ z
+            table[rows : rows + k] = z_and_multipliers[n:]
+            table[rows + k :] += null @ z
+        values = np.zeros(rows + k + nf)
         self._tick_map = TickMap(
-            np.ascontiguousarray(slope),
-            offset,
+            table,
             values,
             values[:rows],
             values[rows : rows + k],
             values[rows + k :].reshape(-1, 6),
         )
 
-    def _active_set_solution(self, w0: FloatArray) -> FloatArray | None:
-        """F (ψ, 6) if the last solution's active set is still optimal for w₀, a
-        view of the tick map's values (copy it to keep it), else None.
+    def _active_set_solution(self, w0_and_one: FloatArray) -> FloatArray | None:
+        """F (ψ, 6) if the last solution's active set is still optimal for w₀
+        (``w0_and_one`` (7,) = (w₀, 1)), a view of the tick map's values (copy it
+        to keep it), else None.
 
         The candidate of :meth:`_cache_active_set` is the optimum (the QP is
         strictly convex) iff every row holds (G z ≤ h) and every λ ≥ 0 — both
@@ -432,9 +439,7 @@ class WrenchDistributionQP:
         tick = self._tick_map
         if tick is None:
             return None
-        values = tick.values
-        np.dot(tick.slope, w0, out=values)
-        values += tick.offset
+        np.dot(tick.table, w0_and_one, out=tick.values)
         violation = tick.violations  # argmax/argmin: cheaper than max()/min()
         if violation[violation.argmax()] > PRIMAL_TOLERANCE:
             return None
@@ -479,7 +484,7 @@ class WrenchDistributionQP:
             my + cz * fx - cx * fz,
             mz + cx * fy - cy * fx,
         )
-        known = self._active_set_solution(w0)
+        known = self._active_set_solution(self._w0_and_one)
         if known is not None:  # the last tick's active set is still optimal
             elapsed = (time.perf_counter() - start) * 1e6
             return QPResult(known.copy(), "ok", 0.0, elapsed, 0)
@@ -487,6 +492,11 @@ class WrenchDistributionQP:
         np.dot(self._c_k, w0, out=self._h_shift)
         np.subtract(self._h_kept, self._h_shift, out=h_z)  # h − C K w₀
         hard = self._hard
+        relaxed = self._relaxed
+        if self._solvers_stale:  # new shares since the last solve
+            hard.update(P=self._p_null)
+            relaxed.update(P=self._p_relaxed, h_u=self._h_u)
+            self._solvers_stale = False
         hard.update(h_u=h_z)
         status = hard.solve()
         result = hard.result
@@ -506,7 +516,6 @@ class WrenchDistributionQP:
         np.add(self._a_at_zero, self._a_shift, out=self._a_current_flat)  # G(x_c)
         grasp = self._a_current
         self._b[:] = wrench_at_com
-        relaxed = self._relaxed
         self._a_relaxed[:, :nf] = grasp
         relaxed.update(A=self._a_relaxed, b=self._b)
         status = relaxed.solve()
