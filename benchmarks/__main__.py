@@ -182,12 +182,19 @@ def run_table(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_module(names: list[str]) -> int:
-    """The older form: ``python -m benchmarks bench_giwc [bench_x ...]``."""
-    for name in names:
+def run_module(argv: list[str]) -> int:
+    """The older form: ``python -m benchmarks bench_giwc [options] [bench_x ...]``;
+    the options after a benchmark's name are its own."""
+    groups: list[list[str]] = []
+    for arg in argv:
+        if arg.startswith("bench_"):
+            groups.append([arg])
+        else:
+            groups[-1].append(arg)
+    for name, *options in groups:
         module = importlib.import_module(f"benchmarks.{name}")
         print(f"## {name}\n")
-        saved, sys.argv = sys.argv, [name]  # each benchmark parses its own options
+        saved, sys.argv = sys.argv, [name, *options]  # it parses its own options
         try:
             module.main()
         finally:

@@ -1,11 +1,11 @@
 """How many simulations one machine runs at real time (one per container).
 
 For N = 1, 2, 3, … it starts N independent ``python -m server`` processes (the
-unit a container runs: simulation + viser + API, target real-time factor 1, the
-``standing`` scenario, no viewer connected), lets them settle, then samples each
-one's ``realtime_factor`` through ``GET /api/state`` every 0.5 s and its CPU time
-from /proc. A simulation "keeps real time" when its median factor is ≥ 0.98 (the
-lab's own 0.5 s window jitters by about ±2 %).
+unit a container runs: viser + API and its simulation process, target real-time
+factor 1, the ``standing`` scenario, no viewer connected), lets them settle, then
+samples each one's ``realtime_factor`` through ``GET /api/state`` every 0.5 s and
+the CPU time of its process tree from /proc. A simulation "keeps real time" when
+its median factor is ≥ 0.98 (the lab's own 0.5 s window jitters by about ±2 %).
 
 The CPU one simulation needs per simulated second (its CPU seconds per wall
 second divided by its real-time factor) predicts the capacity of a quiet machine
@@ -25,7 +25,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from benchmarks.lab_process import LabProcess, cpu_seconds
+from benchmarks.lab_process import LabProcess
 
 SETTLE = 5.0
 """Seconds after all N servers are up before sampling [s]."""
@@ -44,7 +44,7 @@ def measure_capacity(n: int, seconds: float = 20.0) -> dict[str, Any]:
         time.sleep(SETTLE)
         clients = [httpx.Client(base_url=lab.api_url, timeout=10.0) for lab in labs]
         samples: list[list[float]] = [[] for _ in labs]
-        cpu0 = [cpu_seconds(lab.pid) for lab in labs]
+        cpu0 = [lab.cpu() for lab in labs]
         wall0 = time.monotonic()
         load0 = os.getloadavg()[0]
         while time.monotonic() - wall0 < seconds:
@@ -52,10 +52,7 @@ def measure_capacity(n: int, seconds: float = 20.0) -> dict[str, Any]:
             for i, client in enumerate(clients):
                 samples[i].append(client.get("/api/state").json()["realtime_factor"])
         wall = time.monotonic() - wall0
-        cpu = [
-            (cpu_seconds(lab.pid) - c0) / wall
-            for lab, c0 in zip(labs, cpu0, strict=True)
-        ]
+        cpu = [(lab.cpu() - c0) / wall for lab, c0 in zip(labs, cpu0, strict=True)]
         for client in clients:
             client.close()
     finally:
