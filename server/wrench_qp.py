@@ -44,15 +44,10 @@ are recomputed.)
 A point contact (its moment rows admit only τ = 0) adds τ_k = 0 to the equalities
 and drops those rows: fewer variables, and no bundle of always-tight rows.
 
-**Active-set shortcut.** Between ticks the set of tight contact rows rarely changes.
-Each tick first tries the last piqp solution's active set S: the KKT system of the
-z-QP with S tight (factored once per S and Q) gives a candidate that is the exact
-optimum iff it satisfies every row and every multiplier is ≥ 0 — both checked.
-Standing on two feet S is empty and F = F_def. Only when the check fails (S
-changed, or a new Q while contacts switch) does piqp run (``iterations`` = 0 marks
-a tick that did not need it). The candidate, its row violations and multipliers
-are affine in w₀, so the check and F cost one (r + |S| + 6ψ) × 6 matrix-vector
-product per tick (:class:`TickMap`).
+**Active-set shortcut** (server/qp_active_set.py). Each tick first tries the last
+piqp solution's active set; its candidate is the exact optimum iff every row holds
+and every multiplier is ≥ 0, both checked. Standing on two feet F = F_def and piqp
+does not run (``iterations`` = 0 marks such a tick).
 
 The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
 :meth:`solve` calls ``update`` with the new right-hand side, then ``solve``.
@@ -71,6 +66,8 @@ import numpy.typing as npt
 import piqp
 from scipy.spatial import ConvexHull, QhullError
 
+from server.qp_active_set import ActiveSetShortcut
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 QPStatus = Literal["ok", "relaxed", "failed", "no_contacts"]
@@ -80,12 +77,6 @@ SLACK_TOLERANCE = 1e-3
 """Slack norm [N, N·m] above which eq. (5) is reported as relaxed."""
 ACTIVE_TOLERANCE = 1e-6
 """A contact row whose slack in piqp's solution is below this is active [N]."""
-PRIMAL_TOLERANCE = 1e-9
-"""Largest row violation an active-set solution may have [N] (piqp: ~1e-8)."""
-DUAL_TOLERANCE = 1e-10
-"""Most negative multiplier an active-set solution may have."""
-KKT_TOLERANCE = 1e-8
-"""Largest entry of KKT·KKT⁻¹ − I accepted when factoring an active set."""
 
 
 @dataclass(frozen=True)
@@ -113,22 +104,6 @@ class QPResult(NamedTuple):
     solve_us: float
     """Wall time of update + solve [µs]."""
     iterations: int
-
-
-class TickMap(NamedTuple):
-    """The active-set candidate of one tick as an affine map of w₀ (6,):
-    ``values = table @ (w₀, 1)``, read through three views."""
-
-    table: FloatArray
-    """(r + k + 6ψ, 7): the slopes on w₀, then the constant term."""
-    values: FloatArray
-    """(r + k + 6ψ,) written each tick."""
-    violations: FloatArray
-    """(r,) view: C N z − h_z [N], ≤ 0 where the contact rows hold."""
-    multipliers: FloatArray
-    """(k,) view: λ of the active rows, ≥ 0 at the optimum."""
-    forces: FloatArray
-    """(ψ, 6) view: F = K w₀ + N z [N, N·m]."""
 
 
 @dataclass(frozen=True)
@@ -265,14 +240,9 @@ class WrenchDistributionQP:
         self._h_z = np.zeros(len(self._kept))
         self._h_shift = np.zeros(len(self._kept))
         self._forces = np.zeros(nf)
-        self._active = np.zeros(0, dtype=np.intp)
-        """Rows of the null-space QP tight at piqp's last solution (the guess)."""
-        self._active_map: FloatArray | None = None
-        """(n + k, k): (z, λ) of the candidate per unit h_S (KKT inverse columns)."""
-        self._tick_map: TickMap | None = None
+        self._shortcut = ActiveSetShortcut()
         nz = nf - n_eq
         self._reduce(q_diag)
-        self._cache_active_set(self._active)
         self._hard = _solver(
             self._p_null,
             np.zeros(nz),
@@ -322,8 +292,7 @@ class WrenchDistributionQP:
         diag = self._q_diag / np.repeat(shares, 6) ** 2
         nf = 6 * self.num_contacts
         self._p_relaxed[np.arange(nf), np.arange(nf)] = diag
-        self._reduce(diag)
-        self._cache_active_set(self._active)  # new Q: refactor the guess
+        self._reduce(diag)  # new Q: the shortcut refactors its guess
         # the solvers get the new P (and h_u) only before they next solve: while
         # contacts switch the shares change every tick, piqp runs on few of them
         self._solvers_stale = True
@@ -339,6 +308,9 @@ class WrenchDistributionQP:
         )  # K (nf, 6)
         self._c_k = np.ascontiguousarray(self._c_rows @ self._k_min_norm)  # C K
         self._p_null = np.asfortranarray(null.T @ (q_diag[:, None] * null))
+        self._shortcut.set_problem(
+            self._p_null, self._c_null, self._c_k, self._h_kept, self._k_min_norm, null
+        )
 
     def grasp_matrix(self, com: FloatArray) -> FloatArray:
         """[Ad_1ᵀ … Ad_ψᵀ] (6, 6ψ): contact wrenches -> total wrench at the CoM.
@@ -355,98 +327,6 @@ class WrenchDistributionQP:
             self._moment_rows_at_origin, self._moment_shift, out=self._grasp[3:]
         )
         return self._grasp
-
-    def _cache_active_set(self, active: IntArray) -> None:
-        """Take ``active`` as the active-set guess; factor its KKT system once.
-
-        With the rows S held tight, [[NᵀQN, G_Sᵀ], [G_S, 0]] (z, λ) = (0, h_S)
-        gives the candidate optimum, linear in h_S: its inverse is kept while S
-        and Q stay, and folded into :meth:`_build_tick_map`.
-        """
-        self._active = active
-        self._active_map = None
-        self._tick_map = None
-        g = self._c_null
-        n, k = g.shape[1], len(active)
-        if k == 0:  # the candidate is z = 0: F = F_def
-            self._build_tick_map()
-            return
-        if k > n:  # degenerate
-            return
-        kkt = np.zeros((n + k, n + k))
-        kkt[:n, :n] = self._p_null
-        g_s = g[active]
-        kkt[:n, n:] = g_s.T
-        kkt[n:, :n] = g_s
-        try:
-            inverse = np.linalg.inv(kkt)
-        except np.linalg.LinAlgError:  # dependent rows: piqp decides
-            return
-        if not np.all(np.isfinite(inverse)) or (
-            np.abs(kkt @ inverse - np.eye(n + k)).max() > KKT_TOLERANCE
-        ):
-            return
-        self._active_map = np.ascontiguousarray(inverse[:, n:])
-        self._build_tick_map()
-
-    def _build_tick_map(self) -> None:
-        """The active-set candidate as one affine map of w₀ (see :class:`TickMap`).
-
-        With h_z = h − C K w₀ and h_S its active rows, the candidate is
-        z = Z h_S, λ = M h_S (the KKT inverse), so the row violations
-        C N z − h_z, the multipliers λ and the wrenches F = K w₀ + N z are all
-        affine in w₀: stacked, one matrix-vector product per tick.
-        """
-        active, ck, h = self._active, self._c_k, self._h_kept
-        k_min_norm, null, c_null = self._k_min_norm, self._null, self._c_null
-        rows, k, nf = len(h), len(active), k_min_norm.shape[0]
-        n = c_null.shape[1]
-        table = np.zeros((rows + k + nf, 7))
-        table[:rows, :6] = ck  # with z = 0: violations C K w₀ − h, F = K w₀
-        table[:rows, 6] = -h
-        table[rows + k :, :6] = k_min_norm
-        if k:
-            assert self._active_map is not None
-            # h_S = h[S] − (C K)[S] w₀ as a (k, 7) map of (w₀, 1)
-            h_s = np.empty((k, 7))
-            np.negative(ck[active], out=h_s[:, :6])
-            h_s[:, 6] = h[active]
-            z_and_multipliers = self._active_map @ h_s  # (n + k, 7)
-            z = z_and_multipliers[:n]
-            table[:rows] += c_null @ z
-            table[rows : rows + k] = z_and_multipliers[n:]
-            table[rows + k :] += null @ z
-        values = np.zeros(rows + k + nf)
-        self._tick_map = TickMap(
-            table,
-            values,
-            values[:rows],
-            values[rows : rows + k],
-            values[rows + k :].reshape(-1, 6),
-        )
-
-    def _active_set_solution(self, w0_and_one: FloatArray) -> FloatArray | None:
-        """F (ψ, 6) if the last solution's active set is still optimal for w₀
-        (``w0_and_one`` (7,) = (w₀, 1)), a view of the tick map's values (copy it
-        to keep it), else None.
-
-        The candidate of :meth:`_cache_active_set` is the optimum (the QP is
-        strictly convex) iff every row holds (G z ≤ h) and every λ ≥ 0 — both
-        checked, else None and piqp solves. With S empty the candidate is z = 0,
-        i.e. F = F_def, whenever F_def satisfies the contact model. An exact
-        solution, cheaper than one interior-point iteration.
-        """
-        tick = self._tick_map
-        if tick is None:
-            return None
-        np.dot(tick.table, w0_and_one, out=tick.values)
-        violation = tick.violations  # argmax/argmin: cheaper than max()/min()
-        if violation[violation.argmax()] > PRIMAL_TOLERANCE:
-            return None
-        multipliers = tick.multipliers
-        if len(multipliers) and (multipliers[multipliers.argmin()] < -DUAL_TOLERANCE):
-            return None
-        return tick.forces
 
     @staticmethod
     def _column_major(matrix: FloatArray) -> FloatArray:
@@ -484,7 +364,7 @@ class WrenchDistributionQP:
             my + cz * fx - cx * fz,
             mz + cx * fy - cy * fx,
         )
-        known = self._active_set_solution(self._w0_and_one)
+        known = self._shortcut.solution(self._w0_and_one)
         if known is not None:  # the last tick's active set is still optimal
             elapsed = (time.perf_counter() - start) * 1e6
             return QPResult(known.copy(), "ok", 0.0, elapsed, 0)
@@ -504,7 +384,7 @@ class WrenchDistributionQP:
         iterations = int(result.info.iter)
         if status == _SOLVED and math.isfinite(float(z.sum())):
             slack = h_z - self._c_null @ z
-            self._cache_active_set(np.flatnonzero(slack < ACTIVE_TOLERANCE))
+            self._shortcut.take(np.flatnonzero(slack < ACTIVE_TOLERANCE))
             forces = self._forces
             np.dot(self._k_min_norm, w0, out=forces)
             forces += self._null @ z  # F = K w₀ + N z
