@@ -276,8 +276,8 @@ class BalanceController:
         """Joint torques (n,) [N·m], Pinocchio joint order.
 
         A failure is marked in :meth:`info` (``qp_status`` ``error``) and raised:
-        the simulation's fault handling (server/simulation.py ``_control``) applies
-        safe torques, rate-limits the log and reports status ``fault``.
+        the simulation's fault handling (server/simulation_faults.py, ``_control``)
+        applies safe torques, rate-limits the log and reports status ``fault``.
         """
         try:
             return self._compute(q, v)

@@ -21,7 +21,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
-from typing import Any, Literal, TypeVar
+from typing import Any, TypeVar
 
 import mujoco
 import numpy as np
@@ -42,6 +42,7 @@ from server.robot_dynamics import RobotDynamics
 from server.robot_monitoring import RobotMonitoringMixin
 from server.scenario_events import ScenarioEventsMixin
 from server.scenario_loading import Scenario
+from server.simulation_faults import FaultHandlingMixin
 from server.snapshot import ControllerView, StateSnapshot, Status, frozen_copy
 from server.standing_controller import StandingController
 from server.state_mapping import StateMap
@@ -63,30 +64,11 @@ candidate potentials of a three-contact stance (measured): at every tick it was 
 much as the controller itself. Commands still publish the state they made at once."""
 RTF_WINDOW = 0.5
 """Wall-clock window over which the real-time factor is measured [s]."""
-PHYSICS_WARNINGS = tuple(
-    int(w)
-    for w in (
-        mujoco.mjtWarning.mjWARN_CONTACTFULL,
-        mujoco.mjtWarning.mjWARN_CNSTRFULL,
-        mujoco.mjtWarning.mjWARN_BADQPOS,
-        mujoco.mjtWarning.mjWARN_BADQVEL,
-        mujoco.mjtWarning.mjWARN_BADQACC,
-        mujoco.mjtWarning.mjWARN_BADCTRL,
-    )
-)
-"""MuJoCo warnings after which the state is garbage (MuJoCo itself may already
-have reset to the model's default pose): the lab resets instead of streaming it."""
-SAFE_TORQUE_DECAY = 0.999
-"""Per-tick decay of the last good torques while the controller fails
-(time constant 1 s at 1 kHz): hold the posture briefly, then go limp slowly."""
-SAFE_JOINT_DAMPING = 5.0
-"""Joint damping added to the safe torques while the controller fails [N·m·s/rad]."""
-FAULT_LOG_PERIOD = 1.0
-"""A fault repeating every tick is logged at most this often [s of wall time]."""
-FaultKind = Literal["controller", "physics", "loop", "fall"]
 
 
-class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
+class Simulation(
+    ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin, FaultHandlingMixin
+):
     """Owns MjData, the controller and the loop thread."""
 
     def __init__(
@@ -476,92 +458,6 @@ class Simulation(ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin):
                 return
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
-
-    # --- faults -------------------------------------------------------------------
-    def _control(self) -> None:
-        """Controller torques into ``self._tau``; safe torques if it fails.
-
-        Safe torques: the last good torques, decaying (SAFE_TORQUE_DECAY per tick),
-        plus joint damping, within the effort limits — the robot holds its posture
-        for a moment instead of dropping, and the simulation thread goes on.
-        """
-        try:
-            tau = self.controller.compute(self._q, self._v)
-            if not math.isfinite(tau.sum()):  # one reduction, not isfinite + all
-                raise FloatingPointError("controller returned non-finite torques")
-            self._tau[:] = tau
-        except Exception as exc:  # the loop must go on
-            message = f"{type(exc).__name__}: {exc}"
-            if self.controller_fault is None:
-                self._record_fault("controller", message, exc)
-            self.controller_fault = message
-            self._good_tau *= SAFE_TORQUE_DECAY
-            np.clip(
-                self._good_tau - SAFE_JOINT_DAMPING * self._v[6:],
-                -self.effort_limits,
-                self.effort_limits,
-                out=self._tau,
-            )
-            return
-        if self.controller_fault is not None:
-            log.warning("Controller recovered at t = %.3f s", self.data.time)
-            self.controller_fault = None
-        self._good_tau[:] = self._tau
-
-    def _physics_ok(self) -> bool:
-        """False (fault recorded) after a MuJoCo warning or a non-finite state."""
-        d = self.data
-        warned = [i for i in PHYSICS_WARNINGS if self._warnings[i]]
-        if warned:
-            names = ", ".join(
-                f"{mujoco.mjtWarning(i).name} (info {d.warning[i].lastinfo})"
-                for i in warned
-            )
-            self._record_fault("physics", f"MuJoCo warning {names}")
-            return False
-        # one sum per array: NaN or ±inf anywhere makes it non-finite (2.7 µs
-        # against 6.8 µs for isfinite + all, every tick)
-        if not math.isfinite(d.qpos.sum() + d.qvel.sum()):
-            self._record_fault("physics", "non-finite qpos or qvel")
-            return False
-        return True
-
-    def _record_fault(
-        self, kind: FaultKind, message: str, exc: BaseException | None = None
-    ) -> None:
-        """Remember and log a fault (a repeating one at most every FAULT_LOG_PERIOD)."""
-        t = float(self.data.time) if np.isfinite(self.data.time) else None
-        counts = dict(self.fault_counts)
-        counts[kind] = counts.get(kind, 0) + 1
-        self.fault_counts = counts
-        self.last_fault = {
-            "kind": kind,
-            "message": message,
-            "time": t,
-            "wall_time": time.time(),
-            "count": counts[kind],
-        }
-        if kind == "fall":
-            return  # _check_fall logged it
-        now = time.monotonic()
-        if now - self._fault_logged >= FAULT_LOG_PERIOD:
-            self._fault_logged = now
-            log.error(
-                "%s fault at t = %s s (%d so far): %s",
-                kind,
-                "?" if t is None else f"{t:.3f}",
-                counts[kind],
-                message,
-                exc_info=exc,
-            )
-
-    def _reset_after_fault(self) -> None:
-        """Reset to the start pose; the fault stays in ``last_fault``."""
-        try:
-            self.reset()
-        except Exception as exc:  # a broken reset must not kill the thread either
-            self._record_fault("loop", f"reset failed: {exc}", exc)
-            self.paused = True
 
     def _reanchor(self) -> None:
         self._anchor = (time.monotonic(), self.data.time)
