@@ -14,16 +14,24 @@ from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any
 
 from fastapi import APIRouter, Body, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from server.access_token import TokenMiddleware
 from server.analysis_routes import router as analysis_router
+from server.api_models import (
+    ControllerSettings,
+    EmptyBody,
+    ForceRequest,
+    MoveRequest,
+    ScenarioRequest,
+    SimulationSettings,
+    SwitchRequest,
+)
 from server.balance_controller import MODES
 from server.errors import BalanceLabError, CommandError, SimulationUnavailable
 from server.external_forces import BODY_ALIASES
@@ -39,87 +47,6 @@ CONTACTS_MAX_AGE = 0.1
 MAX_BODY_BYTES = 64 * 1024
 """Largest request body accepted [bytes]; the biggest valid one (an analysis
 request with 8 contacts and 16 wrenches) is a few KiB."""
-
-
-class StrictModel(BaseModel):
-    """Request body base: unknown fields are refused, naming the allowed ones."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _known_fields_only(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            unknown = sorted(set(data) - set(cls.model_fields))
-            if unknown:
-                allowed = ", ".join(cls.model_fields) or "none"
-                raise ValueError(
-                    f"unknown field(s) {unknown}; allowed fields: {allowed}"
-                )
-        return data
-
-
-class EmptyBody(StrictModel):
-    """No fields; an empty JSON object or no body at all."""
-
-
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
-
-
-class ControllerSettings(StrictModel):
-    mode: Literal["giwc", "com_compliance"] | None = Field(
-        default=None, description="giwc (the paper) or com_compliance (ref. [5])"
-    )
-    gains: dict[str, FiniteFloat] = Field(
-        default_factory=dict,
-        description="gain name -> value; names as in GET /api/controller",
-    )
-
-
-class ForceRequest(StrictModel):
-    body: str = Field(
-        description=(
-            "robot link or alias (left_hand, right_hand, left_foot, right_foot, "
-            "torso, pelvis)"
-        )
-    )
-    force: Vector3 = Field(description="[N] world axes; |force| <= 2500 N")
-    point: Vector3 | None = Field(
-        default=None, description="[m] application point in the body frame"
-    )
-    duration: FiniteFloat | None = Field(
-        default=None,
-        gt=0,
-        le=3600,
-        description="[s] of simulated time; null = until cleared",
-    )
-
-
-class SwitchRequest(StrictModel):
-    configuration: list[str] = Field(
-        min_length=1,
-        max_length=4,
-        description='the new balancing end-effectors, e.g. ["left_foot", "right_hand"]',
-    )
-
-
-class MoveRequest(StrictModel):
-    end_effector: str = Field(
-        description="an interaction end-effector, e.g. right_hand"
-    )
-    target: Vector3 = Field(description="[m] world position of its compliance target")
-    duration: FiniteFloat = Field(gt=0, le=600, description="[s] of simulated time")
-
-
-class ScenarioRequest(StrictModel):
-    name: str = Field(max_length=64, description="a name from GET /api/scenarios")
-
-
-class SimulationSettings(StrictModel):
-    realtime_factor: float = Field(
-        ge=0.0, le=100.0, allow_inf_nan=False, description="0 = as fast as possible"
-    )
 
 
 def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
