@@ -7,14 +7,16 @@ import logging
 import os
 import signal
 import sys
-
-import uvicorn
+from typing import TYPE_CHECKING
 
 from server.access_token import validate_token
-from server.app import BalanceLab, LabConfig
 from server.errors import BalanceLabError
 from server.model_loading import load_robot_config
 from server.scenario_loading import DEFAULT_SCENARIO, scenario_names
+
+if TYPE_CHECKING:  # the simulation process imports this module again (spawn): the
+    # servers' imports stay inside the functions, which it does not need
+    from server.app import LabConfig
 
 
 def parse_args(argv: list[str] | None = None) -> LabConfig:
@@ -101,6 +103,8 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         "--log-level", default="info", choices=["debug", "info", "warning", "error"]
     )
     args = parser.parse_args(argv)
+    from server.app import LabConfig
+
     if not (args.realtime_factor >= 0 and args.realtime_factor <= 100):
         parser.error("--realtime-factor must be in [0, 100]")
     if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
@@ -138,6 +142,10 @@ def _on_sigterm(signum: int, frame: object) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import uvicorn
+
+    from server.app import BalanceLab
+
     config = parse_args(argv)
     try:
         lab = BalanceLab(config)

@@ -156,9 +156,12 @@ class ActiveSetShortcut:
             return None
         np.dot(tick.table, w0_and_one, out=tick.values)
         violation = tick.violations  # argmax/argmin: cheaper than max()/min()
-        if violation[violation.argmax()] > PRIMAL_TOLERANCE:
+        # "not <=" rather than ">": a NaN (from a NaN w₀) is refused, not passed
+        if not violation[violation.argmax()] <= PRIMAL_TOLERANCE:
             return None
         multipliers = tick.multipliers
-        if len(multipliers) and (multipliers[multipliers.argmin()] < -DUAL_TOLERANCE):
+        if len(multipliers) and not (
+            multipliers[multipliers.argmin()] >= -DUAL_TOLERANCE
+        ):
             return None
         return tick.forces

@@ -18,9 +18,18 @@ requests/s: the server used 0.89â€“0.9 of a core and the simulation fell to 0.7â
   raises its exception, as :meth:`Simulation.submit` does.
 * The GIWC in a view is unpickled once per stance change, so readers may key
   caches on its identity, as with the in-process controller.
-* A child that dies is logged and restarted on the same scenario (the state is
-  lost: the robot starts over); commands waiting on it fail with
-  :class:`~server.errors.SimulationUnavailable` (HTTP 503).
+* A reply's value travels pickled on its own, so one the parent cannot unpickle
+  fails that command (:class:`~server.errors.CommandError`) and nothing else; an
+  exception that would not survive the trip is sent as a CommandError with its
+  type and message.
+* A child that dies is logged and restarted on the scenario it was running (the
+  state is lost: the robot starts over). Commands waiting on it, or sent while the
+  new one starts, fail at once with :class:`~server.errors.SimulationUnavailable`
+  (HTTP 503); the child drops a command whose caller has stopped waiting, so a
+  retried request never runs twice.
+* The child ignores SIGINT and SIGTERM (a terminal or a service manager signals
+  the whole process group): the parent stops it, and it exits by itself when the
+  parent's end of the pipe closes, however the parent died.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
+from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
@@ -56,6 +66,8 @@ START_TIMEOUT = 120.0
 """Time for a child to import, load its models and publish [s]."""
 MAX_RESTARTS = 5
 """Restarts of a dying child before the lab gives up on it."""
+SAME_GIWC = "same"
+"""Sent in place of a view's GIWC that the parent already has (same object)."""
 
 
 # --- the child -------------------------------------------------------------------
@@ -67,11 +79,20 @@ def _child_load(sim: Any, name: str) -> None:
     sim.load(load_models(scenario.variant, scenario.objects), scenario)
 
 
-def _dumps(message: tuple) -> bytes:
+def _dumps(value: object) -> bytes:
     try:
-        return pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception:  # a lambda or local class in a result: by value
-        return cloudpickle.dumps(message)
+        return cloudpickle.dumps(value)
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """``exc`` if it survives pickling both ways, else a CommandError saying it."""
+    try:
+        pickle.loads(_dumps(exc))
+        return exc
+    except Exception:
+        return CommandError(f"{type(exc).__name__}: {exc}"[:500])
 
 
 def _child_main(
@@ -82,40 +103,43 @@ def _child_main(
     auto_reset: float | None,
     log_level: int,
 ) -> None:
-    """The child: build the simulation, forward its state, run commands.
-
-    It ignores Ctrl-C (the terminal sends it to the whole process group): the
-    parent shuts it down, and it exits by itself when the parent's end of the pipe
-    closes, however the parent died.
-    """
+    """The child: build the simulation, forward its state, run commands."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(
         level=log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     from server.simulation import Simulation  # the heavy imports, child only
 
     spec = load_scenario(scenario)
-    models = load_models(variant if variant != "talos" else spec.variant, spec.objects)
+    models = load_models(variant, spec.objects)
     sim = Simulation(models, realtime_factor, spec, auto_reset=auto_reset)
-    lock = threading.RLock()  # sends; held across "state, then reply"
+    # every send holds it, from reading the state to writing it, and a command
+    # holds it across "its state, then its reply": the pipe never carries an
+    # older snapshot after a newer one, nor a reply before the state it made
+    lock = threading.RLock()
     stop = threading.Event()
-    sent: dict[str, Any] = {"snap": None, "view": None}
-
-    def send(message: tuple) -> None:
-        data = _dumps(message)
-        with lock:
-            conn.send_bytes(data)
+    sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
 
     def forward() -> None:
         """Send the newest snapshot (and the view when it changed)."""
-        snap = sim.snapshot
-        view = sim.controller_view()
-        key = view.key()
-        new_view = None if key == sent["view"] else view
-        if snap is sent["snap"] and new_view is None:
-            return
-        sent["snap"], sent["view"] = snap, key
-        send(("state", snap, new_view, sim.running, sim.scene_version))
+        with lock:
+            snap = sim.snapshot
+            view = sim.controller_view()
+            key = view.key()
+            changed = key != sent["key"] or view.giwc is not sent["giwc"]
+            if snap is sent["snap"] and not changed:
+                return
+            out = None
+            if changed:  # the GIWC itself only when it is a new one
+                out = (
+                    view
+                    if view.giwc is not sent["giwc"]
+                    else replace(view, giwc=SAME_GIWC)
+                )
+            sent.update(snap=snap, key=key, giwc=view.giwc)
+            message = ("state", snap, out, sim.running, sim.scene_version)
+            conn.send_bytes(_dumps(message))
 
     def forwarder() -> None:
         while not stop.wait(FORWARD_PERIOD):
@@ -125,6 +149,30 @@ def _child_main(
                 stop.set()
             except Exception:
                 log.exception("forwarding the simulation state failed")
+                stop.wait(1.0)
+
+    def run(ident: int, payload: bytes, timeout: float, deadline: float) -> None:
+        ok, value = False, None
+        if time.monotonic() > deadline:
+            value = SimulationUnavailable("the command waited too long; retry")
+        else:
+            try:
+                value, ok = sim.submit(pickle.loads(payload), timeout), True
+            except Exception as exc:  # the command's own error, for the caller
+                value = _portable(exc)
+        try:
+            data = _dumps(value)
+        except Exception as exc:  # an unpicklable result
+            ok, data = False, _dumps(CommandError(f"unsendable result: {exc!r:.200}"))
+        with lock:  # the state the command made, then its answer
+            sent["snap"] = None
+            try:
+                forward()
+            except (OSError, EOFError):
+                raise
+            except Exception:
+                log.exception("forwarding the simulation state failed")
+            conn.send_bytes(_dumps(("reply", ident, ok, data)))
 
     forward()
     threading.Thread(target=forwarder, name="forwarder", daemon=True).start()
@@ -140,20 +188,10 @@ def _child_main(
             if kind == "start":
                 sim.start()
                 continue
-            _, ident, payload, timeout = message
             try:
-                result = sim.submit(pickle.loads(payload), timeout)
-                reply: tuple = ("reply", ident, True, result)
-            except Exception as exc:  # the command's own error, for the caller
-                reply = ("reply", ident, False, exc)
-            with lock:  # the state the command made, then its answer
-                sent["snap"] = None
-                forward()
-            try:
-                send(reply)
-            except Exception as exc:  # an unpicklable result or exception
-                error = CommandError(f"unsendable result: {exc!r:.200}")
-                send(("reply", ident, False, error))
+                run(*message[1:])
+            except (OSError, EOFError):
+                break
     finally:
         stop.set()
         sim.stop()
@@ -174,20 +212,23 @@ class SimulationProcess:
         auto_reset: float | None = None,
     ) -> None:
         self._settings = (realtime_factor, auto_reset)
-        self._lock = threading.Lock()  # sends, and the process handle
+        self._lock = threading.Lock()  # sends
+        self._life = threading.Lock()  # spawning, restarting and stopping
         self._ids = itertools.count()
         self._pending: dict[int, Future] = {}
         self._stopping = False
         self._started = False
+        self._ready = threading.Event()
+        """Set while a child runs and has published (cleared when it dies)."""
         self.restarts = 0
         self._set_scene(models, scenario)
         self._snapshot: StateSnapshot | None = None
         self._view: ControllerView | None = None
         self._child_running = False
-        self._child_scene = 0
         self.scene_version = 0
         """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
-        self._spawn()
+        with self._life:
+            self._spawn()
 
     # -- what readers use --
 
@@ -210,8 +251,12 @@ class SimulationProcess:
 
     @property
     def running(self) -> bool:
-        proc = self._proc
-        return proc.is_alive() and self._child_running
+        return self._ready.is_set() and self._proc.is_alive() and self._child_running
+
+    @property
+    def ready(self) -> bool:
+        """A child is up and answering (False while one is being restarted)."""
+        return self._ready.is_set()
 
     @property
     def pid(self) -> int | None:
@@ -220,12 +265,15 @@ class SimulationProcess:
 
     def submit(self, command: Callable[[Any], T], timeout: float = 5.0) -> T:
         """Run ``command(sim)`` in the child's simulation thread; its result."""
+        if not self._ready.is_set():
+            raise SimulationUnavailable("the simulation process is restarting; retry")
         payload = cloudpickle.dumps(command)
         future: Future = Future()
         ident = next(self._ids)
         self._pending[ident] = future
         try:
-            self._send(("call", ident, payload, timeout))
+            deadline = time.monotonic() + timeout
+            self._send(("call", ident, payload, timeout, deadline))
             return future.result(timeout + 1.0)
         finally:
             self._pending.pop(ident, None)
@@ -242,15 +290,16 @@ class SimulationProcess:
         self._send(("start",))
 
     def stop(self, timeout: float = 5.0) -> None:
-        self._stopping = True
-        try:
-            self._send(("stop",))
-        except SimulationUnavailable:
-            pass
-        self._proc.join(timeout)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(1.0)
+        self._stopping = True  # a restart under way gives up (see _spawn)
+        with self._life:
+            try:
+                self._send(("stop",))
+            except SimulationUnavailable:
+                pass
+            self._proc.join(timeout)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(1.0)
 
     # -- internals --
 
@@ -274,15 +323,15 @@ class SimulationProcess:
                 ) from None
 
     def _spawn(self) -> None:
+        """Start a child and wait for its first state (caller holds ``_life``)."""
         ctx = multiprocessing.get_context("spawn")
         parent, child = ctx.Pipe()
         rtf, auto_reset = self._settings
         snap = self._snapshot
         if snap is not None:  # a restart keeps the pacing
             rtf = snap.target_realtime_factor
-        self._conn = parent
-        self._first = threading.Event()
-        self._proc = ctx.Process(
+        first = threading.Event()
+        proc = ctx.Process(
             target=_child_main,
             args=(
                 child,
@@ -295,69 +344,94 @@ class SimulationProcess:
             name="simulation",
             daemon=True,
         )
-        self._proc.start()
+        with self._lock:
+            self._conn, self._proc = parent, proc
+        proc.start()
         child.close()
-        self._reader = threading.Thread(
-            target=self._read, args=(parent,), name="sim-reader", daemon=True
-        )
-        self._reader.start()
+        threading.Thread(
+            target=self._read, args=(parent, first), name="sim-reader", daemon=True
+        ).start()
         deadline = time.monotonic() + START_TIMEOUT
-        while not self._first.wait(0.1):
-            if not self._proc.is_alive() or time.monotonic() > deadline:
+        while not first.wait(0.1):
+            if self._stopping or not proc.is_alive() or time.monotonic() > deadline:
+                code = proc.exitcode
+                proc.kill()
+                proc.join(1.0)
                 raise BalanceLabError(
-                    f"the simulation process did not start "
-                    f"(exit code {self._proc.exitcode})"
+                    "stopping"
+                    if self._stopping
+                    else f"the simulation process did not start (exit code {code})"
                 )
         if self._started:
             self._send(("start",))
+        self._ready.set()
 
-    def _read(self, conn: Connection) -> None:
+    def _read(self, conn: Connection, first: threading.Event) -> None:
         while True:
             try:
-                message = pickle.loads(conn.recv_bytes())
+                data = conn.recv_bytes()
             except (OSError, EOFError):
                 break
-            if message[0] == "state":
-                _, snap, view, running, _scene = message
-                if view is not None:
-                    self._view = view
-                self._snapshot = snap
-                self._child_running = running
-                self._first.set()
-            else:
-                _, ident, ok, value = message
-                future = self._pending.get(ident)
-                if future is not None and not future.done():
-                    if ok:
-                        future.set_result(value)
-                    else:
-                        future.set_exception(value)
+            try:
+                self._dispatch(pickle.loads(data), first)
+            except Exception:  # one bad message must not end the reader
+                log.exception("a message from the simulation process was unreadable")
+        self._ready.clear()
         self._child_running = False
         for future in list(self._pending.values()):
             if not future.done():
                 future.set_exception(
                     SimulationUnavailable("the simulation process stopped; retry")
                 )
-        if not self._stopping and self._first.is_set():
+        if not self._stopping and first.is_set():
             self._restart()
 
-    def _restart(self) -> None:
-        code = self._proc.exitcode
-        self._proc.join(1.0)
-        if self.restarts >= MAX_RESTARTS:
-            log.error(
-                "simulation process died (exit code %s); %d restarts, giving up",
-                code,
-                self.restarts,
-            )
+    def _dispatch(self, message: tuple, first: threading.Event) -> None:
+        if message[0] == "state":
+            _, snap, view, running, _scene = message
+            if view is not None:
+                if isinstance(view.giwc, str):  # SAME_GIWC: keep our object
+                    previous = self._view.giwc if self._view is not None else None
+                    view = replace(view, giwc=previous)
+                self._view = view
+            self._snapshot = snap
+            self._child_running = running
+            first.set()
             return
-        self.restarts += 1
-        log.error(
-            "simulation process died (exit code %s); restarting it on '%s'",
-            self._proc.exitcode,
-            self.scenario_spec.name,
-        )
+        _, ident, ok, data = message
+        future = self._pending.get(ident)
+        if future is None or future.done():
+            return
         try:
-            self._spawn()
-        except BalanceLabError:
-            log.exception("restarting the simulation process failed")
+            value = pickle.loads(data)
+        except Exception as exc:
+            future.set_exception(CommandError(f"unreadable reply: {exc!r:.200}"))
+            return
+        if ok:
+            future.set_result(value)
+        else:
+            future.set_exception(value)
+
+    def _restart(self) -> None:
+        with self._life:
+            if self._stopping:
+                return
+            code = self._proc.exitcode
+            self._proc.join(1.0)
+            if self.restarts >= MAX_RESTARTS:
+                log.error(
+                    "simulation process died (exit code %s); %d restarts, giving up",
+                    code,
+                    self.restarts,
+                )
+                return
+            self.restarts += 1
+            log.error(
+                "simulation process died (exit code %s); restarting it on '%s'",
+                self._proc.exitcode,
+                self.scenario_spec.name,
+            )
+            try:
+                self._spawn()
+            except Exception:
+                log.exception("restarting the simulation process failed")

@@ -108,7 +108,9 @@ class ControllerView:
     """The balance controller drives the robot (not the standing controller)."""
 
     def key(self) -> tuple:
-        """Changes whenever any field does (the GIWC by identity)."""
+        """Changes with every field but the contacts, which change with the GIWC
+        (compared by identity: hold a reference to the GIWC while comparing keys,
+        or a new one may reuse the address)."""
         return (
             self.mode,
             self.gains,
@@ -117,5 +119,6 @@ class ControllerView:
             self.interacting,
             self.switching,
             id(self.giwc),
+            self.mass,
             self.active,
         )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -43,6 +44,7 @@ def test_starts_serves_and_stops(sig: signal.Signals) -> None:
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
+        start_new_session=True,  # its own process group, as under a terminal
     )
     try:
         deadline = time.monotonic() + 30
@@ -67,9 +69,11 @@ def test_starts_serves_and_stops(sig: signal.Signals) -> None:
             if host_ip != "127.0.0.1" and not host_ip.startswith("127."):
                 assert sock.connect_ex((host_ip, api)) != 0
         children = process_tree(proc.pid)[1:]
-        assert children, "the simulation runs in a child process"
+        assert simulation_children(children), "the simulation runs in a child"
         started = time.monotonic()
-        proc.send_signal(sig)
+        # to the whole group, as Ctrl-C at a terminal or a service manager sends it:
+        # the simulation process ignores it and the server stops it
+        os.killpg(proc.pid, sig)
         assert proc.wait(timeout=10) == 0
         assert time.monotonic() - started < 5.0
         assert port_is_free(api) and port_is_free(view)
@@ -77,6 +81,20 @@ def test_starts_serves_and_stops(sig: signal.Signals) -> None:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def simulation_children(pids: list[int]) -> list[int]:
+    """The simulation processes among ``pids`` (multiprocessing's spawned children,
+    not its resource tracker)."""
+    out = []
+    for pid in pids:
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"spawn_main" in cmdline:
+            out.append(pid)
+    return out
 
 
 def wait_gone(pids: list[int], timeout: float = 10.0) -> bool:
@@ -113,9 +131,12 @@ def test_the_simulation_process_ends_with_a_killed_server() -> None:
                 if httpx.get(f"http://127.0.0.1:{api}/api/health").is_success:
                     break
             except httpx.HTTPError:
-                time.sleep(0.2)
+                pass
+            time.sleep(0.2)
+        else:
+            pytest.fail("server did not come up in 60 s")
         children = process_tree(proc.pid)[1:]
-        assert children
+        assert simulation_children(children)
         proc.kill()
         proc.wait(timeout=10)
         assert wait_gone(children), "the simulation process outlived a killed server"

@@ -13,7 +13,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from server.errors import CommandError
+from server.errors import CommandError, SimulationUnavailable
 from server.model_loading import load_models
 from server.scenario_loading import load_scenario
 from server.simulation import Simulation
@@ -82,10 +82,61 @@ def test_the_controller_view_matches_the_child_and_keeps_its_giwc(
     assert np.array_equal(view.giwc.A, child.giwc.A)
     time.sleep(0.2)  # many forwarded snapshots later: the same object
     assert proc.controller_view().giwc is view.giwc
+    # a new view (mode, gains) without a new stance keeps the GIWC object too
     proc.submit(lambda s: s.balance_controller.set_mode("com_compliance"))
     assert proc.controller_view().mode == "com_compliance"
-    proc.submit(lambda s: s.balance_controller.set_mode("giwc"))
+    assert proc.controller_view().giwc is view.giwc
+    proc.submit(lambda s: s.balance_controller.set_gains({"com_stiffness_xy": 900.0}))
+    assert proc.controller_view().gains.com_stiffness_xy == 900.0
+    assert proc.controller_view().giwc is view.giwc
+    proc.submit(lambda s: s.reset())  # the scenario's own mode and gains, same stance
     assert proc.controller_view().mode == "giwc"
+
+
+def test_every_reply_follows_the_state_its_command_made(
+    proc: SimulationProcess,
+) -> None:
+    try:
+        for k in range(40):
+            paused = k % 2 == 0
+            proc.submit(lambda s, p=paused: s.set_paused(p))
+            assert (proc.snapshot.status == "paused") == paused, k
+    finally:
+        proc.submit(lambda s: s.set_paused(False))
+
+
+class TwoArgumentError(Exception):
+    """Pickles, but does not unpickle (its __init__ wants two arguments)."""
+
+    def __init__(self, a: str, b: str) -> None:
+        super().__init__(f"{a} and {b}")
+
+
+def _raise_two() -> None:
+    raise TwoArgumentError("this", "that")
+
+
+class Unreadable:
+    """Pickles in the child; unpickling it raises (in the parent)."""
+
+    def __reduce__(self) -> tuple:
+        return (_explode, ())
+
+
+def _explode() -> None:
+    raise RuntimeError("cannot be rebuilt")
+
+
+def test_results_and_errors_that_cannot_travel_fail_only_their_command(
+    proc: SimulationProcess,
+) -> None:
+    with pytest.raises(CommandError, match="TwoArgumentError: this and that"):
+        proc.submit(lambda s: _raise_two())
+    with pytest.raises(CommandError, match="unreadable reply.*cannot be rebuilt"):
+        proc.submit(lambda s: Unreadable())
+    assert proc.submit(lambda s: 41 + 1) == 42  # the reader goes on
+    t0 = proc.snapshot.time
+    assert wait_for(lambda: proc.snapshot.time > t0 + 0.1)
 
 
 def test_loading_a_scenario_loads_it_on_both_sides(proc: SimulationProcess) -> None:
@@ -101,14 +152,41 @@ def test_loading_a_scenario_loads_it_on_both_sides(proc: SimulationProcess) -> N
 
 
 def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> None:
+    scenario = load_scenario("table_push")
+    proc.load_scenario(scenario, load_models(scenario.variant, scenario.objects))
     restarts, old = proc.restarts, proc.pid
     assert old is not None
     os.kill(old, signal.SIGKILL)
+    assert wait_for(lambda: not proc.ready, 10.0)
+    with pytest.raises(SimulationUnavailable, match="restarting; retry"):
+        proc.submit(lambda s: s.reset())  # refused at once, never queued
     assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
-    assert proc.pid != old and proc.scenario == "standing"
+    assert proc.pid != old and proc.scenario == "table_push"
     t0 = proc.snapshot.time
     assert wait_for(lambda: proc.snapshot.time > t0 + 0.3)
     assert proc.submit(lambda s: os.getpid()) == proc.pid
+    assert proc.submit(lambda s: s.step_count) > 0  # the refused reset never ran
+
+
+def test_stop_during_a_restart_leaves_no_process() -> None:
+    scenario = load_scenario("standing")
+    sim = SimulationProcess(load_models(scenario.variant, scenario.objects), scenario)
+    sim.start()
+    first = sim.pid
+    assert first is not None
+    os.kill(first, signal.SIGKILL)
+    assert wait_for(lambda: sim.pid != first, 10.0)  # the new child is starting
+    second = sim.pid
+    sim.stop()
+    assert wait_for(lambda: not _alive(second), 10.0) and not sim.running
+
+
+def _alive(pid: int | None) -> bool:
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
 
 
 def test_the_in_process_simulation_offers_the_same_view(models) -> None:  # noqa: ANN001
