@@ -292,10 +292,14 @@ def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
         finally:
             cache.invalidate()
 
-    @router.get("/health")
-    def health() -> dict[str, str]:
-        """Liveness: ``{"status": "ok"}`` while the simulation thread runs."""
-        return {"status": "ok" if sim.running else "stopped"}
+    @router.get("/health", response_model=None)
+    def health() -> dict[str, str] | JSONResponse:
+        """Liveness: ``{"status": "ok"}`` while the simulation runs, else 503
+        ``{"status": "stopped"}`` (e.g. its process is being restarted), so a
+        container health check or a load balancer sees it."""
+        if sim.running:
+            return {"status": "ok"}
+        return JSONResponse(status_code=503, content={"status": "stopped"})
 
     @router.get("/state")
     def state() -> dict[str, Any]:

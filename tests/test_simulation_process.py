@@ -12,7 +12,9 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from fastapi.testclient import TestClient
 
+from server.api_routes import create_app
 from server.errors import CommandError, SimulationUnavailable
 from server.model_loading import load_models
 from server.scenario_loading import load_scenario
@@ -160,7 +162,13 @@ def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> N
     assert wait_for(lambda: not proc.ready, 10.0)
     with pytest.raises(SimulationUnavailable, match="restarting; retry"):
         proc.submit(lambda s: s.reset())  # refused at once, never queued
+    api = TestClient(create_app(proc))  # the API says so too
+    if not proc.ready:
+        down = api.post("/api/reset", json={})
+        assert down.status_code == 503 and "retry" in down.json()["detail"]
+        assert api.get("/api/health").status_code in (503, 200)  # 200 if back
     assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
+    assert api.get("/api/health").json() == {"status": "ok"}
     assert proc.pid != old and proc.scenario == "table_push"
     t0 = proc.snapshot.time
     assert wait_for(lambda: proc.snapshot.time > t0 + 0.3)
