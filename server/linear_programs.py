@@ -17,7 +17,7 @@ from scipy.optimize import OptimizeResult, linprog
 DECIDED = (0, 2, 3)
 """scipy status codes that answer the problem: optimal, infeasible, unbounded."""
 
-METHODS = ("highs", "highs-ipm", "highs-ds")
+METHODS = ("highs", "highs-ipm")
 
 
 def solve_lp(c: Any, **problem: Any) -> OptimizeResult:

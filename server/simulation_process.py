@@ -138,7 +138,7 @@ def _child_main(
                     else replace(view, giwc=SAME_GIWC)
                 )
             sent.update(snap=snap, key=key, giwc=view.giwc)
-            message = ("state", snap, out, sim.running, sim.scene_version)
+            message = ("state", snap, out, sim.running)
             conn.send_bytes(_dumps(message))
 
     def forwarder() -> None:
@@ -388,7 +388,7 @@ class SimulationProcess:
 
     def _dispatch(self, message: tuple, first: threading.Event) -> None:
         if message[0] == "state":
-            _, snap, view, running, _scene = message
+            _, snap, view, running = message
             if view is not None:
                 if isinstance(view.giwc, str):  # SAME_GIWC: keep our object
                     previous = self._view.giwc if self._view is not None else None

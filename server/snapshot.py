@@ -108,9 +108,8 @@ class ControllerView:
     """The balance controller drives the robot (not the standing controller)."""
 
     def key(self) -> tuple:
-        """Changes with every field but the contacts, which change with the GIWC
-        (compared by identity: hold a reference to the GIWC while comparing keys,
-        or a new one may reuse the address)."""
+        """Every field but the contacts and the GIWC, which change together with
+        a new stance: compare the GIWC by identity (``is``) besides the key."""
         return (
             self.mode,
             self.gains,
@@ -118,7 +117,6 @@ class ControllerView:
             self.balancing,
             self.interacting,
             self.switching,
-            id(self.giwc),
             self.mass,
             self.active,
         )

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -10,6 +13,25 @@ from server.model_loading import RobotModels
 from server.simulation import Simulation
 
 HANDS = ("left_hand", "right_hand")
+
+
+def wait_until(predicate: Callable[[], object], timeout: float = 10.0) -> bool:
+    """Poll ``predicate`` every 20 ms; True as soon as it holds, False at timeout."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def process_alive(pid: int | None) -> bool:
+    """Is process ``pid`` running (a zombie counts as exited)? Linux /proc."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def tilt_deg(quat_wxyz: np.ndarray) -> float:

@@ -15,6 +15,7 @@ import pytest
 
 from benchmarks.lab_process import process_tree
 from tests.conftest import free_port
+from tests.sim_helpers import process_alive, wait_until
 
 
 def port_is_free(port: int) -> bool:
@@ -99,20 +100,7 @@ def simulation_children(pids: list[int]) -> list[int]:
 
 def wait_gone(pids: list[int], timeout: float = 10.0) -> bool:
     """Have all ``pids`` exited (zombies count as exited)?"""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        alive = []
-        for pid in pids:
-            try:
-                state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if state[0] != "Z":
-                alive.append(pid)
-        if not alive:
-            return True
-        time.sleep(0.1)
-    return False
+    return wait_until(lambda: not any(process_alive(p) for p in pids), timeout)
 
 
 def test_the_simulation_process_ends_with_a_killed_server() -> None:

@@ -56,13 +56,11 @@ def poll(predicate: Callable[[], Any], timeout: float) -> Any:
 
 
 def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    """``predicate()``'s first truthy value; fails the test at ``timeout`` [s]."""
+    value = poll(predicate, timeout)
+    if not value:
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    return value
 
 
 def api(lab: RunningLab, method: str, path: str, **kwargs: Any) -> dict:

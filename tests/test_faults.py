@@ -9,8 +9,7 @@ overlay that raises is injected into the streaming thread of a real lab.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
@@ -22,6 +21,7 @@ from server.errors import CommandError
 from server.model_loading import RobotModels
 from server.simulation import Simulation
 from tests.conftest import free_port
+from tests.sim_helpers import wait_until as wait_for
 
 PUSH = [0.0, 2500.0, 0.0]
 """A sideways shove at the torso that no controller recovers from [N]."""
@@ -35,15 +35,6 @@ def knock_over(sim: Simulation, max_steps: int = 4000) -> None:
         if sim.snapshot.status == "fallen":
             return
     raise AssertionError(f"robot did not fall: {sim.snapshot.status}")
-
-
-def wait_for(predicate: Callable[[], bool], timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
 
 
 @pytest.fixture

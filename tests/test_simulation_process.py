@@ -20,15 +20,8 @@ from server.model_loading import load_models
 from server.scenario_loading import load_scenario
 from server.simulation import Simulation
 from server.simulation_process import SimulationProcess
-
-
-def wait_for(predicate, timeout: float = 20.0) -> bool:  # noqa: ANN001
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return False
+from tests.sim_helpers import process_alive
+from tests.sim_helpers import wait_until as wait_for
 
 
 @pytest.fixture(scope="module")
@@ -162,11 +155,10 @@ def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> N
     assert wait_for(lambda: not proc.ready, 10.0)
     with pytest.raises(SimulationUnavailable, match="restarting; retry"):
         proc.submit(lambda s: s.reset())  # refused at once, never queued
-    api = TestClient(create_app(proc))  # the API says so too
-    if not proc.ready:
-        down = api.post("/api/reset", json={})
-        assert down.status_code == 503 and "retry" in down.json()["detail"]
-        assert api.get("/api/health").status_code in (503, 200)  # 200 if back
+    api = TestClient(create_app(proc))  # the API says so too (a new child takes
+    down = api.post("/api/reset", json={})  # seconds to import and load)
+    assert down.status_code == 503 and "retry" in down.json()["detail"]
+    assert api.get("/api/health").status_code == 503
     assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
     assert api.get("/api/health").json() == {"status": "ok"}
     assert proc.pid != old and proc.scenario == "table_push"
@@ -186,15 +178,7 @@ def test_stop_during_a_restart_leaves_no_process() -> None:
     assert wait_for(lambda: sim.pid != first, 10.0)  # the new child is starting
     second = sim.pid
     sim.stop()
-    assert wait_for(lambda: not _alive(second), 10.0) and not sim.running
-
-
-def _alive(pid: int | None) -> bool:
-    try:
-        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
+    assert wait_for(lambda: not process_alive(second), 10.0) and not sim.running
 
 
 def test_the_in_process_simulation_offers_the_same_view(models) -> None:  # noqa: ANN001
