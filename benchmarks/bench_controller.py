@@ -27,9 +27,9 @@ import mujoco
 import numpy as np
 
 from benchmarks.timing import TABLE_HEADER, row
-from server.model_loading import load_models
-from server.scenario_loading import load_scenario
-from server.simulation import Simulation
+from server.robot.model_loading import load_models
+from server.scenarios.loading import load_scenario
+from server.sim.loop import Simulation
 
 TICKS = 2000
 RTF_SECONDS = 3.0

@@ -36,11 +36,11 @@ from scipy.spatial.transform import Rotation
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.timing import ms_row, text_row  # noqa: E402
-from server.balance_potential import BalancePotential, InteractionWrench  # noqa: E402
-from server.contact_model import Contact  # noqa: E402
-from server.giwc import Giwc, compute_giwc  # noqa: E402
-from server.hrep_conversion import minkowski_sum_hrep  # noqa: E402
-from server.support_areas import static_com_polygon  # noqa: E402
+from server.polyhedra.hrep_conversion import minkowski_sum_hrep  # noqa: E402
+from server.stability.balance_potential import BalancePotential, InteractionWrench  # noqa: E402
+from server.stability.contact_model import Contact  # noqa: E402
+from server.stability.giwc import Giwc, compute_giwc  # noqa: E402
+from server.stability.support_areas import static_com_polygon  # noqa: E402
 
 MASS = 90.0
 SOLE = (0.105, 0.065)

@@ -9,14 +9,14 @@ import signal
 import sys
 from typing import TYPE_CHECKING
 
-from server.access_token import validate_token
-from server.errors import BalanceLabError
-from server.model_loading import load_robot_config
-from server.scenario_loading import DEFAULT_SCENARIO, scenario_names
+from server.core.access_token import validate_token
+from server.core.errors import BalanceLabError
+from server.robot.model_loading import load_robot_config
+from server.scenarios.loading import DEFAULT_SCENARIO, scenario_names
 
 if TYPE_CHECKING:  # the simulation process imports this module again (spawn): the
     # servers' imports stay inside the functions, which it does not need
-    from server.app import LabConfig
+    from server.app.lab import LabConfig
 
 
 def parse_args(argv: list[str] | None = None) -> LabConfig:
@@ -103,7 +103,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         "--log-level", default="info", choices=["debug", "info", "warning", "error"]
     )
     args = parser.parse_args(argv)
-    from server.app import LabConfig
+    from server.app.lab import LabConfig
 
     if not (args.realtime_factor >= 0 and args.realtime_factor <= 100):
         parser.error("--realtime-factor must be in [0, 100]")
@@ -144,7 +144,7 @@ def _on_sigterm(signum: int, frame: object) -> None:
 def main(argv: list[str] | None = None) -> int:
     import uvicorn
 
-    from server.app import BalanceLab
+    from server.app.lab import BalanceLab
 
     config = parse_args(argv)
     try:

@@ -13,12 +13,12 @@ import pytest
 import uvicorn
 from hypothesis import settings
 
-from server.app import LabConfig
-from server.model_loading import RobotModels, load_models
+from server.app.lab import LabConfig
+from server.robot.model_loading import RobotModels, load_models
 
 # The property tests draw the same examples on every run of the suite (a CI run
 # then fails only when the code changed); ``--hypothesis-profile=explore`` draws
-# new ones (it found the undecided-LP case server/linear_programs.py handles).
+# new ones (it found the undecided-LP case server/polyhedra/linear_programs.py handles).
 settings.register_profile("default", derandomize=True, print_blob=True)
 settings.register_profile("explore", derandomize=False, print_blob=True)
 settings.load_profile("default")
@@ -40,7 +40,7 @@ class RunningLab:
     """A BalanceLab with uvicorn serving its API in a background thread."""
 
     def __init__(self, config: LabConfig) -> None:
-        from server.app import BalanceLab
+        from server.app.lab import BalanceLab
 
         self.lab = BalanceLab(config)
         self.config = config

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from server.model_loading import RobotModels
-from server.simulation import Simulation
+from server.robot.model_loading import RobotModels
+from server.sim.loop import Simulation
 
 HANDS = ("left_hand", "right_hand")
 

@@ -1,0 +1,464 @@
+"""The JSON API (FastAPI): read the state, drive the simulation from scripts.
+
+Every state-changing route validates its input completely before it submits a
+command to the simulation thread, so a refused request (422 with a message saying
+what is valid) changes nothing. OpenAPI docs are served at ``/docs``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable
+from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import asdict
+from typing import Any
+
+from fastapi import APIRouter, Body, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from server.api.analysis import router as analysis_router
+from server.api.models import (
+    ControllerSettings,
+    EmptyBody,
+    ForceRequest,
+    MoveRequest,
+    ScenarioRequest,
+    SimulationSettings,
+    SwitchRequest,
+)
+from server.control.balance_controller import MODES
+from server.core.access_token import TokenMiddleware
+from server.core.errors import BalanceLabError, CommandError, SimulationUnavailable
+from server.core.paths import WEB_DIR
+from server.scenarios.lessons import lessons_html
+from server.scenarios.loading import load_scenario, scenario_names
+from server.sim.external_forces import BODY_ALIASES
+from server.sim.loop import Simulation
+from server.sim.values import StateSnapshot
+
+log = logging.getLogger(__name__)
+CONTACTS_MAX_AGE = 0.1
+"""GET /api/contacts answers are reused for this long in simulated time [s]."""
+MAX_BODY_BYTES = 64 * 1024
+"""Largest request body accepted [bytes]; the biggest valid one (an analysis
+request with 8 contacts and 16 wrenches) is a few KiB."""
+
+
+def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
+    """The public JSON form of a snapshot (units: m, rad, s, N, N·m)."""
+    return {
+        "time": snap.time,
+        "step": snap.step,
+        "status": snap.status,
+        "fall_reason": snap.fall_reason,
+        "last_fault": _jsonable(snap.last_fault),
+        "faults": dict(snap.faults),
+        "controller_fault": snap.controller_fault,
+        "auto_reset": snap.auto_reset,
+        "realtime_factor": snap.realtime_factor,
+        "target_realtime_factor": snap.target_realtime_factor,
+        "scenario": snap.scenario,
+        "variant": snap.variant,
+        "base": {
+            "position": snap.base_position.tolist(),
+            "quaternion_wxyz": snap.base_quat_wxyz.tolist(),
+        },
+        "com": snap.com.tolist(),
+        "com_velocity": snap.com_velocity.tolist(),
+        "joints": dict(zip(snap.joint_names, snap.joint_angles.tolist(), strict=True)),
+        "joint_torques": dict(
+            zip(snap.joint_names, snap.joint_torques.tolist(), strict=True)
+        ),
+        "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
+        "controller": _jsonable(snap.controller),
+        "com_desired": _jsonable(snap.controller.get("com_desired")),
+        "forces": list(snap.forces),
+    }
+
+
+def _jsonable(value: Any) -> Any:
+    """Replace non-finite floats by None so the JSON stays standard."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
+        parts.append(f"{loc or 'body'}: {err.get('msg', 'invalid')}")
+    return "; ".join(parts)
+
+
+class ContactsCache:
+    """The last ``GET /api/contacts`` answer, while it is still the current one.
+
+    The answer evaluates H and its minimizer for every candidate configuration,
+    ≈ 15 ms inside the simulation thread: 10 clients polling it would cost the
+    1 kHz loop a sixth of its time. It is reused within CONTACTS_MAX_AGE of
+    simulated time as long as nothing changed it: no state-changing request
+    (:meth:`invalidate`), the same scene, configuration, switch and status, and
+    simulated time has not gone back (a reset).
+    """
+
+    def __init__(self, sim: Simulation) -> None:
+        self.sim = sim
+        self.generation = 0
+        self._key: tuple | None = None
+        self._time = 0.0
+        self._value: dict[str, Any] = {}
+
+    def invalidate(self) -> None:
+        self.generation += 1
+
+    def _current_key(self) -> tuple:
+        sim = self.sim
+        ctrl = sim.controller_view()
+        snap = sim.snapshot
+        return (
+            self.generation,
+            sim.scene_version,
+            sim.scenario,
+            int(snap.time // CONTACTS_MAX_AGE),
+            ctrl.balancing,
+            ctrl.interacting,
+            ctrl.switching,
+            snap.status,
+        )
+
+    def get(self) -> dict[str, Any]:
+        key = self._current_key()
+        now = self.sim.snapshot.time
+        if key != self._key or now < self._time:
+            self._value = _jsonable(self.sim.submit(lambda s: s.contact_state()))
+            self._key, self._time = key, now
+        return self._value
+
+
+class BodySizeLimit:
+    """ASGI middleware: 413 for a request body over ``limit`` bytes.
+
+    Checks the declared Content-Length first, then counts a chunked body while
+    buffering it (at most ``limit`` bytes are ever held), so the app never sees an
+    oversized body whatever the client declares.
+    """
+
+    def __init__(self, app: Any, limit: int = MAX_BODY_BYTES) -> None:
+        self.app = app
+        self.limit = limit
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope.get("headers", []))
+        declared = headers.get(b"content-length")
+        if declared is not None and (
+            not declared.isdigit() or int(declared) > self.limit
+        ):
+            await self._refuse(send)
+            return
+        chunks, size, more = [], 0, True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":
+                break  # client went away: let the app see the disconnect
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > self.limit:
+                await self._refuse(send)
+                return
+            chunks.append(chunk)
+            more = message.get("more_body", False)
+        body = b"".join(chunks)
+        replayed = False
+
+        async def replay() -> Any:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+    async def _refuse(self, send: Any) -> None:
+        detail = (
+            f"request body too large: at most {self.limit} bytes "
+            f"({self.limit // 1024} KiB)"
+        )
+        body = json.dumps({"detail": detail}).encode()
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                    (b"connection", b"close"),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+
+def create_app(
+    sim: Simulation,
+    viser_port: int | None = None,
+    lab: Any | None = None,
+    token: str | None = None,
+    view_url: str | None = None,
+) -> FastAPI:
+    """The FastAPI app bound to one running simulation.
+
+    ``token``: the shared lecture token (server/core/access_token.py); None = open.
+    ``view_url``: where the landing page links the 3-D view (e.g. ``view/``
+    behind a reverse proxy); None = this host at ``viser_port``.
+    """
+    app = FastAPI(
+        title="Humanoid balance lab",
+        description=(
+            "Drive the TALOS balance simulation (GIWC torque-based balancing, "
+            "Abi-Farraj et al., RA-L 2019). Units: m, rad, s, N, N·m."
+        ),
+        version="0.1.0",
+    )
+    app.state.sim = sim
+    app.state.viser_port = viser_port
+    app.state.view_url = view_url
+
+    @app.exception_handler(RequestValidationError)
+    async def _on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        return JSONResponse(
+            status_code=422,
+            content={
+                "detail": _validation_message(exc),
+                "errors": _jsonable(_errors(exc)),
+            },
+        )
+
+    @app.exception_handler(BalanceLabError)
+    async def _on_refused(_: Request, exc: BalanceLabError) -> JSONResponse:
+        return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+    @app.exception_handler(SimulationUnavailable)
+    async def _on_down(_: Request, exc: SimulationUnavailable) -> JSONResponse:
+        return JSONResponse(status_code=503, content={"detail": str(exc)})
+
+    @app.exception_handler(FutureTimeout)
+    async def _on_timeout(_: Request, exc: FutureTimeout) -> JSONResponse:
+        return JSONResponse(
+            status_code=503, content={"detail": "simulation busy, retry"}
+        )
+
+    cache = ContactsCache(sim)
+    app.include_router(_simulation_router(sim, cache))
+    app.include_router(_scenario_router(sim, lab, cache))
+    app.include_router(analysis_router)
+    _mount_web(app)
+    # outermost first: the token is checked before any body is read
+    app.add_middleware(BodySizeLimit, limit=MAX_BODY_BYTES)
+    app.add_middleware(TokenMiddleware, get_token=lambda: token)
+    return app
+
+
+def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
+    return [
+        {"loc": list(e.get("loc", ())), "msg": e.get("msg"), "type": e.get("type")}
+        for e in exc.errors()
+    ]
+
+
+def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
+    router = APIRouter(prefix="/api", tags=["simulation"])
+
+    def run(command: Callable[[Simulation], Any]) -> dict[str, Any]:
+        submit(command)
+        return snapshot_json(sim.snapshot)
+
+    def submit(command: Callable[[Simulation], Any]) -> Any:
+        try:
+            return sim.submit(command)
+        finally:
+            cache.invalidate()
+
+    @router.get("/health", response_model=None)
+    def health() -> dict[str, str] | JSONResponse:
+        """Liveness: ``{"status": "ok"}`` while the simulation runs, else 503
+        ``{"status": "stopped"}`` (e.g. its process is being restarted), so a
+        container health check or a load balancer sees it."""
+        if sim.running:
+            return {"status": "ok"}
+        return JSONResponse(status_code=503, content={"status": "stopped"})
+
+    @router.get("/state")
+    def state() -> dict[str, Any]:
+        """The newest simulation state."""
+        return snapshot_json(sim.snapshot)
+
+    @router.post("/reset")
+    def reset(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Back to the start pose at t = 0."""
+        return run(lambda s: s.reset())
+
+    @router.post("/pause")
+    def pause(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Freeze simulated time (viewers keep streaming)."""
+        return run(lambda s: s.set_paused(True))
+
+    @router.post("/resume")
+    def resume(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Continue after a pause."""
+        return run(lambda s: s.set_paused(False))
+
+    @router.get("/controller")
+    def controller() -> dict[str, Any]:
+        """Controller mode, the valid modes and the current gains (with names)."""
+        ctrl = sim.controller_view()
+        return {
+            "mode": ctrl.mode,
+            "modes": list(MODES),
+            "active": ctrl.active,
+            "gains": asdict(ctrl.gains),
+            "k_b": ctrl.k_b,
+        }
+
+    @router.post("/controller")
+    def set_controller(body: ControllerSettings) -> dict[str, Any]:
+        """Switch mode (no reset) and/or change gains; all-or-nothing."""
+        sim.controller_view().gains.updated(body.gains)  # validate first
+        gains, mode = body.gains, body.mode
+
+        def command(s: Simulation) -> None:
+            if gains:
+                s.balance_controller.set_gains(gains)
+            if mode is not None:
+                s.balance_controller.set_mode(mode)
+
+        submit(command)
+        return controller()
+
+    @router.get("/bodies")
+    def bodies() -> dict[str, Any]:
+        """Names accepted by POST /api/forces."""
+        return {"aliases": BODY_ALIASES, "links": sim.robot_bodies}
+
+    @router.get("/forces")
+    def forces() -> dict[str, Any]:
+        """Active external forces."""
+        return {"forces": list(sim.snapshot.forces)}
+
+    @router.post("/forces")
+    def add_force(body: ForceRequest) -> dict[str, Any]:
+        """Apply a force to a robot link; a refused request changes nothing."""
+        submit(lambda s: s.add_force(body.body, body.force, body.point, body.duration))
+        return {"forces": list(sim.snapshot.forces)}
+
+    @router.delete("/forces")
+    def clear_forces() -> dict[str, Any]:
+        """Remove all external forces."""
+        submit(lambda s: s.clear_forces())
+        return {"forces": []}
+
+    @router.post("/simulation")
+    def settings(body: SimulationSettings) -> dict[str, Any]:
+        """``realtime_factor`` in [0, 100]; 0 = as fast as possible."""
+        return run(lambda s: s.set_realtime_factor(body.realtime_factor))
+
+    return router
+
+
+def _scenario_router(
+    sim: Simulation, lab: Any | None, cache: ContactsCache
+) -> APIRouter:
+    router = APIRouter(prefix="/api", tags=["contacts and scenarios"])
+
+    @router.get("/contacts")
+    def contacts() -> dict[str, Any]:
+        """End-effectors in contact, the active configuration, and every candidate
+        configuration with whether it is reachable now (and why not)."""
+        return cache.get()
+
+    @router.post("/contacts/switch")
+    def switch(body: SwitchRequest) -> dict[str, Any]:
+        """Start a contact switch (Algorithm 1); refused with a reason if impossible."""
+        try:
+            return _jsonable(
+                sim.submit(lambda s: s.start_contact_switch(body.configuration))
+            )
+        finally:
+            cache.invalidate()
+
+    @router.post("/end_effectors/move")
+    def move(body: MoveRequest) -> dict[str, Any]:
+        """Move an interaction end-effector's compliance target along a line."""
+        try:
+            sim.submit(
+                lambda s: s.move_end_effector(
+                    body.end_effector, body.target, body.duration
+                )
+            )
+        finally:
+            cache.invalidate()
+        return {"ok": True}
+
+    @router.get("/scenarios")
+    def scenarios() -> dict[str, Any]:
+        """The scenario names (files in scenarios/) and their descriptions."""
+        out = []
+        for name in scenario_names():
+            try:
+                spec = load_scenario(name)
+                out.append(
+                    {
+                        "name": name,
+                        "description": spec.description,
+                        "variant": spec.variant,
+                        "duration": spec.duration,
+                    }
+                )
+            except BalanceLabError as exc:
+                out.append({"name": name, "error": str(exc)})
+        return {"current": sim.scenario, "scenarios": out}
+
+    @router.post("/scenario")
+    def set_scenario(body: ScenarioRequest) -> dict[str, Any]:
+        """Load a scenario by name (never a path); resets the simulation."""
+        load_scenario(body.name)  # validate before touching anything
+        if lab is None:
+            raise CommandError("scenario loading needs the full lab (python -m server)")
+        try:
+            lab.load_scenario(body.name)
+        finally:
+            cache.invalidate()
+        return snapshot_json(sim.snapshot)
+
+    return router
+
+
+def _mount_web(app: FastAPI) -> None:
+    index = WEB_DIR / "index.html"
+
+    @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+    def landing(request: Request) -> HTMLResponse:
+        port = request.app.state.viser_port
+        # a JS string literal: escape quotes, and "<" so it cannot end the script
+        view_url = json.dumps(request.app.state.view_url or "")[1:-1]
+        html = (
+            index.read_text()
+            .replace("{{VISER_PORT}}", str(port or 8080))
+            .replace("{{VIEW_URL}}", view_url.replace("<", "\\u003c"))
+        )
+        return HTMLResponse(html.replace("{{LESSONS}}", lessons_html()))
+
+    if WEB_DIR.is_dir():
+        app.mount("/web", StaticFiles(directory=WEB_DIR), name="web")

@@ -1,0 +1,123 @@
+"""Wire the parts together: the simulation (in a child process by default), the
+viser view, the FastAPI app.
+
+:class:`BalanceLab` is what ``python -m server`` runs and what the tests start on
+free ports: it owns the simulation, the viser server and its streaming thread; the
+caller runs uvicorn on :attr:`BalanceLab.app`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import viser
+
+from server.api.routes import create_app
+from server.core.access_token import token_matches, validate_token
+from server.robot.model_loading import load_models
+from server.scenarios.loading import load_scenario
+from server.sim.loop import Simulation
+from server.sim.process import SimulationProcess
+from server.view.scene_view import SceneView
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LabConfig:
+    """How to start the lab (the command-line flags)."""
+
+    host: str = "127.0.0.1"
+    """Interface both servers bind to; 127.0.0.1 keeps the demo private."""
+    api_port: int = 8000
+    viser_port: int = 8080
+    realtime_factor: float = 1.0
+    """Simulated seconds per wall second; 0 = as fast as possible."""
+    scenario: str = "standing"
+    variant: str = "talos"
+    auto_reset: float | None = None
+    """Reset this many simulated seconds after a fall [s]; None = never."""
+    root_path: str = ""
+    """URL prefix a reverse proxy serves the API under (e.g. ``/s01``), so that
+    ``/docs`` finds its schema; the proxy strips it before forwarding."""
+    view_url: str | None = None
+    """Where the landing page links the 3-D view (``view/`` behind a proxy);
+    None = this host at ``viser_port``."""
+    sim_process: bool = True
+    """Run the simulation in a child process (server/sim/process.py), off
+    the GIL of the views and the API; False keeps it in this process (tests that
+    inject faults into it, debugging)."""
+    token: str | None = field(default=None, repr=False)
+    """Shared lecture token protecting the state-changing endpoints and GUI
+    controls (server/core/access_token.py); None = open to whoever reaches the ports."""
+
+    def __post_init__(self) -> None:
+        if self.token is not None:
+            validate_token(self.token)
+
+
+class BalanceLab:
+    """The running lab: simulation + viser + the FastAPI app (served by the caller)."""
+
+    def __init__(self, config: LabConfig) -> None:
+        self.config = config
+        scenario = load_scenario(config.scenario)
+        variant = config.variant if config.variant != "talos" else scenario.variant
+        models = load_models(variant, scenario.objects)
+        self.sim: Simulation | SimulationProcess
+        if config.sim_process:
+            self.sim = SimulationProcess(
+                models, scenario, config.realtime_factor, config.auto_reset
+            )
+        else:
+            self.sim = Simulation(
+                models, config.realtime_factor, scenario, auto_reset=config.auto_reset
+            )
+        self.viser = viser.ViserServer(
+            host=config.host, port=config.viser_port, verbose=False
+        )
+        self.view = SceneView(self.viser, self.sim, lab=self)
+        self.app = create_app(
+            self.sim,
+            viser_port=config.viser_port,
+            lab=self,
+            token=config.token,
+            view_url=config.view_url,
+        )
+
+    def token_matches(self, text: str | None) -> bool:
+        """Does ``text`` unlock the controls? True when no token is configured."""
+        return token_matches(text, self.config.token)
+
+    def load_scenario(self, name: str) -> None:
+        """Switch the running lab to scenario ``name`` (validated first)."""
+        scenario = load_scenario(name)
+        models = load_models(scenario.variant, scenario.objects)
+        if isinstance(self.sim, SimulationProcess):
+            self.sim.load_scenario(scenario, models)
+        else:
+            self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
+        rebind = getattr(self.view, "rebind", None)
+        if rebind is not None:
+            rebind(self.sim)
+
+    def start(self) -> None:
+        self.sim.start()
+        self.view.start()
+        log.info(
+            "Balance lab up: 3-D view http://%s:%d  API http://%s:%d/docs (%s)",
+            self.config.host,
+            self.config.viser_port,
+            self.config.host,
+            self.config.api_port,
+            "lecture token required to change the simulation"
+            if self.config.token
+            else "no authentication",
+        )
+
+    def stop(self) -> None:
+        self.view.stop()
+        self.sim.stop()
+        self.viser.stop()
+        log.info("Balance lab stopped")

@@ -1,0 +1,107 @@
+"""Configuration of the balancing controller: modes, gains, contact parameters and
+the end-effectors it commands.
+
+Gains can be changed at run time (``POST /api/controller``);
+:meth:`BalanceGains.updated` validates a change and names the valid gains. Contact
+parameters are those of eq. (6), per kind of balancing end-effector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from server.core.errors import CommandError
+
+FloatArray = npt.NDArray[np.float64]
+
+Mode = Literal["giwc", "com_compliance"]
+MODES: tuple[str, ...] = ("giwc", "com_compliance")
+
+
+@dataclass(frozen=True)
+class BalanceGains:
+    """Controller gains; every field can be set by ``POST /api/controller``."""
+
+    com_stiffness_xy: float = 1500.0
+    """K_xy [N/m]: CoM spring of ``com_compliance``; sets k_b of ``giwc``."""
+    com_damping_xy: float = 600.0
+    """D_c,b of eq. (15) [N·s/m]."""
+    com_stiffness_z: float = 4000.0
+    """[N/m]"""
+    com_damping_z: float = 800.0
+    """[N·s/m]"""
+    orientation_stiffness: float = 600.0
+    """Hip orientation spring [N·m/rad]."""
+    orientation_damping: float = 80.0
+    """[N·m·s/rad]"""
+    hand_stiffness: float = 600.0
+    """Interaction end-effector translational stiffness [N/m]."""
+    hand_damping: float = 40.0
+    """[N·s/m]"""
+    hand_rot_stiffness: float = 10.0
+    """Interaction end-effector rotational stiffness [N·m/rad]."""
+    hand_rot_damping: float = 0.5
+    """[N·m·s/rad]"""
+    posture_stiffness: float = 40.0
+    """Null-space joint stiffness [N·m/rad]."""
+    posture_damping: float = 3.0
+    """Null-space joint damping [N·m·s/rad]."""
+    joint_damping: float = 3.0
+    """Joint damping added to all joints [N·m·s/rad]."""
+    max_com_force_xy: float = 400.0
+    """Saturation of the horizontal CoM force [N]."""
+
+    def updated(self, changes: dict[str, float]) -> BalanceGains:
+        """A copy with ``changes`` applied; unknown names or bad values raise."""
+        valid = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - valid)
+        if unknown:
+            raise CommandError(
+                f"Unknown gain(s) {unknown}; valid gains: {', '.join(sorted(valid))}"
+            )
+        for name, value in changes.items():
+            if (
+                not isinstance(value, int | float)
+                or not np.isfinite(value)
+                or value < 0
+                or value > 1e5
+            ):
+                raise CommandError(
+                    f"Gain '{name}' must be a number in [0, 1e5], got {value!r}"
+                )
+        return replace(self, **{k: float(v) for k, v in changes.items()})
+
+
+@dataclass(frozen=True)
+class ContactParameters:
+    """Contact model parameters (eq. 6) of one kind of balancing end-effector."""
+
+    friction: float = 0.7
+    """μ̃ of the linearized friction pyramid."""
+    min_normal_force: float = 50.0
+    """f_z,min [N] (50 N in the paper)."""
+    max_normal_force: float | None = None
+    """Upper load bound [N] (e.g. 100 N for a supporting hand), or none."""
+
+
+FOOT_CONTACT = ContactParameters(friction=0.7, min_normal_force=50.0)
+# TALOS's arms (elbow 17.9 N·m, wrists 3-6.6 N·m) saturate well before the paper's
+# 100 N hand threshold: a supporting hand is capped at 60 N, with friction 0.5.
+HAND_CONTACT = ContactParameters(
+    friction=0.5, min_normal_force=5.0, max_normal_force=60.0
+)
+
+
+@dataclass
+class EndEffector:
+    """A frame the controller commands: balancing contact or interaction compliance."""
+
+    name: str
+    half_extents: tuple[float, float]
+    kind: str
+    target_position: FloatArray = field(default_factory=lambda: np.zeros(3))
+    target_rotation: FloatArray = field(default_factory=lambda: np.eye(3))

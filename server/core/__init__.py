@@ -1,0 +1,1 @@
+"""Shared ground: errors, paths, typing and small spatial helpers. Imports nothing of the lab."""

@@ -1,0 +1,1 @@
+"""Polyhedral cones and polytopes of wrenches: V/H-representations, Minkowski sums, LPs. Pure numpy/scipy/cdd."""

@@ -1,0 +1,508 @@
+"""Build the TALOS models: MuJoCo for the simulation, Pinocchio for the controller.
+
+Both are built from the *same* URDF text, read at run time from the installed
+``example-robot-data`` package (never copied into this repository), so that their
+dynamics agree to round-off (tests/test_model_agreement.py). What this project adds
+— end-effector frames, the scene, actuators, sensors, model variants — is described
+in ``models/talos.toml`` and ``models/scene.xml``.
+
+Pitfalls handled here (see DESIGN.md): MuJoCo does not resolve ``package://`` mesh
+paths; the ``<mujoco><compiler .../></mujoco>`` block must be inside the URDF; the
+floating base must be added before compiling; robot geoms collide with the world but
+not with each other.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.metadata
+import logging
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+import tomllib
+
+from server.core.errors import ModelError
+from server.core.paths import MODELS_DIR
+
+log = logging.getLogger(__name__)
+
+ROBOT_CONFIG_PATH = MODELS_DIR / "talos.toml"
+SCENE_PATH = MODELS_DIR / "scene.xml"
+
+ROOT_JOINT = "root"
+"""Name of the MuJoCo free joint added on the base link."""
+
+# Collision bits (see models/scene.xml): robot geoms touch the world, never the robot.
+ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
+VISUAL_GROUP, COLLISION_GROUP = 1, 0
+
+EndEffectorKind = Literal["foot", "hand"]
+
+
+@dataclass(frozen=True)
+class EndEffectorConfig:
+    """One end-effector frame (paper §II-A) attached to a robot link."""
+
+    name: str
+    """Alias used everywhere in the lab, e.g. ``left_foot``."""
+    link: str
+    """URDF link the frame is rigidly attached to."""
+    offset: tuple[float, float, float]
+    """Frame origin in the link frame [m]; the frame has the link's orientation."""
+    half_extents: tuple[float, float]
+    """Contact rectangle half-length (x) and half-width (y) [m]; zero for a point."""
+    kind: EndEffectorKind
+
+
+@dataclass(frozen=True)
+class VariantConfig:
+    """A named model variant; only ``talos`` is the real robot."""
+
+    name: str
+    label: str
+    effort_overrides: dict[str, float] = field(default_factory=dict)
+    """Joint name -> effort limit [N·m] replacing the URDF's."""
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Everything ``models/talos.toml`` says about the robot."""
+
+    package_dir: str
+    urdf: str
+    srdf: str
+    start_pose: str
+    base_link: str
+    hip_link: str
+    torso_link: str
+    joint_friction: bool
+    """Keep the URDF's Coulomb joint friction in the simulation."""
+    end_effectors: tuple[EndEffectorConfig, ...]
+    variants: dict[str, VariantConfig]
+
+    def end_effector(self, name: str) -> EndEffectorConfig:
+        for ee in self.end_effectors:
+            if ee.name == name:
+                return ee
+        valid = ", ".join(ee.name for ee in self.end_effectors)
+        raise ModelError(f"End-effector '{name}' not found; available: {valid}")
+
+    def variant(self, name: str) -> VariantConfig:
+        if name not in self.variants:
+            valid = ", ".join(self.variants)
+            raise ModelError(f"Model variant '{name}' not found; available: {valid}")
+        return self.variants[name]
+
+
+def _check_keys(table: dict, allowed: set[str], where: str) -> None:
+    unknown = set(table) - allowed
+    if unknown:
+        raise ModelError(
+            f"Unknown key(s) {sorted(unknown)} in {where}; allowed: {sorted(allowed)}"
+        )
+
+
+def _vector(value: object, size: int, where: str) -> tuple[float, ...]:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
+        raise ModelError(f"{where} must be {size} finite numbers, got {value!r}")
+    return tuple(float(x) for x in arr)
+
+
+@cache
+def load_robot_config(path: Path = ROBOT_CONFIG_PATH) -> RobotConfig:
+    """Read and validate ``models/talos.toml`` (unknown keys are errors)."""
+    raw = tomllib.loads(Path(path).read_text())
+    _check_keys(raw, {"robot", "end_effectors", "variants"}, str(path))
+    robot = raw["robot"]
+    robot_keys = {
+        "package_dir",
+        "urdf",
+        "srdf",
+        "start_pose",
+        "base_link",
+        "hip_link",
+        "torso_link",
+        "joint_friction",
+    }
+    _check_keys(robot, robot_keys, f"{path} [robot]")
+    missing = robot_keys - set(robot)
+    if missing:
+        raise ModelError(f"Missing key(s) {sorted(missing)} in {path} [robot]")
+    ees = []
+    for name, table in raw.get("end_effectors", {}).items():
+        where = f"{path} [end_effectors.{name}]"
+        _check_keys(table, {"link", "offset", "half_extents", "kind"}, where)
+        if table.get("kind") not in ("foot", "hand"):
+            raise ModelError(f"{where}.kind must be 'foot' or 'hand'")
+        half = _vector(
+            table.get("half_extents", (0.0, 0.0)), 2, f"{where}.half_extents"
+        )
+        if min(half) < 0.0:
+            raise ModelError(f"{where}.half_extents must be >= 0, got {half}")
+        ees.append(
+            EndEffectorConfig(
+                name=name,
+                link=str(table["link"]),
+                offset=_vector(table.get("offset", (0, 0, 0)), 3, f"{where}.offset"),
+                half_extents=half,  # type: ignore[arg-type]
+                kind=table["kind"],
+            )
+        )
+    variants = {}
+    for name, table in raw.get("variants", {}).items():
+        where = f"{path} [variants.{name}]"
+        _check_keys(table, {"label", "effort_overrides"}, where)
+        overrides = {
+            str(k): float(v) for k, v in table.get("effort_overrides", {}).items()
+        }
+        if any(not np.isfinite(v) or v <= 0 for v in overrides.values()):
+            raise ModelError(f"{where}.effort_overrides must be positive numbers")
+        variants[name] = VariantConfig(name, str(table.get("label", name)), overrides)
+    if "talos" not in variants:
+        raise ModelError(f"{path} must define the stock variant [variants.talos]")
+    return RobotConfig(end_effectors=tuple(ees), variants=variants, **robot)
+
+
+@cache
+def robot_data_dir() -> Path:
+    """The ``robots/`` folder of the installed ``example-robot-data`` package."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as exc:
+        raise ModelError(
+            "The pip package 'example-robot-data' is not installed; "
+            "run `make demo` or `pip install example-robot-data`"
+        ) from exc
+    path = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    if not path.is_dir():
+        raise ModelError(f"example-robot-data is installed but {path} is missing")
+    return path
+
+
+def _package_path(config: RobotConfig, relative: str) -> Path:
+    path = robot_data_dir() / config.package_dir / relative
+    if not path.is_file():
+        raise ModelError(f"{path} not found in the example-robot-data package")
+    return path
+
+
+def urdf_text(
+    config: RobotConfig, variant: str = "talos", for_mujoco: bool = False
+) -> str:
+    """The TALOS URDF with mesh paths made absolute and the variant's limits applied.
+
+    For MuJoCo the ``<mujoco><compiler/></mujoco>`` extension is inserted: keep the
+    visual meshes, keep fixed links as bodies (their names are our frames), and use
+    the URDF inertias as they are (so Pinocchio and MuJoCo see the same numbers).
+    """
+    variant_cfg = config.variant(variant)
+    tree = ET.parse(_package_path(config, config.urdf))
+    root = tree.getroot()
+    data_dir = str(robot_data_dir()) + "/"
+    for mesh in root.iter("mesh"):
+        name = mesh.get("filename", "")
+        if name.startswith("package://example-robot-data/robots/"):
+            mesh.set(
+                "filename",
+                data_dir + name.removeprefix("package://example-robot-data/robots/"),
+            )
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    for joint_name, effort in variant_cfg.effort_overrides.items():
+        limit = joints[joint_name].find("limit") if joint_name in joints else None
+        if limit is None:
+            raise ModelError(
+                f"Variant '{variant}' overrides '{joint_name}', which is not an "
+                f"actuated joint of {config.urdf}"
+            )
+        limit.set("effort", repr(effort))
+    if for_mujoco:
+        ext = ET.Element("mujoco")
+        ET.SubElement(
+            ext,
+            "compiler",
+            discardvisual="false",
+            fusestatic="false",
+            balanceinertia="false",
+            strippath="false",
+            angle="radian",
+        )
+        root.insert(0, ext)
+    return ET.tostring(root, encoding="unicode")
+
+
+def build_pinocchio_model(config: RobotConfig, variant: str = "talos") -> pin.Model:
+    """Pinocchio model with a free-flyer root and one frame per end-effector."""
+    model = pin.buildModelFromXML(urdf_text(config, variant), pin.JointModelFreeFlyer())
+    for ee in config.end_effectors:
+        if not model.existFrame(ee.link):
+            raise ModelError(
+                f"Link '{ee.link}' of end-effector '{ee.name}' not in URDF"
+            )
+        parent = model.frames[model.getFrameId(ee.link)]
+        placement = parent.placement * pin.SE3(np.eye(3), np.array(ee.offset))
+        model.addFrame(
+            pin.Frame(
+                ee.name,
+                parent.parentJoint,
+                model.getFrameId(ee.link),
+                placement,
+                pin.FrameType.OP_FRAME,
+            )
+        )
+    return model
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    """A free rigid box added to the scene (tables, boxes, walls when ``fixed``)."""
+
+    name: str
+    size: tuple[float, float, float]
+    """Full lengths along x, y, z [m]."""
+    position: tuple[float, float, float]
+    """Centre in the world [m]."""
+    mass: float = 1.0
+    """[kg]; ignored for fixed objects."""
+    friction: float = 0.8
+    fixed: bool = False
+    rgba: tuple[float, float, float, float] = (0.55, 0.42, 0.3, 1.0)
+    floor_friction: float | None = None
+    """Friction with the floor, if it differs from ``friction`` (MuJoCo would take
+    the larger of the two geoms' values; an explicit contact pair sets it)."""
+    attached_to: tuple[str, ...] = ()
+    """Welded at the start to ``world`` (held by someone) and/or hand end-effectors
+    (carried); scenario events attach and release it (a movable object only)."""
+    robot_collision: bool = True
+    """Collides with the robot (off for a carried box welded between the hands)."""
+
+
+def build_mujoco_spec(
+    config: RobotConfig,
+    variant: str = "talos",
+    objects: Sequence[SceneObject] = (),
+) -> mujoco.MjSpec:
+    """Scene (models/scene.xml) + TALOS: free base, motors, sole sites, F/T sensors."""
+    robot = mujoco.MjSpec.from_string(urdf_text(config, variant, for_mujoco=True))
+    base = robot.body(config.base_link)
+    if base is None:
+        raise ModelError(f"Base link '{config.base_link}' not in URDF")
+    base.add_freejoint(name=ROOT_JOINT)
+    if not config.joint_friction:
+        for joint in robot.joints:
+            joint.frictionloss = 0.0
+    for geom in robot.geoms:
+        if geom.contype or geom.conaffinity:
+            geom.contype, geom.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY
+            geom.group = COLLISION_GROUP
+        else:
+            geom.group = VISUAL_GROUP
+    for ee in config.end_effectors:
+        body = robot.body(ee.link)
+        if body is None:
+            raise ModelError(
+                f"Link '{ee.link}' of end-effector '{ee.name}' not in URDF"
+            )
+        hx, hy = ee.half_extents
+        body.add_site(
+            name=ee.name,
+            pos=list(ee.offset),
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[max(hx, 0.01), max(hy, 0.01), 0.001],
+            rgba=[0.2, 0.6, 1.0, 0.0],
+        )
+        if ee.kind == "foot":
+            robot.add_sensor(
+                name=f"{ee.name}_force",
+                type=mujoco.mjtSensor.mjSENS_FORCE,
+                objtype=mujoco.mjtObj.mjOBJ_SITE,
+                objname=ee.name,
+            )
+            robot.add_sensor(
+                name=f"{ee.name}_torque",
+                type=mujoco.mjtSensor.mjSENS_TORQUE,
+                objtype=mujoco.mjtObj.mjOBJ_SITE,
+                objname=ee.name,
+            )
+    for joint in robot.joints:
+        if joint.type != mujoco.mjtJoint.mjJNT_HINGE:
+            continue
+        effort = float(joint.actfrcrange[1]) if joint.actfrclimited else 0.0
+        act = robot.add_actuator(name=joint.name, target=joint.name)
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_motor()
+        if effort > 0:
+            act.ctrlrange = [-effort, effort]
+            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+
+    scene = mujoco.MjSpec.from_file(str(SCENE_PATH))
+    frame = scene.worldbody.add_frame()
+    frame.attach_body(robot.body(config.base_link), "", "")
+    hand_links = {e.name: e.link for e in config.end_effectors if e.kind == "hand"}
+    for obj in objects:
+        _add_object(scene, obj, hand_links)
+    return scene
+
+
+def weld_name(obj: str, target: str) -> str:
+    """Name of the (inactive at build) weld between a movable object and ``target``
+    (``world`` or a hand end-effector); the simulation turns them on and off."""
+    return f"{obj}@{target}"
+
+
+def _add_object(
+    scene: mujoco.MjSpec, obj: SceneObject, hand_links: dict[str, str]
+) -> None:
+    half = [s / 2 for s in obj.size]
+    parent = (
+        scene.worldbody
+        if obj.fixed
+        else scene.worldbody.add_body(name=obj.name, pos=list(obj.position))
+    )
+    if not obj.fixed:
+        parent.add_freejoint(name=f"{obj.name}_free")
+    geom = parent.add_geom(
+        name=obj.name if obj.fixed else f"{obj.name}_geom",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=half,
+        pos=list(obj.position) if obj.fixed else [0, 0, 0],
+        rgba=list(obj.rgba),
+        friction=[obj.friction, 0.005, 0.0001],
+        # contype 4 meets the floor and other objects (conaffinity 1) but not the
+        # robot (contype 2, conaffinity 1)
+        contype=1 if obj.robot_collision else 4,
+        conaffinity=3 if obj.robot_collision else 1,
+    )
+    if not obj.fixed:
+        geom.mass = obj.mass
+        for target, link in {"world": "world", **hand_links}.items():
+            scene.add_equality(
+                name=weld_name(obj.name, target),
+                type=mujoco.mjtEq.mjEQ_WELD,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                # body1 the holder, body2 the object: with the object as body1,
+                # MuJoCo 4.0.1 let a welded box sag (measured: 25 cm in 0.3 s)
+                name1=link,
+                name2=obj.name,
+                active=False,
+            )
+    if obj.floor_friction is not None:
+        mu = obj.floor_friction
+        # the explicit pair replaces the automatic floor contact (which would use
+        # the larger friction of the two geoms): exclude world-object pairs
+        scene.add_exclude(bodyname1="world", bodyname2=obj.name)
+        scene.add_pair(
+            geomname1="floor",
+            geomname2=geom.name,
+            condim=3,
+            friction=[mu, mu, 0.005, 0.0001, 0.0001],
+        )
+
+
+def srdf_pose(
+    config: RobotConfig, model: pin.Model, name: str | None = None
+) -> npt.NDArray[np.float64]:
+    """A named SRDF group state as a Pinocchio configuration (nq,), base as given."""
+    name = name or config.start_pose
+    tree = ET.parse(_package_path(config, config.srdf))
+    states = {gs.get("name"): gs for gs in tree.getroot().iter("group_state")}
+    if name not in states:
+        raise ModelError(f"Pose '{name}' not in SRDF; available: {', '.join(states)}")
+    q = pin.neutral(model)
+    for joint in states[name].iter("joint"):
+        values = [float(x) for x in joint.get("value", "").split()]
+        jname = joint.get("name", "")
+        if jname == "root_joint":
+            q[:7] = values
+        elif model.existJointName(jname):
+            jid = model.getJointId(jname)
+            q[model.idx_qs[jid]] = values[0]
+    return q
+
+
+def start_configuration(
+    config: RobotConfig, model: pin.Model
+) -> npt.NDArray[np.float64]:
+    """The SRDF start pose with the base placed so both soles rest flat on z = 0.
+
+    Returns the Pinocchio configuration (nq,): base position, quaternion x-y-z-w,
+    joint angles.
+    """
+    q = srdf_pose(config, model)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    heights = [
+        data.oMf[model.getFrameId(ee.name)].translation[2]
+        for ee in config.end_effectors
+        if ee.kind == "foot"
+    ]
+    q[2] -= min(heights)
+    return q
+
+
+@contextlib.contextmanager
+def _mujoco_warnings_logged() -> Iterator[None]:
+    """Route MuJoCo's C warnings to logging while compiling.
+
+    Attaching the robot with an empty name prefix (so link names stay the URDF's)
+    makes MuJoCo warn that the model may not save to XML; we never save it.
+    """
+
+    def handler(message: str) -> None:
+        level = logging.DEBUG if "empty prefix" in message else logging.WARNING
+        log.log(level, "MuJoCo: %s", message.strip())
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(handler)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*empty prefix.*")
+            yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+@dataclass(frozen=True)
+class RobotModels:
+    """The compiled pair of models and the names that tie them together."""
+
+    config: RobotConfig
+    variant: str
+    mj_model: mujoco.MjModel
+    pin_model: pin.Model
+    objects: tuple[SceneObject, ...] = ()
+
+
+def load_models(
+    variant: str = "talos", objects: Sequence[SceneObject] = ()
+) -> RobotModels:
+    """Compile MuJoCo and Pinocchio models of TALOS (variant) in the scene."""
+    config = load_robot_config()
+    try:
+        with _mujoco_warnings_logged():
+            spec = build_mujoco_spec(config, variant, objects)
+            mj_model = spec.compile()
+    except ValueError as exc:
+        raise ModelError(f"MuJoCo could not compile the scene: {exc}") from exc
+    pin_model = build_pinocchio_model(config, variant)
+    log.info(
+        "Loaded %s: MuJoCo nq=%d nv=%d nu=%d, Pinocchio nq=%d nv=%d, mass %.2f kg",
+        variant,
+        mj_model.nq,
+        mj_model.nv,
+        mj_model.nu,
+        pin_model.nq,
+        pin_model.nv,
+        pin.computeTotalMass(pin_model),
+    )
+    return RobotModels(config, variant, mj_model, pin_model, tuple(objects))

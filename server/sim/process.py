@@ -1,0 +1,437 @@
+"""The simulation in its own process: what ``python -m server`` runs by default.
+
+In one process, the simulation thread, viser's websocket thread and the HTTP
+server share one GIL. Measured on the 2-core machine with 20 viewers and 50 API
+requests/s: the server used 0.89–0.9 of a core and the simulation fell to 0.7–0.8
+× real time in places (README, Benchmarks). Here the child process owns the
+:class:`~server.sim.loop.Simulation` (MuJoCo, Pinocchio, the controller, its
+1 kHz thread) and the parent keeps the views and the API.
+
+:class:`SimulationProcess` is the parent's stand-in with the interface readers use
+(``snapshot``, ``controller_view()``, ``submit``, ``scenario``, ``model``...):
+
+* Snapshots and controller views flow child → parent over one pipe, at most every
+  :data:`FORWARD_PERIOD` and after each command, so a reader sees what its
+  command did (the reply follows the snapshot on the same pipe).
+* ``submit(command)`` pickles the command with cloudpickle (lambdas and closures
+  by value), runs it in the child's simulation thread, and returns its result or
+  raises its exception, as :meth:`Simulation.submit` does.
+* The GIWC in a view is unpickled once per stance change, so readers may key
+  caches on its identity, as with the in-process controller.
+* A reply's value travels pickled on its own, so one the parent cannot unpickle
+  fails that command (:class:`~server.core.errors.CommandError`) and nothing else; an
+  exception that would not survive the trip is sent as a CommandError with its
+  type and message.
+* A child that dies is logged and restarted on the scenario it was running (the
+  state is lost: the robot starts over). Commands waiting on it, or sent while the
+  new one starts, fail at once with :class:`~server.core.errors.SimulationUnavailable`
+  (HTTP 503); the child drops a command whose caller has stopped waiting, so a
+  retried request never runs twice.
+* The child ignores SIGINT and SIGTERM (a terminal or a service manager signals
+  the whole process group): the parent stops it, and it exits by itself when the
+  parent's end of the pipe closes, however the parent died.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import multiprocessing
+import pickle
+import signal
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from dataclasses import replace
+from multiprocessing.connection import Connection
+from typing import Any, TypeVar
+
+import cloudpickle
+import mujoco
+
+from server.core.errors import BalanceLabError, CommandError, SimulationUnavailable
+from server.robot.model_loading import RobotModels, load_models
+from server.scenarios.loading import Scenario, load_scenario
+from server.sim.external_forces import robot_body_names
+from server.sim.values import ControllerView, StateSnapshot
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+FORWARD_PERIOD = 0.01
+"""The child forwards the newest snapshot at most this often [s] (100 Hz: the view
+streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)."""
+START_TIMEOUT = 120.0
+"""Time for a child to import, load its models and publish [s]."""
+MAX_RESTARTS = 5
+"""Restarts of a dying child before the lab gives up on it."""
+SAME_GIWC = "same"
+"""Sent in place of a view's GIWC that the parent already has (same object)."""
+
+
+# --- the child -------------------------------------------------------------------
+
+
+def _child_load(sim: Any, name: str) -> None:
+    """Command: load scenario ``name`` (models built here, in the child)."""
+    scenario = load_scenario(name)
+    sim.load(load_models(scenario.variant, scenario.objects), scenario)
+
+
+def _dumps(value: object) -> bytes:
+    try:
+        return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception:  # a lambda or local class in a result: by value
+        return cloudpickle.dumps(value)
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """``exc`` if it survives pickling both ways, else a CommandError saying it."""
+    try:
+        pickle.loads(_dumps(exc))
+        return exc
+    except Exception:
+        return CommandError(f"{type(exc).__name__}: {exc}"[:500])
+
+
+def _child_main(
+    conn: Connection,
+    scenario: str,
+    variant: str,
+    realtime_factor: float,
+    auto_reset: float | None,
+    log_level: int,
+) -> None:
+    """The child: build the simulation, forward its state, run commands."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    logging.basicConfig(
+        level=log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    from server.sim.loop import Simulation  # the heavy imports, child only
+
+    spec = load_scenario(scenario)
+    models = load_models(variant, spec.objects)
+    sim = Simulation(models, realtime_factor, spec, auto_reset=auto_reset)
+    # every send holds it, from reading the state to writing it, and a command
+    # holds it across "its state, then its reply": the pipe never carries an
+    # older snapshot after a newer one, nor a reply before the state it made
+    lock = threading.RLock()
+    stop = threading.Event()
+    sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
+
+    def forward() -> None:
+        """Send the newest snapshot (and the view when it changed)."""
+        with lock:
+            snap = sim.snapshot
+            view = sim.controller_view()
+            key = view.key()
+            changed = key != sent["key"] or view.giwc is not sent["giwc"]
+            if snap is sent["snap"] and not changed:
+                return
+            out = None
+            if changed:  # the GIWC itself only when it is a new one
+                out = (
+                    view
+                    if view.giwc is not sent["giwc"]
+                    else replace(view, giwc=SAME_GIWC)
+                )
+            sent.update(snap=snap, key=key, giwc=view.giwc)
+            message = ("state", snap, out, sim.running)
+            conn.send_bytes(_dumps(message))
+
+    def forwarder() -> None:
+        while not stop.wait(FORWARD_PERIOD):
+            try:
+                forward()
+            except (OSError, EOFError):  # the parent is gone
+                stop.set()
+            except Exception:
+                log.exception("forwarding the simulation state failed")
+                stop.wait(1.0)
+
+    def run(ident: int, payload: bytes, timeout: float, deadline: float) -> None:
+        ok, value = False, None
+        if time.monotonic() > deadline:
+            value = SimulationUnavailable("the command waited too long; retry")
+        else:
+            try:
+                value, ok = sim.submit(pickle.loads(payload), timeout), True
+            except Exception as exc:  # the command's own error, for the caller
+                value = _portable(exc)
+        try:
+            data = _dumps(value)
+        except Exception as exc:  # an unpicklable result
+            ok, data = False, _dumps(CommandError(f"unsendable result: {exc!r:.200}"))
+        with lock:  # the state the command made, then its answer
+            sent["snap"] = None
+            try:
+                forward()
+            except (OSError, EOFError):
+                raise
+            except Exception:
+                log.exception("forwarding the simulation state failed")
+            conn.send_bytes(_dumps(("reply", ident, ok, data)))
+
+    forward()
+    threading.Thread(target=forwarder, name="forwarder", daemon=True).start()
+    try:
+        while not stop.is_set():
+            try:
+                message = pickle.loads(conn.recv_bytes())
+            except (OSError, EOFError):
+                break
+            kind = message[0]
+            if kind == "stop":
+                break
+            if kind == "start":
+                sim.start()
+                continue
+            try:
+                run(*message[1:])
+            except (OSError, EOFError):
+                break
+    finally:
+        stop.set()
+        sim.stop()
+
+
+# --- the parent ------------------------------------------------------------------
+
+
+class SimulationProcess:
+    """The simulation in a child process, seen through the interface of
+    :class:`~server.sim.loop.Simulation` that the views and the API use."""
+
+    def __init__(
+        self,
+        models: RobotModels,
+        scenario: Scenario,
+        realtime_factor: float = 1.0,
+        auto_reset: float | None = None,
+    ) -> None:
+        self._settings = (realtime_factor, auto_reset)
+        self._lock = threading.Lock()  # sends
+        self._life = threading.Lock()  # spawning, restarting and stopping
+        self._ids = itertools.count()
+        self._pending: dict[int, Future] = {}
+        self._stopping = False
+        self._started = False
+        self._ready = threading.Event()
+        """Set while a child runs and has published (cleared when it dies)."""
+        self.restarts = 0
+        self._set_scene(models, scenario)
+        self._snapshot: StateSnapshot | None = None
+        self._view: ControllerView | None = None
+        self._child_running = False
+        self.scene_version = 0
+        """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
+        with self._life:
+            self._spawn()
+
+    # -- what readers use --
+
+    @property
+    def snapshot(self) -> StateSnapshot:
+        assert self._snapshot is not None
+        return self._snapshot
+
+    def controller_view(self) -> ControllerView:
+        assert self._view is not None
+        return self._view
+
+    @property
+    def scenario(self) -> str:
+        return self.snapshot.scenario
+
+    @property
+    def target_rtf(self) -> float:
+        return self.snapshot.target_realtime_factor
+
+    @property
+    def running(self) -> bool:
+        return self._ready.is_set() and self._proc.is_alive() and self._child_running
+
+    @property
+    def ready(self) -> bool:
+        """A child is up and answering (False while one is being restarted)."""
+        return self._ready.is_set()
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id."""
+        return self._proc.pid
+
+    def submit(self, command: Callable[[Any], T], timeout: float = 5.0) -> T:
+        """Run ``command(sim)`` in the child's simulation thread; its result."""
+        if not self._ready.is_set():
+            raise SimulationUnavailable("the simulation process is restarting; retry")
+        payload = cloudpickle.dumps(command)
+        future: Future = Future()
+        ident = next(self._ids)
+        self._pending[ident] = future
+        try:
+            deadline = time.monotonic() + timeout
+            self._send(("call", ident, payload, timeout, deadline))
+            return future.result(timeout + 1.0)
+        finally:
+            self._pending.pop(ident, None)
+
+    def load_scenario(self, scenario: Scenario, models: RobotModels) -> None:
+        """Load ``scenario`` in the child (its own models) and ``models`` here."""
+        name = scenario.name
+        self.submit(lambda s: _child_load(s, name), timeout=60.0)
+        self._set_scene(models, scenario)
+        self.scene_version += 1
+
+    def start(self) -> None:
+        self._started = True
+        self._send(("start",))
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stopping = True  # a restart under way gives up (see _spawn)
+        with self._life:
+            try:
+                self._send(("stop",))
+            except SimulationUnavailable:
+                pass
+            self._proc.join(timeout)
+            if self._proc.is_alive():
+                self._proc.kill()
+                self._proc.join(1.0)
+
+    # -- internals --
+
+    def _set_scene(self, models: RobotModels, scenario: Scenario) -> None:
+        self.models = models
+        self.model = models.mj_model
+        self.scenario_spec = scenario
+        base = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_BODY, models.config.base_link
+        )
+        self.robot_bodies = robot_body_names(self.model, base)
+
+    def _send(self, message: tuple) -> None:
+        data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        with self._lock:
+            try:
+                self._conn.send_bytes(data)
+            except (OSError, EOFError, ValueError) as exc:
+                raise SimulationUnavailable(
+                    f"the simulation process is down ({exc}); retry"
+                ) from None
+
+    def _spawn(self) -> None:
+        """Start a child and wait for its first state (caller holds ``_life``)."""
+        ctx = multiprocessing.get_context("spawn")
+        parent, child = ctx.Pipe()
+        rtf, auto_reset = self._settings
+        snap = self._snapshot
+        if snap is not None:  # a restart keeps the pacing
+            rtf = snap.target_realtime_factor
+        first = threading.Event()
+        proc = ctx.Process(
+            target=_child_main,
+            args=(
+                child,
+                self.scenario_spec.name,
+                self.models.variant,
+                rtf,
+                auto_reset,
+                logging.getLogger().getEffectiveLevel(),
+            ),
+            name="simulation",
+            daemon=True,
+        )
+        with self._lock:
+            self._conn, self._proc = parent, proc
+        proc.start()
+        child.close()
+        threading.Thread(
+            target=self._read, args=(parent, first), name="sim-reader", daemon=True
+        ).start()
+        deadline = time.monotonic() + START_TIMEOUT
+        while not first.wait(0.1):
+            if self._stopping or not proc.is_alive() or time.monotonic() > deadline:
+                code = proc.exitcode
+                proc.kill()
+                proc.join(1.0)
+                raise BalanceLabError(
+                    "stopping"
+                    if self._stopping
+                    else f"the simulation process did not start (exit code {code})"
+                )
+        if self._started:
+            self._send(("start",))
+        self._ready.set()
+
+    def _read(self, conn: Connection, first: threading.Event) -> None:
+        while True:
+            try:
+                data = conn.recv_bytes()
+            except (OSError, EOFError):
+                break
+            try:
+                self._dispatch(pickle.loads(data), first)
+            except Exception:  # one bad message must not end the reader
+                log.exception("a message from the simulation process was unreadable")
+        self._ready.clear()
+        self._child_running = False
+        for future in list(self._pending.values()):
+            if not future.done():
+                future.set_exception(
+                    SimulationUnavailable("the simulation process stopped; retry")
+                )
+        if not self._stopping and first.is_set():
+            self._restart()
+
+    def _dispatch(self, message: tuple, first: threading.Event) -> None:
+        if message[0] == "state":
+            _, snap, view, running = message
+            if view is not None:
+                if isinstance(view.giwc, str):  # SAME_GIWC: keep our object
+                    previous = self._view.giwc if self._view is not None else None
+                    view = replace(view, giwc=previous)
+                self._view = view
+            self._snapshot = snap
+            self._child_running = running
+            first.set()
+            return
+        _, ident, ok, data = message
+        future = self._pending.get(ident)
+        if future is None or future.done():
+            return
+        try:
+            value = pickle.loads(data)
+        except Exception as exc:
+            future.set_exception(CommandError(f"unreadable reply: {exc!r:.200}"))
+            return
+        if ok:
+            future.set_result(value)
+        else:
+            future.set_exception(value)
+
+    def _restart(self) -> None:
+        with self._life:
+            if self._stopping:
+                return
+            code = self._proc.exitcode
+            self._proc.join(1.0)
+            if self.restarts >= MAX_RESTARTS:
+                log.error(
+                    "simulation process died (exit code %s); %d restarts, giving up",
+                    code,
+                    self.restarts,
+                )
+                return
+            self.restarts += 1
+            log.error(
+                "simulation process died (exit code %s); restarting it on '%s'",
+                self._proc.exitcode,
+                self.scenario_spec.name,
+            )
+            try:
+                self._spawn()
+            except Exception:
+                log.exception("restarting the simulation process failed")

@@ -1,0 +1,368 @@
+"""The control panel of the 3-D view: status, simulation, controller, forces, lessons.
+
+Every action goes through the same :class:`~server.sim.loop.Simulation` methods as
+the JSON API (``sim.submit(lambda s: ...)``), so each button has an endpoint:
+
+==========================  ==============================================
+GUI                         JSON API
+==========================  ==============================================
+Pause ⇄ Resume, Reset      ``POST /api/pause``, ``/api/resume``, ``/api/reset``
+Speed                       ``POST /api/simulation {"realtime_factor": x}``
+Mode, gains                 ``POST /api/controller {"mode": …, "gains": {…}}``
+Force sliders, presets      ``POST /api/forces``, ``DELETE /api/forces``
+                            (server/view/panel/forces.py)
+Shift-drag                  ``POST /api/forces`` (source ``drag``)
+Scenario, contact switches  ``POST /api/scenario``, ``/api/contacts/switch``
+                            (server/view/panel/scenarios.py)
+==========================  ==============================================
+
+Layout: a status block on top, then tabs — *Controls* (one folder per concern;
+:meth:`ControlPanel.add_folder` adds more), *Overlays*, *Plots*, *Lessons*.
+
+With a lecture token (``--token``) the state-changing controls are gated per
+viewer (server/view/panel/access.py): every action goes through :meth:`ControlPanel.run`,
+which refuses viewers that have not typed the token.
+
+GUI state is shared by all viewers (one simulation, one panel); only the camera is
+per viewer. Callbacks act only on user events (``event.client`` set), so the panel
+can mirror changes made through the API without echoing them back.
+"""
+
+from __future__ import annotations
+
+import html
+import logging
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+
+from server.control.balance_controller import MODES
+from server.core.errors import BalanceLabError
+from server.scenarios.lessons import all_lessons, exercise_for
+from server.sim.loop import Simulation
+from server.sim.values import StateSnapshot
+from server.view.overlays.frame import Frame
+from server.view.overlays.geometry import hex_colour, margin_colour
+from server.view.panel.access import AccessGate
+from server.view.panel.forces import ForceControls
+from server.view.panel.scenarios import SHORT, ScenarioControls
+
+log = logging.getLogger(__name__)
+
+GAINS = (
+    ("com_stiffness_xy", "CoM stiffness [N/m]", 0.0, 5000.0, 50.0),
+    ("com_damping_xy", "CoM damping [N·s/m]", 0.0, 2000.0, 10.0),
+    ("hand_stiffness", "Hand stiffness [N/m]", 0.0, 2000.0, 10.0),
+)
+"""(gain name, label, min, max, step) of the gain sliders."""
+STATUS_COLOURS = {
+    "standing": "#1a7f37",
+    "fallen": "#cf222e",
+    "fault": "#bc4c00",
+    "paused": "#9a6700",
+}
+
+
+class ControlPanel:
+    """All GUI controls; reads the current simulation through ``get_sim``."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        get_sim: Callable[[], Simulation],
+        build_overlays: Callable[[], None],
+        build_plots: Callable[[viser.GuiFolderHandle], None],
+        drag_settings: Any,
+        get_token: Callable[[], str | None] = lambda: None,
+    ) -> None:
+        self.server = server
+        self._get_sim = get_sim
+        self.drag_settings = drag_settings
+        """The shift-drag spring (its stiffness slider lives in the forces folder)."""
+        self.load_scenario: Callable[[str], None] = self._no_loader
+        """Loads a scenario by name (the scene view sets the lab's loader)."""
+        self.gate = AccessGate(server, get_token)
+        self.forces = ForceControls(self)
+        self.scenarios = ScenarioControls(self)
+        gui = server.gui
+        gui.configure_theme(
+            control_width="large", show_share_button=False, brand_color=(31, 111, 235)
+        )
+        self.build_status()
+        self.tabs = gui.add_tab_group()
+        self.tab_controls = self.tabs.add_tab("Controls", viser.Icon.ADJUSTMENTS)
+        self.tab_overlays = self.tabs.add_tab("Overlays", viser.Icon.LAYERS_INTERSECT)
+        self.tab_plots = self.tabs.add_tab("Plots", viser.Icon.CHART_LINE)
+        self.tab_lessons = self.tabs.add_tab("Lessons", viser.Icon.SCHOOL)
+        with self.tab_controls:
+            self.build_simulation_folder()
+            self.build_controller_folder()
+            self.scenarios.build()
+            self.forces.build()
+        with self.tab_overlays:
+            build_overlays()
+        with self.tab_plots:
+            plots_folder = gui.add_folder("Last 10 s")
+            with plots_folder:
+                build_plots(plots_folder)
+        with self.tab_lessons:
+            self.build_lessons_folder()
+
+    @property
+    def sim(self) -> Simulation:
+        return self._get_sim()
+
+    # -- helpers --
+
+    def add_folder(
+        self, label: str, build: Callable[[], None], tab: str = "Controls"
+    ) -> viser.GuiFolderHandle:
+        """A new folder at the end of a tab, filled by ``build()`` (extension point)."""
+        container = {
+            "Controls": self.tab_controls,
+            "Overlays": self.tab_overlays,
+            "Plots": self.tab_plots,
+            "Lessons": self.tab_lessons,
+        }[tab]
+        with container:
+            folder = self.server.gui.add_folder(label)
+            with folder:
+                build()
+        return folder
+
+    @staticmethod
+    def _no_loader(name: str) -> None:
+        raise BalanceLabError("scenario loading needs the full lab (python -m server)")
+
+    def run(
+        self, event: viser.GuiEvent, what: str, command: Callable[[Simulation], Any]
+    ) -> bool:
+        """Submit ``command``; tell the clicking viewer if it was refused."""
+        if not self.gate.allowed(event.client_id):
+            self.notify(event, f"{what}: locked", "Type the lecture token first.")
+            return False
+        try:
+            self.sim.submit(command)
+            return True
+        except BalanceLabError as exc:
+            self.notify(event, f"{what} refused", str(exc))
+        except Exception as exc:  # a GUI click must not kill the callback thread
+            log.exception("GUI action %s failed", what)
+            self.notify(event, f"{what} failed", repr(exc))
+        return False
+
+    @staticmethod
+    def notify(event: viser.GuiEvent, title: str, body: str) -> None:
+        if event.client is not None:
+            event.client.add_notification(
+                title, body, color="red", auto_close_seconds=6.0
+            )
+
+    # -- folders --
+
+    def build_status(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Status") as folder:
+            self.status_html = gui.add_html("<i>starting…</i>")
+            gui.add_markdown(
+                "**Shift + drag** a link to push it · plain drag orbits the camera"
+            )
+        self.gate.container = folder
+
+    def build_simulation_folder(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Simulation"):
+            # separate buttons, not a button group: viser cannot disable groups
+            self.pause_button = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            reset = gui.add_button("Reset", icon=viser.Icon.REFRESH)
+            self.speed = gui.add_slider(
+                "Speed (real-time factor)",
+                min=0.0,
+                max=4.0,
+                step=0.05,
+                initial_value=float(self.sim.target_rtf),
+                hint="Simulated seconds per wall second; 0 = as fast as possible.",
+            )
+        self.gate.gate(self.pause_button, reset, self.speed)
+
+        @self.pause_button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if self.sim.snapshot.status == "paused":
+                self.run(event, "Resume", lambda s: s.set_paused(False))
+                self.pause_button.label = "Pause"
+            else:
+                self.run(event, "Pause", lambda s: s.set_paused(True))
+                self.pause_button.label = "Resume"
+
+        @reset.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.run(event, "Reset", lambda s: s.reset())
+
+        @self.speed.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            value = float(event.target.value)
+            self.run(event, "Speed", lambda s: s.set_realtime_factor(value))
+
+    def build_controller_folder(self) -> None:
+        gui = self.server.gui
+        ctrl = self.sim.controller_view()
+        with gui.add_folder("Controller"):
+            self.mode = gui.add_dropdown(
+                "Mode",
+                MODES,
+                initial_value=ctrl.mode,
+                hint="giwc: the paper's GIWC potential (eq. 15); com_compliance: a "
+                "spring to a fixed CoM (ref. [5]).",
+            )
+            self.gain_sliders: dict[str, viser.GuiSliderHandle] = {}
+            for name, label, lo, hi, step in GAINS:
+                self.gain_sliders[name] = gui.add_slider(
+                    label, lo, hi, step, float(getattr(ctrl.gains, name))
+                )
+        self.gate.gate(self.mode, *self.gain_sliders.values())
+
+        @self.mode.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            mode = str(event.target.value)
+            self.run(event, "Mode", lambda s: s.balance_controller.set_mode(mode))
+
+        for name, slider in self.gain_sliders.items():
+
+            def on_gain(event: viser.GuiEvent, name: str = name) -> None:
+                if event.client is None:
+                    return
+                change = {name: float(event.target.value)}
+                self.run(
+                    event, "Gain", lambda s: s.balance_controller.set_gains(change)
+                )
+
+            slider.on_update(on_gain)
+
+    def build_lessons_folder(self) -> None:
+        gui = self.server.gui
+        lessons = all_lessons()
+        titles = tuple(lesson.title for lesson in lessons)
+        current = exercise_for(self.sim.snapshot.scenario)
+        with gui.add_folder("Lessons"):
+            self.lesson_pick = gui.add_dropdown(
+                "Topic",
+                titles,
+                initial_value=current.title if current else titles[0],
+            )
+            first = current or lessons[0]
+            self.lesson_text = gui.add_markdown(first.text)
+
+        self.gate.gate(self.lesson_pick)
+
+        @self.lesson_pick.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None and not self.gate.allowed(event.client_id):
+                return
+            for lesson in lessons:
+                if lesson.title == event.target.value:
+                    self.lesson_text.content = lesson.text
+
+    # -- refresh (streaming thread) --
+
+    def update_status(self, snap: StateSnapshot, frame: Frame | None) -> None:
+        """Status block and widgets that mirror the simulation (4 Hz)."""
+        ctrl = snap.controller
+        reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
+        if snap.status == "fault" and snap.controller_fault:
+            # the controller raised: safe torques are applied until it recovers
+            reason = f" — {html.escape(str(snap.controller_fault)[:120])}"
+        target = snap.target_realtime_factor
+        target_text = "max" if target == 0 else f"{target:g}"
+        margin = frame.margin if frame is not None else ctrl.get("margin")
+        ratio = frame.margin_ratio if frame is not None else 0.0
+        if margin is None or not math.isfinite(float(margin)):
+            margin_text = "outside the GIWC"
+        else:
+            margin_text = f"{float(margin):.0f} N ({100 * ratio:.0f} % of best)"
+        balancing = ", ".join(ctrl.get("balancing", [])) or "—"
+        interacting = ", ".join(ctrl.get("interacting", [])) or "—"
+        tick = ctrl.get("tick_us")
+        forces = ", ".join(
+            f"{f['body']} {np.linalg.norm(f['force']):.0f} N" for f in snap.forces
+        )
+        switch = ctrl.get("switch")
+        if switch:
+            goal = " + ".join(SHORT.get(n, n) for n in switch.get("target", ()))
+            switch_text = (
+                f"{switch.get('phase', '?')} · α = {float(switch.get('alpha', 0)):.2f}"
+                f" → {goal}"
+            )
+        else:
+            switch_text = "—"
+        scenario = self.scenarios.label_of(snap.scenario)
+        rows = [
+            ("scenario", scenario),
+            ("sim time", f"{snap.time:.2f} s"),
+            ("real-time factor", f"{snap.realtime_factor:.2f} (target {target_text})"),
+            (
+                "controller",
+                f"{ctrl.get('mode', '?')} · QP {ctrl.get('qp_status', '?')}",
+            ),
+            ("tick", f"{tick:.0f} µs" if isinstance(tick, float) else "—"),
+            ("balancing on", balancing),
+            ("interacting", interacting),
+            ("contact switch", switch_text),
+            (
+                "margin",
+                f"<span style='color:{hex_colour(margin_colour(ratio))}'>●</span> "
+                + margin_text,
+            ),
+            ("forces", forces or "none"),
+        ]
+        table = "".join(
+            f"<tr><td style='padding-right:0.8em;color:#57606a;white-space:nowrap'>"
+            f"{k}</td><td><code>{v}</code></td></tr>"
+            for k, v in rows
+        )
+        colour = STATUS_COLOURS.get(snap.status, "#57606a")
+        self.status_html.content = (
+            f"<div style='font-size:0.85em'>"
+            f"<b style='color:{colour};font-size:1.15em'>● {snap.status.upper()}</b>"
+            f"{reason}{self._lock_note()}<table>{table}</table></div>"
+        )
+        # mirror API-made changes (programmatic sets do not trigger our actions)
+        label = "Resume" if snap.status == "paused" else "Pause"
+        if self.pause_button.label != label:
+            self.pause_button.label = label
+            self.pause_button.icon = (
+                viser.Icon.PLAYER_PLAY if label == "Resume" else viser.Icon.PLAYER_PAUSE
+            )
+        mode = ctrl.get("mode")
+        if mode in MODES and self.mode.value != mode:
+            self.mode.value = mode
+        if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
+            self.speed.value = target
+        gains = self.sim.controller_view().gains
+        for name, slider in self.gain_sliders.items():
+            value = float(getattr(gains, name))
+            if abs(slider.value - value) > 1e-9 and slider.min <= value <= slider.max:
+                slider.value = value
+
+    def _lock_note(self) -> str:
+        if not self.gate.active:
+            return ""
+        return " <span style='color:#57606a'>· controls need the lecture token</span>"
+
+    def on_connect(self, client: viser.ClientHandle) -> None:
+        """A new viewer: its own token field when the controls are gated."""
+        self.gate.add_token_field(client)
+
+    def on_rebind(self, sim: Simulation) -> None:
+        """A new simulation (scenario) is shown: offer its exercise."""
+        self.scenarios.on_rebind()
+        lesson = exercise_for(sim.snapshot.scenario)
+        if lesson is not None:
+            self.lesson_pick.value = lesson.title
+            self.lesson_text.content = lesson.text

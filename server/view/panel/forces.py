@@ -1,0 +1,186 @@
+"""The "External forces" folder of the control panel: sliders, presets, drag spring.
+
+Each widget acts through the same :class:`~server.sim.loop.Simulation` methods as
+``POST /api/forces`` / ``DELETE /api/forces``: the sliders put one force per body
+(source ``gui:<body>``, replacing the previous one), the presets replace their own
+earlier force (sources ``preset:hands``, ``preset:push``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from server.sim import external_forces
+from server.sim.loop import Simulation
+
+if TYPE_CHECKING:
+    from server.view.panel.control_panel import ControlPanel
+
+FORCE_RANGE = 500.0
+"""Force sliders span ±this [N]."""
+BOX_FORCE = -245.0
+"""The paper's 25 kg box: −m g = −245 N in z, split over both hands."""
+TABLE_FORCE = -80.0
+"""Table push reaction: −80 N in x on the hands, split over both."""
+PUSH_FORCE = 300.0
+"""Push from behind: +300 N in x at the torso…"""
+PUSH_DURATION = 0.1
+"""…for 0.1 s."""
+
+
+def gui_force_source(body: str) -> str:
+    """Source tag of the force the sliders put on ``body`` (one per body)."""
+    return f"gui:{body}"
+
+
+class ForceControls:
+    """Force sliders on a chosen body, apply/clear, presets, the drag spring."""
+
+    def __init__(self, panel: ControlPanel) -> None:
+        self.panel = panel
+
+    def build(self) -> None:
+        """The folder's widgets, in the current GUI container."""
+        gui = self.panel.server.gui
+        aliases = tuple(external_forces.BODY_ALIASES)
+        with gui.add_folder("External forces"):
+            self.force_body = gui.add_dropdown(
+                "Body", aliases, initial_value="right_hand"
+            )
+            self.force_sliders = [
+                gui.add_slider(
+                    f"F{axis} [N]",
+                    -FORCE_RANGE,
+                    FORCE_RANGE,
+                    5.0,
+                    0.0,
+                    hint=f"World {axis} axis (x forward, y left, z up).",
+                )
+                for axis in "xyz"
+            ]
+            self.force_duration = gui.add_number(
+                "Duration [s]",
+                0.0,
+                min=0.0,
+                max=60.0,
+                step=0.1,
+                hint="0 = until cleared",
+            )
+            self.force_live = gui.add_checkbox(
+                "Apply while sliding", True, hint="Off: only the Apply button applies."
+            )
+            # separate buttons, not a button group: viser cannot disable groups
+            apply = gui.add_button("Apply force", icon=viser.Icon.CHECK)
+            clear = gui.add_button("Clear all forces", icon=viser.Icon.X)
+            gui.add_markdown("**Presets**")
+            box = gui.add_button("25 kg box in the hands", icon=viser.Icon.BOX)
+            table = gui.add_button("80 N table push", icon=viser.Icon.TABLE)
+            push = gui.add_button("Push from behind", icon=viser.Icon.HAND_STOP)
+            self.drag_stiffness = gui.add_slider(
+                "Shift-drag spring [N/m]",
+                50.0,
+                3000.0,
+                50.0,
+                float(self.panel.drag_settings.stiffness),
+            )
+        self.panel.gate.gate(
+            self.force_body,
+            *self.force_sliders,
+            self.force_duration,
+            self.force_live,
+            apply,
+            clear,
+            box,
+            table,
+            push,
+            self.drag_stiffness,
+        )
+
+        def on_slider(event: viser.GuiEvent) -> None:
+            if event.client is not None and self.force_live.value:
+                self.apply_slider_force(event)
+
+        for slider in self.force_sliders:
+            slider.on_update(on_slider)
+
+        @self.force_body.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            for slider in self.force_sliders:  # programmatic: no callback action
+                slider.value = 0.0
+
+        @apply.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.apply_slider_force(event)
+
+        @clear.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.panel.run(event, "Clear all", lambda s: s.clear_forces())
+            for slider in self.force_sliders:
+                slider.value = 0.0
+
+        @box.on_click
+        def _(event: viser.GuiEvent) -> None:
+            half = np.array([0.0, 0.0, BOX_FORCE / 2])
+            self.panel.run(event, "Box preset", _hands_preset(half))
+
+        @table.on_click
+        def _(event: viser.GuiEvent) -> None:
+            half = np.array([TABLE_FORCE / 2, 0.0, 0.0])
+            self.panel.run(event, "Table preset", _hands_preset(half))
+
+        @push.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.panel.run(
+                event,
+                "Push",
+                lambda s: s.add_force(
+                    "torso",
+                    [PUSH_FORCE, 0.0, 0.0],
+                    duration=PUSH_DURATION,
+                    source="preset:push",
+                    replace_same_source=True,
+                ),
+            )
+
+        @self.drag_stiffness.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if not self.panel.gate.allowed(event.client_id):
+                return
+            self.panel.drag_settings.stiffness = float(event.target.value)
+
+    def apply_slider_force(self, event: viser.GuiEvent) -> None:
+        """The sliders' force on the chosen body (replacing its previous one)."""
+        body = str(self.force_body.value)
+        force = [float(s.value) for s in self.force_sliders]
+        duration = float(self.force_duration.value) or None
+        source = gui_force_source(body)
+        if not any(force):
+            self.panel.run(event, "Clear", lambda s: s.clear_forces(source=source))
+            return
+        self.panel.run(
+            event,
+            "Force",
+            lambda s: s.add_force(
+                body,
+                force,
+                duration=duration,
+                source=source,
+                replace_same_source=True,
+            ),
+        )
+
+
+def _hands_preset(half: np.ndarray) -> Callable[[Simulation], None]:
+    """Both hands get ``half`` (3,) [N], replacing any earlier hand preset."""
+
+    def command(s: Simulation) -> None:
+        s.add_force("left_hand", half, source="preset:hands", replace_same_source=True)
+        s.add_force("right_hand", half, source="preset:hands")
+
+    return command

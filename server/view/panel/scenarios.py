@@ -1,0 +1,391 @@
+"""The "Scenario & contacts" folder: scenario picker and contact-switch buttons.
+
+=====================================  ===========================================
+GUI                                    JSON API
+=====================================  ===========================================
+Scenario dropdown + Load               ``POST /api/scenario {"name": …}``
+Contact-switch buttons                 ``POST /api/contacts/switch``
+Reasons, phase, α                      ``GET /api/contacts``
+"Right hand onto the wall"             ``POST /api/end_effectors/move``
+=====================================  ===========================================
+
+Loading goes through the lab's own ``load_scenario`` (the one the API calls, which
+also rebinds the 3-D view). The switch buttons follow
+:meth:`Simulation.contact_state`, polled by a small thread (:data:`POLL_HZ`,
+never the streaming thread: a new stance's GIWC can take the simulation thread
+a few tenths of a second): one button per candidate configuration other than the
+active one, enabled when it is reachable now, otherwise disabled with the reason
+written next to it.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import viser
+
+from server.core.errors import BalanceLabError
+from server.scenarios.loading import Scenario, load_scenario, scenario_names
+
+if TYPE_CHECKING:
+    from server.view.panel.control_panel import ControlPanel
+
+log = logging.getLogger(__name__)
+
+POLL_HZ = 1.0
+"""How often the switch buttons follow the contact state [Hz]: each poll costs
+the simulation thread ≈ 15 ms (the candidates' optimal CoMs), so 1.5 % of it."""
+MOVE_DURATION = 2.0
+"""Time the "hand onto the wall" move takes [s] (as in contact_switching.toml)."""
+REAL_ROBOT = "talos"
+SHORT = {
+    "left_foot": "left foot",
+    "right_foot": "right foot",
+    "left_hand": "left hand",
+    "right_hand": "right hand",
+}
+
+
+def configuration_label(configuration: Sequence[str]) -> str:
+    """Button text of a configuration, e.g. "Switch to left foot + right hand"."""
+    return "Switch to " + " + ".join(SHORT.get(n, n) for n in configuration)
+
+
+def scenario_label(name: str, spec: Scenario | None) -> str:
+    """Dropdown text: the name, flagged when the robot is not the stock TALOS."""
+    if spec is not None and spec.variant != REAL_ROBOT:
+        return f"{name} (NOT the real robot)"
+    return name
+
+
+def scenario_text(spec: Scenario | None, error: str | None = None) -> str:
+    """Markdown under the picker: the description and, for variants, a warning."""
+    if spec is None:
+        return f"⚠ cannot be loaded: {error}"
+    text = spec.description
+    if spec.variant != REAL_ROBOT:
+        text = (
+            f"⚠ **NOT the real robot**: model variant `{spec.variant}` (arm and "
+            "torso torque limits raised beyond stock TALOS).\n\n" + text
+        )
+    return text
+
+
+def hand_target(spec: Scenario | None) -> tuple[str, np.ndarray, str] | None:
+    """The scenario's first absolute ``move`` of a hand and what it reaches:
+    (end-effector, target (3,) [m], button text), or None."""
+    if spec is None:
+        return None
+    for event in spec.events:
+        p = event.params
+        if event.action != "move" or "target" not in p:
+            continue
+        name = str(p["end_effector"])
+        target = np.asarray(p["target"], dtype=float)
+        what = "its scenario target"
+        fixed = [o for o in spec.objects if o.fixed]
+        if fixed:
+            nearest = min(fixed, key=lambda o: _box_distance(o, target))
+            if _box_distance(nearest, target) < 0.05:
+                what = f"the {nearest.name}"
+        hand = SHORT.get(name, name)
+        return name, target, f"{hand[0].upper()}{hand[1:]} onto {what}"
+    return None
+
+
+def _box_distance(obj: Any, point: np.ndarray) -> float:
+    half = np.asarray(obj.size, dtype=float) / 2
+    d = np.abs(point - np.asarray(obj.position, dtype=float)) - half
+    return float(np.linalg.norm(np.maximum(d, 0.0)))
+
+
+class ScenarioControls:
+    """Picker, Load, the hand-to-target button and the contact-switch buttons."""
+
+    def __init__(self, panel: ControlPanel) -> None:
+        self.panel = panel
+        self.specs: dict[str, Scenario | None] = {}
+        self.errors: dict[str, str] = {}
+        for name in scenario_names():
+            try:
+                self.specs[name] = load_scenario(name)
+            except BalanceLabError as exc:
+                self.specs[name] = None
+                self.errors[name] = str(exc)
+        self.labels = {scenario_label(n, s): n for n, s in self.specs.items()}
+        self.switch_buttons: dict[tuple[str, ...], viser.GuiButtonHandle] = {}
+        self.last_contacts: dict[str, Any] | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._move: tuple[str, np.ndarray] | None = None
+        self._move_text = ""
+
+    def label_of(self, name: str) -> str:
+        return scenario_label(name, self.specs.get(name))
+
+    # -- construction --
+
+    def build(self) -> None:
+        gui = self.panel.server.gui
+        current = self.panel.sim.scenario
+        with gui.add_folder("Scenario & contacts") as folder:
+            self.folder = folder
+            options = tuple(self.labels) or (current,)
+            self.picker = gui.add_dropdown(
+                "Scenario",
+                options,
+                initial_value=self.label_of(current)
+                if self.label_of(current) in self.labels
+                else options[0],
+                hint="Files of scenarios/; loading resets the simulation.",
+            )
+            self.description = gui.add_markdown(
+                self._text_of(self.labels.get(self.picker.value, current))
+            )
+            self.load_button = gui.add_button(
+                "Load scenario", icon=viser.Icon.PLAYER_PLAY
+            )
+            self.move_button = gui.add_button(
+                "Hand onto the target", icon=viser.Icon.HAND_FINGER, visible=False
+            )
+            self.contacts_html = gui.add_html("<i>contacts…</i>")
+        self.panel.gate.gate(self.picker, self.load_button, self.move_button)
+        self._show_move_target()
+
+        @self.picker.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None and not self.panel.gate.allowed(
+                event.client_id
+            ):
+                return
+            name = self.labels.get(str(event.target.value))
+            if name is not None:
+                self.description.content = self._text_of(name)
+
+        @self.load_button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            name = self.labels.get(str(self.picker.value))
+            if name is None or not self.panel.gate.allowed(event.client_id):
+                return
+            self.load(event, name)
+
+        @self.move_button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if self._move is None:
+                return
+            name, target = self._move
+            self.panel.run(
+                event,
+                "Move",
+                lambda s: s.move_end_effector(name, target, MOVE_DURATION),
+            )
+
+    def _text_of(self, name: str) -> str:
+        return scenario_text(self.specs.get(name), self.errors.get(name))
+
+    def load(self, event: viser.GuiEvent, name: str) -> None:
+        """Load ``name`` through the lab (blocks this callback, not the stream)."""
+        gate = self.panel.gate
+        gate.set_enabled(self.load_button, False)
+        try:
+            if event.client is not None:
+                event.client.add_notification(
+                    f"Loading {name}…",
+                    "The simulation restarts with the new scene.",
+                    auto_close_seconds=4.0,
+                )
+            self.panel.load_scenario(name)
+        except BalanceLabError as exc:
+            self.panel.notify(event, "Load refused", str(exc))
+        except Exception as exc:  # a click must not kill the callback thread
+            log.exception("Loading scenario %s from the GUI failed", name)
+            self.panel.notify(event, "Load failed", repr(exc))
+        finally:
+            gate.set_enabled(self.load_button, True)
+
+    def on_rebind(self) -> None:
+        """Another scenario is shown (loaded here or through the API)."""
+        name = self.panel.sim.scenario
+        label = self.label_of(name)
+        if label in self.labels and self.picker.value != label:
+            self.picker.value = label
+        self.description.content = self._text_of(name)
+        self._show_move_target()
+        with self._lock:
+            for button in self.switch_buttons.values():
+                self.panel.gate.forget_handle(button)
+                button.remove()
+            self.switch_buttons = {}
+
+    def _show_move_target(self) -> None:
+        target = hand_target(getattr(self.panel.sim, "scenario_spec", None))
+        if target is None:
+            self._move = None
+            self.move_button.visible = False
+            return
+        name, point, text = target
+        self._move = (name, point)
+        self._move_text = text
+        self.move_button.label = text
+        self.move_button.visible = True
+
+    # -- the contact-switch buttons (poll thread) --
+
+    def start(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(
+            target=self._run, name="gui-contacts", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def _run(self) -> None:
+        while not self._stop.wait(1.0 / POLL_HZ):
+            try:
+                self.panel.gate.refresh()
+            except Exception:
+                log.exception("Refreshing the lecture-token gate failed")
+            sim = self.panel.sim
+            if not sim.running:  # contact_state must run in the simulation thread
+                continue
+            try:
+                state = sim.submit(lambda s: s.contact_state(), timeout=3.0)
+                self.show_contacts(state)
+            except (BalanceLabError, TimeoutError) as exc:  # e.g. a scenario loading
+                log.debug("contact state unavailable: %r", exc)
+            except Exception:  # never let the poller die
+                log.exception("Updating the contact-switch buttons failed")
+
+    def _untouched(
+        self, state: dict[str, Any], entries: list[dict[str, Any]]
+    ) -> list[dict[str, Any]]:
+        """Configurations with the scenario's hand while it is off its target:
+        shown disabled, so the class sees what becomes possible once it touches
+        (GET /api/contacts lists only end-effectors in contact)."""
+        if self._move is None or self._move[0] in state["in_contact"]:
+            return []
+        hand = self._move[0]
+        feet = [n for n in SHORT if n.endswith("_foot")]
+        known = {frozenset(e["configuration"]) for e in entries}
+        known.add(frozenset(state["active"]))
+        out = []
+        for subset in _feet_subsets(feet):
+            configuration = [*subset, hand]
+            if frozenset(configuration) in known:
+                continue
+            out.append(
+                {
+                    "configuration": configuration,
+                    "reachable": False,
+                    "reason": f'not in contact: {hand} (press "{self._move_text}")',
+                }
+            )
+        return out
+
+    def show_contacts(self, state: dict[str, Any]) -> None:
+        """Buttons and reasons for ``state`` (what GET /api/contacts reports)."""
+        gui = self.panel.server.gui
+        gate = self.panel.gate
+        entries = [
+            e
+            for e in state["configurations"]
+            if set(e["configuration"]) != set(state["active"])
+        ]
+        entries += self._untouched(state, entries)
+        entries.sort(key=lambda e: (len(e["configuration"]), e["configuration"]))
+        wanted = {tuple(e["configuration"]): e for e in entries}
+        with self._lock:
+            self.last_contacts = state
+            for key in [k for k in self.switch_buttons if k not in wanted]:
+                button = self.switch_buttons.pop(key)
+                gate.forget_handle(button)
+                button.remove()
+            for key, entry in wanted.items():
+                button = self.switch_buttons.get(key)
+                if button is None:
+                    with self.folder:
+                        button = gui.add_button(
+                            configuration_label(key),
+                            icon=viser.Icon.ARROWS_EXCHANGE,
+                            disabled=True,
+                        )
+                    button.on_click(
+                        lambda event, key=key: self.panel.run(
+                            event, "Switch", lambda s: s.start_contact_switch(key)
+                        )
+                    )
+                    self.switch_buttons[key] = button
+                    gate.gate(button)
+                hint = entry["reason"] or "reachable now: starts Algorithm 1"
+                if button.hint != hint:
+                    button.hint = hint
+                gate.set_enabled(button, bool(entry["reachable"]))
+        self.contacts_html.content = contacts_html(state, entries)
+
+
+def _feet_subsets(feet: Sequence[str]) -> list[tuple[str, ...]]:
+    return [
+        tuple(f for k, f in enumerate(feet) if mask >> k & 1)
+        for mask in range(1, 2 ** len(feet))
+    ]
+
+
+def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
+    """The contact summary: active stance, touching end-effectors, each candidate's
+    reachability (the reasons the disabled buttons have)."""
+
+    def names(items: Sequence[str]) -> str:
+        return ", ".join(SHORT.get(n, n) for n in items) or "—"
+
+    rows = [
+        ("balancing on", names(state["active"])),
+        ("in contact", names(state["in_contact"])),
+    ]
+    switch = state.get("switch")
+    if switch:
+        rows.append(
+            (
+                "switch",
+                f"{switch['phase']} · α = {float(switch['alpha']):.2f} → "
+                f"{names(switch['target'])}",
+            )
+        )
+    table = "".join(
+        f"<tr><td style='padding-right:0.8em;color:#57606a'>{k}</td><td>{v}</td></tr>"
+        for k, v in rows
+    )
+    items = "".join(
+        "<li>"
+        + (
+            f"<span style='color:#1a7f37'>✔</span> {names(e['configuration'])}"
+            if e["reachable"]
+            else f"<span style='color:#cf222e'>✘</span> {names(e['configuration'])}"
+            f": <i>{e['reason']}</i>"
+        )
+        + "</li>"
+        for e in entries
+    )
+    reasons = {e["reason"] for e in entries}
+    if len(entries) > 1 and len(reasons) == 1 and None not in reasons:
+        # one shared reason (a switch in progress): one line, not one per button
+        items = (
+            f"<li><span style='color:#cf222e'>✘</span> all: <i>{reasons.pop()}</i></li>"
+        )
+    if not entries:
+        items = "<li><i>no other configuration: only the feet touch anything</i></li>"
+    return (
+        "<div style='font-size:0.85em'>"
+        f"<table>{table}</table>"
+        "<div style='margin-top:0.3em'><b>Contact switch (Algorithm 1)</b></div>"
+        f"<ul style='margin:0.2em 0 0 1.2em;padding:0'>{items}</ul></div>"
+    )

@@ -1,0 +1,428 @@
+"""The browser view: TALOS and its world in viser, streamed from the snapshots.
+
+:class:`SceneView` owns the scene and one streaming thread. It composes the
+robot meshes (nodes from server/robot/scene_geometry.py, poses written by
+server/view/pose_streaming.py), the control panel (server/view/panel/control_panel.py), the overlays
+(server/view/overlays/toggles.py), drag-to-push (server/view/drag_push.py) and the live plots
+(server/view/live_plots.py).
+
+Performance rules (viser's): scene nodes are created once — one mesh handle per
+MuJoCo body, all the body's visual geoms merged — and only their poses change,
+grouped in one ``server.atomic()`` per frame, at :data:`STREAM_HZ`; a body whose
+pose moved less than :data:`POSE_TOLERANCE` is not resent. Overlays update at
+:data:`OVERLAY_HZ`, plots at their own rate, the status at :data:`STATUS_HZ`. The
+streaming thread only reads :attr:`Simulation.snapshot` and immutable controller
+objects; it never touches MuJoCo data, and all viewers share its output (no
+per-viewer work).
+
+:meth:`SceneView.rebind` switches the view to another :class:`Simulation` (scenario
+loading builds a new one with other scene objects): the body meshes are rebuilt,
+the GUI stays.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+import mujoco
+import numpy as np
+import numpy.typing as npt
+import viser
+
+from server.robot.model_loading import load_models
+from server.robot.scene_geometry import BodyNode, scene_tree, static_world_boxes
+from server.scenarios.loading import load_scenario
+from server.sim import external_forces
+from server.sim.loop import Simulation
+from server.view.drag_push import DragPush
+from server.view.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
+from server.view.overlays.frame import Frame, SiteTable, derive_frame
+from server.view.overlays.toggles import DEFAULT_ROBOT_OPACITY, Overlays
+from server.view.panel.control_panel import ControlPanel
+from server.view.pose_streaming import (
+    PoseWriter,
+    relative_poses,
+    resend_label_positions,
+)
+
+log = logging.getLogger(__name__)
+FloatArray = npt.NDArray[np.float64]
+
+STREAM_HZ = 30.0
+"""Pose streaming rate [Hz] (viser recommends 30–60; poses are most of the
+traffic: ≈ 100 bytes per moving body and frame)."""
+OVERLAY_HZ = 15.0
+"""Overlay refresh rate [Hz] (≈ 20 small messages per refresh and viewer)."""
+STATUS_HZ = 4.0
+"""Status panel refresh rate [Hz]."""
+VIEWER_FRAME_BUDGET = 240.0
+"""Viewer-frames per second the stream may send in all [1/s]. viser serializes and
+sends every frame to every viewer in this process, next to the simulation (one
+GIL): with 20 viewers at 30 Hz its thread took ~25 % of a core and the simulation
+fell to 0.6 × real time (py-spy, bench_load). Above 8 viewers the pose and overlay
+rates drop so that viewers × rate stays within this budget (12 Hz at 20 viewers)."""
+MIN_STREAM_HZ = 12.0
+"""The pose rate never drops below this [Hz]."""
+
+
+def stream_rate(viewers: int) -> float:
+    """Pose rate [Hz] for ``viewers`` connected clients (see VIEWER_FRAME_BUDGET)."""
+    if viewers <= 0:
+        return STREAM_HZ
+    return max(MIN_STREAM_HZ, min(STREAM_HZ, VIEWER_FRAME_BUDGET / viewers))
+
+
+POSE_TOLERANCE = (5e-4, 4e-4)
+"""A node is resent when its position in its parent moved more than 0.5 mm or
+its relative quaternion changed by more than 4e-4 (≈ 0.05°; a chain of 7 joints
+then errs by < 0.4°, 4 mm at the hand): a still robot costs no bandwidth."""
+REFRESH_PERIOD = 1.0
+"""Every this many seconds [s] all nodes are brought exactly up to date."""
+SKY_LIGHT = 2.0
+"""Hemisphere light intensity (with viser's default directional lights)."""
+OBJECT_OPACITY = 0.55
+"""Scene objects (tables, walls, boxes) are see-through: from the default camera
+the wall of contact_switching hides the hand on it, the table of table_push the
+hands and the GIWC slice."""
+LABEL_PERIOD = 3.0
+"""Every this many seconds [s] the text labels are resent (see
+:meth:`SceneView.resend_labels`)."""
+CAMERA_POSITION = (2.75, -2.45, 2.0)
+CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
+CAMERA_FOV = 0.85
+"""Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
+
+
+class SceneView:
+    """Builds the viser scene once and streams poses, overlays, plots and status."""
+
+    def __init__(
+        self, server: viser.ViserServer, sim: Simulation, lab: Any | None = None
+    ) -> None:
+        self.server = server
+        self.sim = sim
+        self._lab = lab
+        """The :class:`~server.app.lab.BalanceLab` (scenario loading, lecture token)."""
+        self._lock = threading.RLock()
+        """Held while a frame is pushed and while rebinding (never across frames)."""
+        server.scene.set_up_direction("+z")
+        # Image-based lighting (viser's default environment map) makes a frame ~10x
+        # slower in software WebGL and on weak GPUs; plain lights look as clear.
+        server.scene.configure_environment_map(None)
+        server.scene.add_light_hemisphere(
+            "/lights/sky",
+            sky_color=(255, 255, 255),
+            ground_color=(150, 150, 160),
+            intensity=SKY_LIGHT,
+        )
+        server.scene.add_box(
+            "/floor/plane",
+            dimensions=(8.0, 8.0, 0.01),
+            color=(236, 239, 243),
+            position=(0, 0, -0.0051),
+            cast_shadow=False,  # a floor shadowing itself turns grey in patches
+        )
+        server.scene.add_grid(
+            "/floor/grid",
+            width=8.0,
+            height=8.0,
+            cell_size=0.25,
+            section_size=1.0,
+            position=(0, 0, 0.0),
+        )
+        self.overlays = Overlays(server)
+        self.robot_opacity = DEFAULT_ROBOT_OPACITY
+        self.overlays.on_robot_opacity = self.set_robot_opacity
+        self.plots = LivePlots(server)
+        self.drag = DragPush(
+            server, lambda: self.sim, lambda: self.overlays.push_newtons_per_metre
+        )
+        self.panel = ControlPanel(
+            server,
+            lambda: self.sim,
+            self.overlays.build_gui,
+            self._build_plots,
+            self.drag,
+            get_token=self._token,
+        )
+        self.panel.load_scenario = self.load_scenario
+        self.drag.allowed = self.panel.gate.allowed
+        # the overlays and the lesson shown are shared by all viewers: the
+        # teacher's choice on the projector, gated like the controls
+        self.overlays.allowed = self.panel.gate.allowed
+        self.panel.gate.gate(*self.overlays.controls)
+        if lab is not None:
+            self.attach_lab(lab)
+        self._poses = PoseWriter()
+        self._nodes: list[BodyNode] = []
+        self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
+        self._static: list[viser.SceneNodeHandle] = []
+        self._scene_version = getattr(sim, "scene_version", 0)
+        self._build_bodies()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames_sent = 0
+        self.last_frame: Frame | None = None
+        self.frame_seconds = 0.0
+        """Wall time of the last full iteration of the stream loop [s]."""
+        self.busy_seconds = 0.0
+        """CPU time the streaming thread has used so far [s] (benchmarks)."""
+        server.on_client_connect(self._on_connect)
+
+    # -- the lab: scenario loading and the lecture token --
+
+    def attach_lab(self, lab: Any) -> None:
+        """Use ``lab``'s scenario loader and lecture token (``lab.config.token``,
+        checked by ``lab.token_matches`` when it has one)."""
+        self._lab = lab
+        self.panel.gate.set_matcher(getattr(lab, "token_matches", None))
+        self.panel.gate.refresh()  # gate (or open) the controls right away
+
+    def _token(self) -> str | None:
+        config = getattr(self._lab, "config", None)
+        token = getattr(config, "token", None)
+        return str(token) if token else None
+
+    def load_scenario(self, name: str) -> None:
+        """Load scenario ``name`` the way ``POST /api/scenario`` does."""
+        if self._lab is not None:
+            self._lab.load_scenario(name)  # rebinds this view
+            return
+        scenario = load_scenario(name)
+        models = load_models(scenario.variant, scenario.objects)
+        self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
+        self.rebind(self.sim)
+
+    def _build_plots(self, folder: viser.GuiFolderHandle) -> None:
+        self.plots.set_container(folder)
+        self.plots.build_gui()
+
+    # -- bodies --
+
+    def _build_bodies(self) -> None:
+        """The kinematic tree of the current model; drag bindings on the robot.
+
+        Each node carries its pose relative to its parent node: across a hinge the
+        relative position is constant, so a moving link costs one orientation
+        message per frame instead of a position and an orientation.
+        """
+        sim = self.sim
+        model = sim.model
+        robot_root = mujoco.mj_name2id(
+            model, mujoco.mjtObj.mjOBJ_BODY, sim.models.config.base_link
+        )
+        self._nodes = scene_tree(model, robot_root)
+        self._handles = []
+        drag_targets = {}
+        scene = self.server.scene
+        for node in self._nodes:
+            if node.vertices is None:
+                handle = scene.add_frame(node.name, show_axes=False)
+            else:
+                handle = scene.add_mesh_simple(
+                    node.name,
+                    vertices=node.vertices,
+                    faces=node.faces,
+                    color=node.color,
+                    flat_shading=False,
+                    opacity=self._robot_opacity_prop()
+                    if node.in_robot
+                    else OBJECT_OPACITY,
+                )
+                if node.in_robot:
+                    drag_targets[node.link] = (handle, node.body_id)
+            self._handles.append((node.body_id, handle))
+        for name, size, pos, colour in static_world_boxes(model):
+            self._static.append(
+                scene.add_box(
+                    f"/objects/static/{name}",
+                    dimensions=tuple(size),
+                    color=colour,
+                    position=pos,
+                    opacity=OBJECT_OPACITY,
+                )
+            )
+        self.drag.attach(drag_targets)
+        self._node_bodies = np.array([n.body_id for n in self._nodes], dtype=np.intp)
+        self._node_parents = np.array([n.parent_id for n in self._nodes], dtype=np.intp)
+        self._nbody = model.nbody
+        self._sent_pos = np.full((len(self._nodes), 3), np.inf)
+        self._sent_quat = np.full((len(self._nodes), 4), np.inf)
+        self._last_refresh = 0.0
+        self._sites = SiteTable.from_model(model, dict(external_forces.BODY_ALIASES))
+
+    def _robot_opacity_prop(self) -> float | None:
+        return None if self.robot_opacity >= 1.0 else self.robot_opacity
+
+    def set_robot_opacity(self, opacity: float) -> None:
+        """Robot meshes' opacity in (0, 1] (1 = opaque)."""
+        self.robot_opacity = opacity
+        with self._lock, self.server.atomic():
+            for node, (_, handle) in zip(self._nodes, self._handles, strict=True):
+                if node.in_robot and node.vertices is not None:
+                    handle.opacity = self._robot_opacity_prop()
+
+    def _remove_bodies(self) -> None:
+        for _, handle in reversed(self._handles):  # children before parents
+            handle.remove()
+        for handle in self._static:
+            handle.remove()
+        self._handles = []
+        self._static = []
+
+    def rebind(self, sim: Simulation) -> None:
+        """Show ``sim`` instead of the current simulation: new meshes, same GUI.
+
+        Also right after ``sim`` reloaded its model in place (``scene_version``
+        changed); a call for what is already shown does nothing.
+        """
+        version = getattr(sim, "scene_version", 0)
+        if sim is self.sim and version == self._scene_version and self._handles:
+            return
+        self.drag.cancel()
+        with self._lock:
+            self.sim = sim
+            self._remove_bodies()
+            self._build_bodies()
+            self._scene_version = version
+            self.overlays.set_stance((), None, 1.0)
+            self.plots.clear()
+            self.panel.on_rebind(sim)
+        log.info("3-D view rebound to scenario '%s'", sim.scenario)
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        self.panel.on_connect(client)
+        client.camera.position = CAMERA_POSITION
+        client.camera.look_at = CAMERA_LOOK_AT
+        client.camera.up_direction = (0.0, 0.0, 1.0)
+        client.camera.fov = CAMERA_FOV
+
+    def resend_labels(self) -> None:
+        """Resend the overlay text labels to each viewer (see
+        :func:`~server.view.pose_streaming.resend_label_positions`)."""
+        labels = [
+            h
+            for handles in self.overlays.nodes.values()
+            for h in handles
+            if isinstance(h, viser.LabelHandle) and h.visible
+        ]
+        resend_label_positions(self.server, labels)
+
+    # -- the streaming thread --
+
+    def start(self) -> None:
+        self._stop.clear()
+        self.drag.start()
+        self.panel.scenarios.start()
+        self._thread = threading.Thread(
+            target=self._run, name="viser-stream", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        self.drag.stop(timeout)
+        self.panel.scenarios.stop(timeout)
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def _run(self) -> None:
+        self.overlay_period = 1.0 / OVERLAY_HZ
+        last = {
+            "overlay": 0.0,
+            "status": 0.0,
+            "sample": 0.0,
+            "push": 0.0,
+            "labels": 0.0,
+        }
+        next_frame = time.monotonic()
+        while not self._stop.is_set():
+            start = time.monotonic()
+            rate = stream_rate(len(self.server.get_clients()))
+            period = 1.0 / rate
+            self.overlay_period = STREAM_HZ / (rate * OVERLAY_HZ)
+            try:
+                with self._lock, self.server.atomic():
+                    self._iteration(start, last)
+            except Exception:  # a viewer hiccup must never stop the stream
+                log.exception("Streaming a frame failed")
+            self.frame_seconds = time.monotonic() - start
+            self.busy_seconds = time.thread_time()
+            next_frame += period
+            delay = next_frame - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_frame = time.monotonic()
+
+    def _iteration(self, now: float, last: dict[str, float]) -> None:
+        if getattr(self.sim, "scene_version", 0) != self._scene_version:
+            self.rebind(self.sim)  # the simulation reloaded its model in place
+        self.push_frame()
+        frame = None
+        if now - last["overlay"] >= self.overlay_period:
+            frame = self.update_overlays()
+            last["overlay"] = now
+        if frame is not None and now - last["sample"] >= 1.0 / SAMPLE_HZ:
+            self.plots.sample(
+                frame, self.sim.snapshot.controller.get("candidate_potentials")
+            )
+            last["sample"] = now
+        if now - last["push"] >= 1.0 / PUSH_HZ:
+            self.plots.push()
+            last["push"] = now
+        if now - last["labels"] >= LABEL_PERIOD:
+            self.resend_labels()
+            last["labels"] = now
+        if now - last["status"] >= 1.0 / STATUS_HZ:
+            self.panel.update_status(self.sim.snapshot, self.last_frame)
+            last["status"] = now
+
+    def push_frame(self) -> None:
+        """Send the node poses that changed since they were last sent (one batch).
+
+        Poses are relative to the parent node. Every :data:`REFRESH_PERIOD` the
+        tolerance drops to zero, so a robot that came to rest is shown exactly.
+        """
+        snap = self.sim.snapshot
+        if len(snap.body_xpos) != self._nbody:
+            return  # a model change is being rebound
+        pos, quat = relative_poses(
+            snap.body_xpos, snap.body_xquat, self._node_bodies, self._node_parents
+        )
+        now = time.monotonic()
+        exact = now - self._last_refresh >= REFRESH_PERIOD
+        if exact:
+            self._last_refresh = now
+        tol_p, tol_q = (1e-7, 1e-7) if exact else POSE_TOLERANCE
+        moved_p = np.abs(pos - self._sent_pos).max(axis=1) > tol_p
+        moved_q = np.abs(quat - self._sent_quat).max(axis=1) > tol_q
+        with self.server.atomic():
+            for k in np.flatnonzero(moved_p | moved_q):
+                handle = self._handles[k][1]
+                self._poses.write(
+                    handle,
+                    pos[k] if moved_p[k] else None,
+                    quat[k] if moved_q[k] else None,
+                )
+        self._sent_pos[moved_p] = pos[moved_p]
+        self._sent_quat[moved_q] = quat[moved_q]
+        self.frames_sent += 1
+
+    def update_overlays(self) -> Frame | None:
+        """Derive this instant's overlay quantities and move the overlay nodes."""
+        sim = self.sim
+        snap = sim.snapshot
+        if len(snap.body_xpos) != self._nbody:
+            return None
+        ctrl = sim.controller_view()
+        self.overlays.set_stance(ctrl.contacts, ctrl.giwc, ctrl.mass)
+        frame = derive_frame(snap, self._sites, self.overlays.stance, float(ctrl.k_b))
+        with self.server.atomic():
+            self.overlays.update(frame)
+        self.last_frame = frame
+        return frame
