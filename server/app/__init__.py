@@ -1,1 +1,3 @@
-"""Wiring and entry points: the lab (simulation + view + API), the command line, headless scenario runs."""
+"""Wiring and entry points: the lab (simulation + view + API), the command line,
+headless scenario runs.
+"""

@@ -1,1 +1,3 @@
-"""The balance controller: wrench-distribution QP (eq. 4-6), CoM law (eq. 15), interaction compliances, torques (eq. 7), contact switching (Algorithm 1)."""
+"""The balance controller: wrench-distribution QP (eq. 4-6), CoM law (eq. 15),
+interaction compliances, torques (eq. 7), contact switching (Algorithm 1).
+"""

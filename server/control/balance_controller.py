@@ -34,7 +34,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from server.control.com_law import (
     giwc_force_xy,
@@ -51,12 +50,12 @@ from server.control.stance import contact_models, cross3, stance_potential
 from server.control.torque_mapping import TorqueMapping
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
 from server.core.errors import CommandError
+from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 
 log = logging.getLogger(__name__)
-FloatArray = npt.NDArray[np.float64]
 GRAVITY = 9.81
 
 

@@ -22,14 +22,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import numpy.typing as npt
 import pinocchio as pin
 
 from server.control.config import BalanceGains
 from server.core.errors import CommandError
+from server.core.types import FloatArray
 from server.stability.balance_potential import BalancePotential
 
-FloatArray = npt.NDArray[np.float64]
 OUTSIDE_STEP = 0.05
 """Step down the constraint violation when H has no minimizer [m]."""
 

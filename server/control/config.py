@@ -12,11 +12,9 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
 import numpy as np
-import numpy.typing as npt
 
 from server.core.errors import CommandError
-
-FloatArray = npt.NDArray[np.float64]
+from server.core.types import FloatArray
 
 Mode = Literal["giwc", "com_compliance"]
 MODES: tuple[str, ...] = ("giwc", "com_compliance")

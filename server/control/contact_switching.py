@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import numpy.typing as npt
 
-FloatArray = npt.NDArray[np.float64]
+from server.core.types import FloatArray
+
 Phase = Literal["approach", "blend", "settle", "done"]
 
 BLEND_DURATION = 3.0

@@ -18,13 +18,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-import numpy.typing as npt
 import pinocchio as pin
 
 from server.control.config import BalanceGains, EndEffector
 from server.robot.dynamics import RobotDynamics
 
-FloatArray = npt.NDArray[np.float64]
 Wrench6 = tuple[float, float, float, float, float, float]
 
 

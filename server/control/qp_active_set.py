@@ -19,7 +19,8 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-FloatArray = npt.NDArray[np.float64]
+from server.core.types import FloatArray
+
 IntArray = npt.NDArray[np.intp]
 
 PRIMAL_TOLERANCE = 1e-9

@@ -15,16 +15,14 @@ from collections.abc import Collection, Sequence
 from dataclasses import fields, replace
 
 import numpy as np
-import numpy.typing as npt
 
 from server.control.config import FOOT_CONTACT, HAND_CONTACT, EndEffector
 from server.core.errors import CommandError
+from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 from server.stability.giwc import compute_giwc, stance_normalization
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def contact_models(

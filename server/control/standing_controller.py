@@ -17,11 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

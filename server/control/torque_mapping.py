@@ -30,9 +30,9 @@ import numpy.typing as npt
 from scipy.linalg.lapack import dposv
 
 from server.control.config import BalanceGains
+from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 
-FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 Configuration = tuple[tuple[str, ...], tuple[str, ...]]
 """(balancing end-effectors in QP order, interaction end-effectors)."""

@@ -67,8 +67,8 @@ import piqp
 from scipy.spatial import ConvexHull, QhullError
 
 from server.control.qp_active_set import ActiveSetShortcut
+from server.core.types import FloatArray
 
-FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 QPStatus = Literal["ok", "relaxed", "failed", "no_contacts"]
 

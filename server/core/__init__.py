@@ -1,1 +1,3 @@
-"""Shared ground: errors, paths, typing and small spatial helpers. Imports nothing of the lab."""
+"""Shared ground: errors, paths, typing and small spatial helpers. Imports nothing of
+the lab.
+"""

@@ -1,1 +1,3 @@
-"""Polyhedral cones and polytopes of wrenches: V/H-representations, Minkowski sums, LPs. Pure numpy/scipy/cdd."""
+"""Polyhedral cones and polytopes of wrenches: V/H-representations, Minkowski sums,
+LPs. Pure numpy/scipy/cdd.
+"""

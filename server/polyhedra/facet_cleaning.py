@@ -18,14 +18,13 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import (
     VRep,
     first_of_equal_rows,
     merge_duplicate_rows,
     support_function,
 )
-
-FloatArray = npt.NDArray[np.float64]
 
 TIGHT_TOLERANCE = 1e-9
 """Slack (in units of the scaled polyhedron, size ~1) under which a generator is on a

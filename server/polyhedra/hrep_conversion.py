@@ -40,15 +40,13 @@ from typing import Literal
 
 import cdd
 import numpy as np
-import numpy.typing as npt
 from scipy.spatial import ConvexHull, QhullError
 
 from server.core.errors import GeometryError
+from server.core.types import FloatArray
 from server.polyhedra.facet_cleaning import clean_facets, dedupe_rows
 from server.polyhedra.linear_programs import solve_lp
 from server.polyhedra.wrench_polyhedra import HRep, VRep, minkowski_sum_vrep
-
-FloatArray = npt.NDArray[np.float64]
 
 RANK_TOLERANCE = 1e-9
 """Relative singular value below which a direction is dropped from an affine hull."""

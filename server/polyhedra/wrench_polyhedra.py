@@ -24,9 +24,8 @@ import numpy as np
 import numpy.typing as npt
 
 from server.core.errors import GeometryError
+from server.core.types import FloatArray
 from server.polyhedra.linear_programs import solve_lp
-
-FloatArray = npt.NDArray[np.float64]
 
 DUPLICATE_TOLERANCE = 1e-7
 """Max-norm distance between unit normals under which two rows count as one face;

@@ -21,12 +21,11 @@ end-effector frames' placements are updated (``getFrameJacobian`` writes them):
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 import pinocchio as pin
 
 from server.core.errors import ModelError
+from server.core.types import FloatArray
 
-FloatArray = npt.NDArray[np.float64]
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 

@@ -16,9 +16,8 @@ import numpy as np
 import numpy.typing as npt
 import trimesh
 
+from server.core.types import FloatArray
 from server.robot.model_loading import COLLISION_GROUP, VISUAL_GROUP
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-import numpy.typing as npt
 import pinocchio as pin
 
 from server.core.errors import ModelError
+from server.core.types import FloatArray
 from server.robot.model_loading import ROOT_JOINT
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def quat_wxyz_to_xyzw(quat_wxyz: FloatArray) -> FloatArray:

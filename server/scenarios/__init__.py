@@ -1,1 +1,3 @@
-"""Scenario files (scenarios/*.toml) parsed into typed specs, and the lessons shown beside them."""
+"""Scenario files (scenarios/*.toml) parsed into typed specs, and the lessons shown
+beside them.
+"""

@@ -15,11 +15,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
 from server.core.errors import BalanceLabError, CommandError
-
-FloatArray = npt.NDArray[np.float64]
+from server.core.types import FloatArray
 
 
 class ContactStateMixin:

@@ -12,11 +12,9 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-import numpy.typing as npt
 
 from server.core.errors import CommandError
-
-FloatArray = npt.NDArray[np.float64]
+from server.core.types import FloatArray
 
 MAX_FORCE = 2500.0
 """Largest accepted force magnitude [N] (about 2.8 times TALOS's weight)."""

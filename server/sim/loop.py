@@ -25,7 +25,6 @@ from typing import Any, TypeVar
 
 import mujoco
 import numpy as np
-import numpy.typing as npt
 
 from server.control.balance_controller import (
     BalanceController,
@@ -34,6 +33,7 @@ from server.control.balance_controller import (
 )
 from server.control.standing_controller import StandingController
 from server.core.errors import CommandError
+from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.robot.model_loading import RobotModels, start_configuration
 from server.robot.state_mapping import StateMap
@@ -53,7 +53,6 @@ from server.sim.values import ControllerView, StateSnapshot, Status, frozen_copy
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
-FloatArray = npt.NDArray[np.float64]
 
 FALL_CHECK_PERIOD = 10
 """Ticks between fall checks (a fall takes hundreds of ms; the check scans contacts)."""

@@ -9,12 +9,11 @@ import logging
 import math
 
 import numpy as np
-import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.sim.values import frozen_copy
 
 log = logging.getLogger("server.sim.loop")
-FloatArray = npt.NDArray[np.float64]
 
 FALL_HEIGHT_RATIO = 0.6
 """Fallen when the base is below this share of its start height."""

@@ -13,7 +13,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-FloatArray = npt.NDArray[np.float64]
+from server.core.types import FloatArray
+
 Status = Literal["standing", "fallen", "fault", "paused"]
 """``fault``: the controller fails and safe torques are applied (see
 ``controller_fault``); physics faults reset at once and show in ``last_fault``."""

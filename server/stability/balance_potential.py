@@ -36,11 +36,9 @@ import numpy as np
 import numpy.typing as npt
 
 from server.core.errors import GeometryError
+from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import chebyshev_center
 from server.stability.giwc import GRAVITY, Giwc
-
-FloatArray = npt.NDArray[np.float64]
-
 
 # --- interaction wrenches ------------------------------------------------------------
 

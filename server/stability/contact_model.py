@@ -49,9 +49,9 @@ import numpy as np
 import numpy.typing as npt
 
 from server.core.errors import ContactError
+from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import VRep
 
-FloatArray = npt.NDArray[np.float64]
 Torsion = Literal["exact", "paper"]
 
 ROTATION_TOLERANCE = 1e-6

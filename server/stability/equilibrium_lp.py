@@ -14,11 +14,10 @@ import numpy as np
 import numpy.typing as npt
 
 from server.core.errors import GeometryError
+from server.core.types import FloatArray
 from server.polyhedra.linear_programs import solve_lp
 from server.stability.contact_model import Contact
 from server.stability.giwc import GRAVITY
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

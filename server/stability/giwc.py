@@ -62,6 +62,7 @@ import numpy as np
 import numpy.typing as npt
 
 from server.core.errors import ContactError, GeometryError
+from server.core.types import FloatArray
 from server.polyhedra.hrep_conversion import hrep_from_vrep, minkowski_sum
 from server.polyhedra.wrench_polyhedra import (
     HRep,
@@ -72,7 +73,6 @@ from server.polyhedra.wrench_polyhedra import (
 )
 from server.stability.contact_model import Contact, skew, wrench_contact_to_world
 
-FloatArray = npt.NDArray[np.float64]
 GiwcMethod = Literal["fast", "exact"]
 
 GRAVITY = 9.81

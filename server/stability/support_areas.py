@@ -38,12 +38,11 @@ import trimesh
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError, cKDTree
 
 from server.core.errors import GeometryError
+from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import HRep, chebyshev_center, vrep_from_hrep
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact, skew
 from server.stability.giwc import GRAVITY, Giwc
-
-FloatArray = npt.NDArray[np.float64]
 
 MIN_RADIUS = 1e-9
 """Chebyshev radius (relative to the box size) under which a set counts as empty."""

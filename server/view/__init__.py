@@ -1,1 +1,3 @@
-"""The browser view (viser): robot and scene, pose streaming, drag-to-push, plots, overlays and the control panel. Reads the simulation only through its handle."""
+"""The browser view (viser): robot and scene, pose streaming, drag-to-push, plots,
+overlays and the control panel. Reads the simulation only through its handle.
+"""

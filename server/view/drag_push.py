@@ -32,11 +32,11 @@ import numpy.typing as npt
 import viser
 
 from server.core.errors import BalanceLabError
+from server.core.types import FloatArray
 from server.sim.loop import Simulation
 from server.view.overlays.geometry import COLOURS, point_in_body, point_in_world
 
 log = logging.getLogger(__name__)
-FloatArray = npt.NDArray[np.float64]
 
 PUSH_HZ = 30.0
 """Rate at which the spring force is recomputed and sent [Hz]."""

@@ -14,8 +14,9 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
+from server.core.types import FloatArray
+
 log = logging.getLogger(__name__)
-FloatArray = npt.NDArray[np.float64]
 
 
 def quat_multiply(a: FloatArray, b: FloatArray) -> FloatArray:

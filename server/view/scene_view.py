@@ -29,7 +29,6 @@ from typing import Any
 
 import mujoco
 import numpy as np
-import numpy.typing as npt
 import viser
 
 from server.robot.model_loading import load_models
@@ -49,7 +48,6 @@ from server.view.pose_streaming import (
 )
 
 log = logging.getLogger(__name__)
-FloatArray = npt.NDArray[np.float64]
 
 STREAM_HZ = 30.0
 """Pose streaming rate [Hz] (viser recommends 30–60; poses are most of the

@@ -11,8 +11,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.stability.contact_model import Contact
 from server.view.overlays.frame import Frame
 from server.view.overlays.geometry import (
@@ -27,8 +27,6 @@ from server.view.overlays.nodes import (
     rounded,
     segments_or_empty,
 )
-
-FloatArray = npt.NDArray[np.float64]
 
 MAX_LABELS = 6
 """External-force labels kept in the scene (one per force)."""

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
-import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.sim.values import StateSnapshot
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
@@ -31,8 +31,6 @@ from server.view.overlays.geometry import (
     total_wrench_at_origin,
     zmp,
 )
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -14,11 +14,11 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact, move_moment_point
 from server.stability.support_areas import potential_grid, zmp_of_wrench
 
-FloatArray = npt.NDArray[np.float64]
 Rgb = tuple[int, int, int]
 
 # --- constants ---------------------------------------------------------------------

@@ -13,15 +13,13 @@ or the CoM moved.
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.stability.giwc import GRAVITY
 from server.stability.support_areas import force_slice_mesh
 from server.view.overlays.frame import Frame, Stance
 from server.view.overlays.geometry import COLOURS, mesh_feature_edges
 from server.view.overlays.nodes import NodeRegistry, rounded
-
-FloatArray = npt.NDArray[np.float64]
 
 SLICE_NEWTONS_PER_METRE = 1500.0
 """Drawing scale of the GIWC force slice: 1 m = 1500 N."""

@@ -10,8 +10,8 @@ throttles that).
 from __future__ import annotations
 
 import numpy as np
-import numpy.typing as npt
 
+from server.core.types import FloatArray
 from server.stability.support_areas import static_com_polygon
 from server.view.overlays.frame import Frame, Stance
 from server.view.overlays.geometry import (
@@ -36,8 +36,6 @@ from server.view.overlays.nodes import (
     rounded,
     segments_or_empty,
 )
-
-FloatArray = npt.NDArray[np.float64]
 
 LEVEL_RATIOS = (1.1, 1.3, 1.7, 2.5, 4.0)
 """Level sets drawn at H = ratio × min H."""

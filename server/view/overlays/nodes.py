@@ -15,9 +15,8 @@ import numpy as np
 import numpy.typing as npt
 import viser
 
+from server.core.types import FloatArray
 from server.view.overlays.geometry import Rgb
-
-FloatArray = npt.NDArray[np.float64]
 
 MAP_SCALE = 2.5
 """Magnification of the floor map."""

@@ -1,1 +1,3 @@
-"""The control panel of the 3-D view: status, controls, forces, scenarios and contact switches, the lecture token gate."""
+"""The control panel of the 3-D view: status, controls, forces, scenarios and contact
+switches, the lecture token gate.
+"""
