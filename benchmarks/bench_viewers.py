@@ -45,7 +45,8 @@ def _free_port() -> int:
 
 
 def _measure(count: int) -> dict[str, float]:
-    from server.app.lab import BalanceLab, LabConfig
+    from server.sim.commands import AddForce
+from server.app.lab import BalanceLab, LabConfig
 
     config = replace(LabConfig(), api_port=_free_port(), viser_port=_free_port())
     lab = BalanceLab(config)
@@ -56,12 +57,9 @@ def _measure(count: int) -> dict[str, float]:
         t0 = time.monotonic()
         while not stop.wait(0.1):
             fx = WIGGLE * math.sin(2 * math.pi * 0.5 * (time.monotonic() - t0))
-            lab.sim.submit(
-                lambda s, fx=fx: s.add_force(
-                    "right_hand",
-                    [fx, 0.0, 0.0],
-                    source="bench",
-                    replace_same_source=True,
+            lab.sim.run(
+                AddForce(
+                    "right_hand", (fx, 0.0, 0.0), source="bench", replaces=("bench",)
                 )
             )
 

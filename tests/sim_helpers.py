@@ -56,7 +56,7 @@ def ramp_hand_force(sim: Simulation, total_force_x: float, ramp_s: float = 1.0) 
                 [0.5 * total_force_x * k / steps, 0.0, 0.0],
                 point=[0.0, 0.0, -0.05],  # at the hand frame (models/talos.toml)
                 source=hand,
-                replace_same_source=True,
+                replaces=(hand,),
             )
         sim.step(10)
 

@@ -251,8 +251,6 @@ def equilibrium(body: EquilibriumRequest) -> EquilibriumResponse | JSONResponse:
     """Static equilibrium of a stance: exact feasibility, GIWC margin, H, argmin H."""
     try:
         return _analyse(body)
-    except BalanceLabError as exc:
+    except BalanceLabError as exc:  # the stance is refused (a client error)
         return _refuse(str(exc))
-    except Exception as exc:  # never a 500: report what failed
-        log.exception("equilibrium analysis failed")
-        return _refuse(f"analysis failed ({type(exc).__name__}): {exc}")
+    # anything else is a server bug: FastAPI answers 500 and logs the traceback

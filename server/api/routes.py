@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Callable
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
 from typing import Any
@@ -30,14 +29,26 @@ from server.api.models import (
     SimulationSettings,
     SwitchRequest,
 )
-from server.control.balance_controller import MODES
+from server.control.config import MODES
 from server.core.access_token import TokenMiddleware
-from server.core.errors import BalanceLabError, CommandError, SimulationUnavailable
+from server.core.errors import BalanceLabError, SimulationUnavailable
 from server.core.paths import WEB_DIR
 from server.scenarios.lessons import lessons_html
 from server.scenarios.loading import load_scenario, scenario_names
-from server.sim.external_forces import BODY_ALIASES
-from server.sim.loop import Simulation
+from server.sim.commands import (
+    AddForce,
+    ClearForces,
+    Command,
+    ConfigureController,
+    GetContactState,
+    LoadScenario,
+    MoveEndEffector,
+    Reset,
+    SetPaused,
+    SetRealtimeFactor,
+    SwitchContacts,
+)
+from server.sim.handle import SimulationHandle
 from server.sim.values import StateSnapshot
 
 log = logging.getLogger(__name__)
@@ -110,7 +121,7 @@ class ContactsCache:
     simulated time has not gone back (a reset).
     """
 
-    def __init__(self, sim: Simulation) -> None:
+    def __init__(self, sim: SimulationHandle) -> None:
         self.sim = sim
         self.generation = 0
         self._key: tuple | None = None
@@ -126,8 +137,8 @@ class ContactsCache:
         snap = sim.snapshot
         return (
             self.generation,
-            sim.scene_version,
-            sim.scenario,
+            sim.scene_description.version,
+            snap.scenario,
             int(snap.time // CONTACTS_MAX_AGE),
             ctrl.balancing,
             ctrl.interacting,
@@ -139,7 +150,7 @@ class ContactsCache:
         key = self._current_key()
         now = self.sim.snapshot.time
         if key != self._key or now < self._time:
-            self._value = _jsonable(self.sim.submit(lambda s: s.contact_state()))
+            self._value = _jsonable(self.sim.run(GetContactState()))
             self._key, self._time = key, now
         return self._value
 
@@ -212,9 +223,8 @@ class BodySizeLimit:
 
 
 def create_app(
-    sim: Simulation,
+    sim: SimulationHandle,
     viser_port: int | None = None,
-    lab: Any | None = None,
     token: str | None = None,
     view_url: str | None = None,
 ) -> FastAPI:
@@ -262,7 +272,7 @@ def create_app(
 
     cache = ContactsCache(sim)
     app.include_router(_simulation_router(sim, cache))
-    app.include_router(_scenario_router(sim, lab, cache))
+    app.include_router(_scenario_router(sim, cache))
     app.include_router(analysis_router)
     _mount_web(app)
     # outermost first: the token is checked before any body is read
@@ -278,16 +288,16 @@ def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     ]
 
 
-def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
+def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
     router = APIRouter(prefix="/api", tags=["simulation"])
 
-    def run(command: Callable[[Simulation], Any]) -> dict[str, Any]:
+    def run(command: Command[Any]) -> dict[str, Any]:
         submit(command)
         return snapshot_json(sim.snapshot)
 
-    def submit(command: Callable[[Simulation], Any]) -> Any:
+    def submit(command: Command[Any]) -> Any:
         try:
-            return sim.submit(command)
+            return sim.run(command)
         finally:
             cache.invalidate()
 
@@ -308,17 +318,17 @@ def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
     @router.post("/reset")
     def reset(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
         """Back to the start pose at t = 0."""
-        return run(lambda s: s.reset())
+        return run(Reset())
 
     @router.post("/pause")
     def pause(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
         """Freeze simulated time (viewers keep streaming)."""
-        return run(lambda s: s.set_paused(True))
+        return run(SetPaused(True))
 
     @router.post("/resume")
     def resume(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
         """Continue after a pause."""
-        return run(lambda s: s.set_paused(False))
+        return run(SetPaused(False))
 
     @router.get("/controller")
     def controller() -> dict[str, Any]:
@@ -336,21 +346,14 @@ def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
     def set_controller(body: ControllerSettings) -> dict[str, Any]:
         """Switch mode (no reset) and/or change gains; all-or-nothing."""
         sim.controller_view().gains.updated(body.gains)  # validate first
-        gains, mode = body.gains, body.mode
-
-        def command(s: Simulation) -> None:
-            if gains:
-                s.balance_controller.set_gains(gains)
-            if mode is not None:
-                s.balance_controller.set_mode(mode)
-
-        submit(command)
+        submit(ConfigureController(body.mode, tuple(body.gains.items())))
         return controller()
 
     @router.get("/bodies")
     def bodies() -> dict[str, Any]:
         """Names accepted by POST /api/forces."""
-        return {"aliases": BODY_ALIASES, "links": sim.robot_bodies}
+        scene = sim.scene_description
+        return {"aliases": scene.body_aliases, "links": list(scene.robot_bodies)}
 
     @router.get("/forces")
     def forces() -> dict[str, Any]:
@@ -360,26 +363,31 @@ def _simulation_router(sim: Simulation, cache: ContactsCache) -> APIRouter:
     @router.post("/forces")
     def add_force(body: ForceRequest) -> dict[str, Any]:
         """Apply a force to a robot link; a refused request changes nothing."""
-        submit(lambda s: s.add_force(body.body, body.force, body.point, body.duration))
+        submit(
+            AddForce(
+                body.body,
+                tuple(body.force),
+                tuple(body.point) if body.point is not None else None,
+                body.duration,
+            )
+        )
         return {"forces": list(sim.snapshot.forces)}
 
     @router.delete("/forces")
     def clear_forces() -> dict[str, Any]:
         """Remove all external forces."""
-        submit(lambda s: s.clear_forces())
+        submit(ClearForces())
         return {"forces": []}
 
     @router.post("/simulation")
     def settings(body: SimulationSettings) -> dict[str, Any]:
         """``realtime_factor`` in [0, 100]; 0 = as fast as possible."""
-        return run(lambda s: s.set_realtime_factor(body.realtime_factor))
+        return run(SetRealtimeFactor(body.realtime_factor))
 
     return router
 
 
-def _scenario_router(
-    sim: Simulation, lab: Any | None, cache: ContactsCache
-) -> APIRouter:
+def _scenario_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
     router = APIRouter(prefix="/api", tags=["contacts and scenarios"])
 
     @router.get("/contacts")
@@ -392,9 +400,7 @@ def _scenario_router(
     def switch(body: SwitchRequest) -> dict[str, Any]:
         """Start a contact switch (Algorithm 1); refused with a reason if impossible."""
         try:
-            return _jsonable(
-                sim.submit(lambda s: s.start_contact_switch(body.configuration))
-            )
+            return _jsonable(sim.run(SwitchContacts(tuple(body.configuration))))
         finally:
             cache.invalidate()
 
@@ -402,10 +408,8 @@ def _scenario_router(
     def move(body: MoveRequest) -> dict[str, Any]:
         """Move an interaction end-effector's compliance target along a line."""
         try:
-            sim.submit(
-                lambda s: s.move_end_effector(
-                    body.end_effector, body.target, body.duration
-                )
+            sim.run(
+                MoveEndEffector(body.end_effector, tuple(body.target), body.duration)
             )
         finally:
             cache.invalidate()
@@ -428,16 +432,14 @@ def _scenario_router(
                 )
             except BalanceLabError as exc:
                 out.append({"name": name, "error": str(exc)})
-        return {"current": sim.scenario, "scenarios": out}
+        return {"current": sim.snapshot.scenario, "scenarios": out}
 
     @router.post("/scenario")
     def set_scenario(body: ScenarioRequest) -> dict[str, Any]:
         """Load a scenario by name (never a path); resets the simulation."""
         load_scenario(body.name)  # validate before touching anything
-        if lab is None:
-            raise CommandError("scenario loading needs the full lab (python -m server)")
         try:
-            lab.load_scenario(body.name)
+            sim.run(LoadScenario(body.name), timeout=60.0)
         finally:
             cache.invalidate()
         return snapshot_json(sim.snapshot)

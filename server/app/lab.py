@@ -14,10 +14,8 @@ from dataclasses import dataclass, field
 import viser
 
 from server.api.routes import create_app
-from server.core.access_token import token_matches, validate_token
-from server.robot.model_loading import load_models
-from server.scenarios.loading import load_scenario
-from server.sim.loop import Simulation
+from server.core.access_token import validate_token
+from server.sim.handle import SimulationHandle
 from server.sim.process import SimulationProcess
 from server.view.scene_view import SceneView
 
@@ -62,45 +60,17 @@ class BalanceLab:
 
     def __init__(self, config: LabConfig) -> None:
         self.config = config
-        scenario = load_scenario(config.scenario)
-        variant = config.variant if config.variant != "talos" else scenario.variant
-        models = load_models(variant, scenario.objects)
-        self.sim: Simulation | SimulationProcess
-        if config.sim_process:
-            self.sim = SimulationProcess(
-                models, scenario, config.realtime_factor, config.auto_reset
-            )
-        else:
-            self.sim = Simulation(
-                models, config.realtime_factor, scenario, auto_reset=config.auto_reset
-            )
+        self.sim: SimulationHandle = _simulation(config)
         self.viser = viser.ViserServer(
             host=config.host, port=config.viser_port, verbose=False
         )
-        self.view = SceneView(self.viser, self.sim, lab=self)
+        self.view = SceneView(self.viser, self.sim, token=config.token)
         self.app = create_app(
             self.sim,
             viser_port=config.viser_port,
-            lab=self,
             token=config.token,
             view_url=config.view_url,
         )
-
-    def token_matches(self, text: str | None) -> bool:
-        """Does ``text`` unlock the controls? True when no token is configured."""
-        return token_matches(text, self.config.token)
-
-    def load_scenario(self, name: str) -> None:
-        """Switch the running lab to scenario ``name`` (validated first)."""
-        scenario = load_scenario(name)
-        models = load_models(scenario.variant, scenario.objects)
-        if isinstance(self.sim, SimulationProcess):
-            self.sim.load_scenario(scenario, models)
-        else:
-            self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
-        rebind = getattr(self.view, "rebind", None)
-        if rebind is not None:
-            rebind(self.sim)
 
     def start(self) -> None:
         self.sim.start()
@@ -121,3 +91,22 @@ class BalanceLab:
         self.sim.stop()
         self.viser.stop()
         log.info("Balance lab stopped")
+
+
+def _simulation(config: LabConfig) -> SimulationHandle:
+    """The simulation in a child process, or (``sim_process=False``) here."""
+    variant = None if config.variant == "talos" else config.variant
+    if config.sim_process:
+        return SimulationProcess(
+            config.scenario, config.realtime_factor, config.auto_reset, variant
+        )
+    # in this process: MuJoCo and Pinocchio are imported here, and only here
+    from server.robot.model_loading import load_models
+    from server.scenarios.loading import load_scenario
+    from server.sim.loop import Simulation
+
+    scenario = load_scenario(config.scenario)
+    models = load_models(variant or scenario.variant, scenario.objects)
+    return Simulation(
+        models, config.realtime_factor, scenario, auto_reset=config.auto_reset
+    )

@@ -41,13 +41,13 @@ from typing import Any
 
 import tomllib
 
+from server.control.config import MODES
 from server.core.errors import BalanceLabError
 from server.core.paths import SCENARIO_DIR
 from server.robot.model_loading import SceneObject, load_robot_config
 
 NAME_PATTERN = re.compile(r"^[a-z0-9_]{1,64}$")
 END_EFFECTORS = ("left_foot", "right_foot", "left_hand", "right_hand")
-MODES = ("giwc", "com_compliance")
 MAX_COORDINATE = 50.0
 """Largest accepted |coordinate| [m] in a scenario."""
 

@@ -1,11 +1,9 @@
 """Which end-effectors touch the world, and the contact switches that allows.
 
-Part of :class:`server.sim.loop.Simulation` (a mixin: the methods run in the
-simulation thread on its MuJoCo data and controller). Contacts are read from
-MuJoCo's contact list with their normals, which the controller uses to orient new
-contact frames; every configuration of in-contact end-effectors with at least one
-foot is a candidate whose GIWC potential is kept for display (Fig. 8) and for
-``POST /api/contacts/switch`` (Algorithm 1).
+Contacts are read from MuJoCo's contact list with their normals, which the
+controller uses to orient new contact frames; every configuration of in-contact
+end-effectors with at least one foot is a candidate whose GIWC potential is kept
+for display (Fig. 8) and for ``POST /api/contacts/switch`` (Algorithm 1).
 """
 
 from __future__ import annotations
@@ -14,19 +12,44 @@ import itertools
 from collections.abc import Sequence
 from typing import Any
 
+import mujoco
 import numpy as np
 
+from server.control.balance_controller import BalanceController
 from server.core.errors import BalanceLabError, CommandError
 from server.core.types import FloatArray
 
 
-class ContactStateMixin:
-    """Contact detection, candidate configurations and switch requests."""
+class ContactTracker:
+    """Contact detection, candidate configurations and switch requests.
 
-    def end_effectors_in_contact(self) -> tuple[str, ...]:
-        """End-effectors whose links touch something that is not the robot."""
-        if self._in_contact_cache[0] == self.step_count:
-            return self._in_contact_cache[1]
+    ``robot_geom``: per MuJoCo geom, whether it belongs to the robot;
+    ``ee_of_geom``: geom id -> the end-effector whose link subtree holds it.
+    """
+
+    def __init__(
+        self,
+        data: mujoco.MjData,
+        controller: BalanceController,
+        robot_geom: np.ndarray,
+        ee_of_geom: dict[int, str],
+    ) -> None:
+        self.data = data
+        self.ctrl = controller
+        self._robot_geom = robot_geom
+        self._ee_of_geom = ee_of_geom
+        self._cache: tuple[int, tuple[str, ...]] = (-1, ())
+        self._candidate_key: tuple[str, ...] | None = None
+
+    def reset(self) -> None:
+        self._cache = (-1, ())
+        self._candidate_key = None
+
+    def in_contact(self, step: int) -> tuple[str, ...]:
+        """End-effectors whose links touch something that is not the robot (and
+        the controller's surface normals of each), computed once per ``step``."""
+        if self._cache[0] == step:
+            return self._cache[1]
         d = self.data
         touching = set()
         normals: dict[str, FloatArray] = {}
@@ -43,20 +66,19 @@ class ContactStateMixin:
                         normals[ee] = (
                             normals.get(ee, np.zeros(3)) + sign * con.frame[:3]
                         )
-        self.balance_controller.surface_normals = {
+        self.ctrl.surface_normals = {
             n: v / np.linalg.norm(v)
             for n, v in normals.items()
             if np.linalg.norm(v) > 0
         }
-        order = tuple(n for n in self.balance_controller.ee if n in touching)
-        self._in_contact_cache = (self.step_count, order)
+        order = tuple(n for n in self.ctrl.ee if n in touching)
+        self._cache = (step, order)
         return order
 
-    def refresh_candidates(self) -> None:
+    def refresh_candidates(self, step: int) -> None:
         """Potentials of every configuration the in-contact end-effectors allow."""
-        in_contact = self.end_effectors_in_contact()
-        ctrl = self.balance_controller
-        key = tuple(sorted(set(in_contact) | set(ctrl.balancing)))
+        ctrl = self.ctrl
+        key = tuple(sorted(set(self.in_contact(step)) | set(ctrl.balancing)))
         if key == self._candidate_key:
             return
         self._candidate_key = key
@@ -72,55 +94,61 @@ class ContactStateMixin:
                     continue
         ctrl.candidates = candidates
 
-    def contact_state(self) -> dict[str, Any]:
+    def contact_state(self, step: int, com_xy: FloatArray) -> dict[str, Any]:
         """What GET /api/contacts reports (run in the simulation thread)."""
-        ctrl = self.balance_controller
-        in_contact = self.end_effectors_in_contact()
-        self.refresh_candidates()
+        ctrl = self.ctrl
+        in_contact = self.in_contact(step)
+        self.refresh_candidates(step)
         w_int = (
             ctrl.potential.interaction_wrench_at_origin
             if ctrl.potential
             else np.zeros(6)
         )
-        com_xy = self.dynamics.com[:2].copy()
-        reachable = []
+        entries = []
         for combo, cand in ctrl.candidates.items():
-            entry: dict[str, Any] = {"configuration": list(combo)}
-            missing = [
-                n for n in combo if n not in in_contact and n not in ctrl.balancing
-            ]
             cand.update_interaction_wrench_at_origin(w_int)
             optimum = cand.argmin(com_xy)
-            if set(combo) == set(ctrl.balancing):
-                entry.update(reachable=False, reason="active configuration")
-            elif missing:
-                entry.update(
-                    reachable=False, reason=f"not in contact: {', '.join(missing)}"
-                )
-            elif not optimum.feasible:
-                entry.update(
-                    reachable=False, reason="no feasible CoM under the current forces"
-                )
-            elif ctrl.switch is not None:
-                entry.update(reachable=False, reason="a switch is in progress")
-            else:
-                entry.update(reachable=True, reason=None)
-            entry["potential"] = cand.evaluate(com_xy).value
-            entry["optimal_com_xy"] = (
-                optimum.com_xy.tolist() if optimum.com_xy is not None else None
+            reason = self._unreachable(combo, in_contact, optimum.feasible)
+            entries.append(
+                {
+                    "configuration": list(combo),
+                    "reachable": reason is None,
+                    "reason": reason,
+                    "potential": cand.evaluate(com_xy).value,
+                    "optimal_com_xy": optimum.com_xy.tolist()
+                    if optimum.com_xy is not None
+                    else None,
+                }
             )
-            reachable.append(entry)
         return {
             "in_contact": list(in_contact),
             "active": list(ctrl.balancing),
             "interacting": list(ctrl.interacting),
             "switch": ctrl.switch.as_json() if ctrl.switch is not None else None,
-            "configurations": reachable,
+            "configurations": entries,
         }
 
-    def start_contact_switch(self, configuration: Sequence[str]) -> dict[str, Any]:
+    def _unreachable(
+        self, combo: tuple[str, ...], in_contact: Sequence[str], feasible: bool
+    ) -> str | None:
+        """Why ``combo`` cannot be switched to now, or None."""
+        ctrl = self.ctrl
+        missing = [n for n in combo if n not in in_contact and n not in ctrl.balancing]
+        if set(combo) == set(ctrl.balancing):
+            return "active configuration"
+        if missing:
+            return f"not in contact: {', '.join(missing)}"
+        if not feasible:
+            return "no feasible CoM under the current forces"
+        if ctrl.switch is not None:
+            return "a switch is in progress"
+        return None
+
+    def start_switch(
+        self, configuration: Sequence[str], step: int, dt: float
+    ) -> dict[str, Any]:
         """Validate and start Algorithm 1 towards ``configuration``."""
-        ctrl = self.balance_controller
+        ctrl = self.ctrl
         target = tuple(configuration)
         unknown = sorted(set(target) - set(ctrl.ee))
         if unknown:
@@ -133,7 +161,7 @@ class ContactStateMixin:
             )
         if not any(ctrl.ee[n].kind == "foot" for n in target):
             raise CommandError("configuration needs at least one foot")
-        in_contact = self.end_effectors_in_contact()
+        in_contact = self.in_contact(step)
         missing = [n for n in target if n not in in_contact]
         if missing:
             raise CommandError(
@@ -143,6 +171,6 @@ class ContactStateMixin:
         order = tuple(n for n in ctrl.ee if n in target)
         contacts = ctrl.make_contacts(order)
         potential = ctrl.potential_of(contacts)
-        ctrl.start_switch(order, potential, contacts, self.dt)
-        self.refresh_candidates()
+        ctrl.start_switch(order, potential, contacts, dt)
+        self.refresh_candidates(step)
         return ctrl.switch.as_json() if ctrl.switch is not None else {}

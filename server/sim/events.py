@@ -1,31 +1,59 @@
 """Timed scenario events and end-effector trajectories, run by the simulation thread.
 
-Part of :class:`server.sim.loop.Simulation` (a mixin). Events fire when simulated
-time reaches them; a refused event is logged and never stops the loop. ``move``
-drives an interaction end-effector's compliance target along a straight line with
-a smoothstep profile (zero velocity at both ends).
+Events fire when simulated time reaches them; a refused event is logged and never
+stops the loop. ``move`` drives an interaction end-effector's compliance target
+along a straight line with a smoothstep profile (zero velocity at both ends).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from server.control.balance_controller import BalanceController
 from server.core.errors import BalanceLabError, CommandError
-from server.scenarios.loading import Event
+from server.core.types import FloatArray
+from server.scenarios.loading import Event, Scenario
 
-log = logging.getLogger("server.sim.loop")
+if TYPE_CHECKING:
+    from server.sim.loop import Simulation
+
+log = logging.getLogger("server.sim")
+
+MAX_TARGET = 5.0
+"""Largest |coordinate| of a move target [m]."""
+MAX_MOVE_DURATION = 600.0
+"""Longest move [s]."""
 
 
-class ScenarioEventsMixin:
-    """Scenario events (force, move, switch, mode, attach, release) and moves."""
+class EndEffectorMoves:
+    """Straight-line moves of interaction end-effectors' compliance targets."""
 
-    def move_end_effector(self, name: str, target: object, duration: float) -> None:
-        """Move an interaction end-effector's compliance target to ``target`` [m]
-        (world) along a smooth straight line in ``duration`` [s]."""
-        ctrl = self.balance_controller
+    def __init__(self, controller: BalanceController) -> None:
+        self.ctrl = controller
+        self._moves: dict[str, tuple[FloatArray, FloatArray, float, float]] = {}
+        self.start_targets: dict[str, FloatArray] = {}
+        """Each end-effector's target at the last reset (``offset`` moves)."""
+
+    def reset(self) -> None:
+        self._moves = {}
+        self.start_targets = {
+            name: ee.target_position.copy() for name, ee in self.ctrl.ee.items()
+        }
+
+    @property
+    def moving(self) -> tuple[str, ...]:
+        """End-effectors being moved now."""
+        return tuple(sorted(self._moves))
+
+    def move(self, name: str, target: object, duration: float, now: float) -> None:
+        """Move ``name``'s compliance target to ``target`` [m] (world) along a
+        smooth straight line in ``duration`` [s]."""
+        ctrl = self.ctrl
         if name not in ctrl.ee:
             raise CommandError(
                 f"Unknown end-effector '{name}'; valid: {', '.join(ctrl.ee)}"
@@ -35,79 +63,109 @@ class ScenarioEventsMixin:
                 f"'{name}' is balancing; only interaction end-effectors "
                 f"({', '.join(ctrl.interacting) or 'none'}) can move"
             )
-        goal = np.asarray(target, dtype=float)
+        try:
+            goal = np.asarray(target, dtype=float)
+        except (TypeError, ValueError):
+            goal = np.full(1, np.nan)
         if (
             goal.shape != (3,)
             or not np.all(np.isfinite(goal))
-            or np.abs(goal).max() > 5.0
+            or np.abs(goal).max() > MAX_TARGET
         ):
             raise CommandError(
-                f"target must be 3 finite numbers within 5 m, got {target!r}"
+                f"target must be 3 finite numbers within {MAX_TARGET:g} m, "
+                f"got {target!r}"
             )
-        if not (math.isfinite(duration) and 0 < duration <= 600):
-            raise CommandError(f"duration must be in (0, 600] s, got {duration!r}")
+        if not (
+            isinstance(duration, int | float)
+            and math.isfinite(duration)
+            and 0 < duration <= MAX_MOVE_DURATION
+        ):
+            raise CommandError(
+                f"duration must be in (0, {MAX_MOVE_DURATION:g}] s, got {duration!r}"
+            )
         start = ctrl.ee[name].target_position.copy()
-        self._moves[name] = (start, goal, self.data.time, float(duration))
+        self._moves[name] = (start, goal, now, float(duration))
 
-    def _advance_moves(self) -> None:
-        now = self.data.time
+    def advance(self, now: float) -> None:
+        if not self._moves:
+            return
         done = []
         for name, (start, goal, t0, duration) in self._moves.items():
             s = min(1.0, max(0.0, (now - t0) / duration))
             s = s * s * (3.0 - 2.0 * s)  # smoothstep: zero velocity at both ends
-            self.balance_controller.ee[name].target_position[:] = start + s * (
-                goal - start
-            )
+            self.ctrl.ee[name].target_position[:] = start + s * (goal - start)
             if now - t0 >= duration:
                 done.append(name)
         for name in done:
             del self._moves[name]
 
-    def _run_events(self) -> None:
-        spec = self.scenario_spec
-        assert spec is not None
+
+class ScenarioScript:
+    """The timed events of a scenario, fired through the simulation's commands."""
+
+    def __init__(self, spec: Scenario | None) -> None:
+        self.spec = spec
+        self._next = 0
+        self.log: list[str] = []
+        """What fired (or was refused) and when."""
+        self._handlers: dict[str, Callable[[Simulation, dict], None]] = {
+            "force": _force,
+            "clear_forces": lambda sim, p: sim.clear_forces(),
+            "move": _move,
+            "switch": lambda sim, p: sim.start_contact_switch(p["configuration"]),
+            "mode": lambda sim, p: sim.configure_controller(p["mode"], {}),
+            "attach": _attach,
+            "release": _attach,
+        }
+
+    def reset(self) -> None:
+        self._next = 0
+        self.log = []
+
+    def run_due(self, sim: Simulation, now: float) -> None:
+        """Fire every event whose time has come."""
+        spec = self.spec
+        if spec is None:
+            return
         while (
-            self._next_event < len(spec.events)
-            and spec.events[self._next_event].time <= self.data.time + 1e-9
+            self._next < len(spec.events) and spec.events[self._next].time <= now + 1e-9
         ):
-            event = spec.events[self._next_event]
-            self._next_event += 1
+            event = spec.events[self._next]
+            self._next += 1
             try:
-                self._apply_event(event)
-                self.event_log.append(
-                    f"{self.data.time:.3f} {event.action} {event.params}"
-                )
+                self._fire(sim, event)
+                self.log.append(f"{now:.3f} {event.action} {event.params}")
             except BalanceLabError as exc:  # a scenario event must never stop the loop
                 log.warning("Scenario event at t = %.2f s refused: %s", event.time, exc)
-                self.event_log.append(
-                    f"{self.data.time:.3f} {event.action} refused: {exc}"
-                )
+                self.log.append(f"{now:.3f} {event.action} refused: {exc}")
 
-    def _apply_event(self, event: Event) -> None:
-        p = event.params
-        if event.action == "force":
-            self.add_force(
-                p["body"],
-                p["force"],
-                p.get("point"),
-                p.get("duration"),
-                source=f"scenario:{p['body']}",
-                replace_same_source=True,
-                ramp=p.get("ramp", 0.0),
-            )
-        elif event.action == "clear_forces":
-            self.clear_forces()
-        elif event.action == "move":
-            name = p["end_effector"]
-            goal = (
-                np.array(p["target"])
-                if "target" in p
-                else self._move_start[name] + np.array(p["offset"])
-            )
-            self.move_end_effector(name, goal, p["duration"])
-        elif event.action == "switch":
-            self.start_contact_switch(p["configuration"])
-        elif event.action == "mode":
-            self.balance_controller.set_mode(p["mode"])
-        elif event.action in ("attach", "release"):
-            self.attachments.attach(self.data, p["object"], p["to"])
+    def _fire(self, sim: Simulation, event: Event) -> None:
+        self._handlers[event.action](sim, event.params)
+
+
+def _force(sim: Simulation, p: dict) -> None:
+    source = f"scenario:{p['body']}"
+    sim.add_force(
+        p["body"],
+        p["force"],
+        p.get("point"),
+        p.get("duration"),
+        source=source,
+        replaces=(source,),
+        ramp=p.get("ramp", 0.0),
+    )
+
+
+def _move(sim: Simulation, p: dict) -> None:
+    name = p["end_effector"]
+    goal = (
+        np.array(p["target"])
+        if "target" in p
+        else sim.moves.start_targets[name] + np.array(p["offset"])
+    )
+    sim.move_end_effector(name, goal, p["duration"])
+
+
+def _attach(sim: Simulation, p: dict) -> None:
+    sim.attach_object(p["object"], p.get("to", ()))

@@ -8,6 +8,7 @@ moves it to the point). Forces may expire after a duration of simulated time.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -22,15 +23,6 @@ MAX_POINT_OFFSET = 1.0
 """Largest accepted application-point offset from the body origin [m]."""
 MAX_DURATION = 3600.0
 """Longest accepted duration [s] of simulated time."""
-
-BODY_ALIASES = {
-    "left_hand": "gripper_left_base_link",
-    "right_hand": "gripper_right_base_link",
-    "left_foot": "leg_left_6_link",
-    "right_foot": "leg_right_6_link",
-    "torso": "torso_2_link",
-    "pelvis": "base_link",
-}
 
 
 @dataclass(frozen=True)
@@ -86,7 +78,8 @@ def robot_body_names(model: mujoco.MjModel, root_body: int) -> list[str]:
 
 def make_force(
     model: mujoco.MjModel,
-    valid_bodies: list[str],
+    valid_bodies: Sequence[str],
+    aliases: Mapping[str, str],
     body: str,
     force: object,
     point: object | None,
@@ -96,10 +89,10 @@ def make_force(
     ramp: float = 0.0,
 ) -> ExternalForce:
     """Validate a force request; raise CommandError naming what is valid."""
-    link = BODY_ALIASES.get(body, body)
+    link = aliases.get(body, body) if isinstance(body, str) else None
     if link not in valid_bodies:
         raise CommandError(
-            f"Unknown body '{body}'; valid: aliases {', '.join(BODY_ALIASES)} "
+            f"Unknown body {body!r}; valid: aliases {', '.join(aliases)} "
             "or a robot "
             f"link ({', '.join(valid_bodies[:6])}, …; GET /api/bodies lists all)"
         )
@@ -155,3 +148,93 @@ def apply_forces(
         data.xfrc_applied[b, 3] += lever[1] * f[2] - lever[2] * f[1]
         data.xfrc_applied[b, 4] += lever[2] * f[0] - lever[0] * f[2]
         data.xfrc_applied[b, 5] += lever[0] * f[1] - lever[1] * f[0]
+
+
+MAX_FORCES = 64
+"""Most external forces active at once (each costs the loop a little per tick)."""
+
+
+class ForceSet:
+    """The external forces acting now; validated on the way in, expired and
+    written into MuJoCo every tick."""
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        robot_bodies: Sequence[str],
+        aliases: Mapping[str, str],
+    ) -> None:
+        self.model = model
+        self.robot_bodies = list(robot_bodies)
+        self.aliases = dict(aliases)
+        self.active: list[ExternalForce] = []
+        """Replaced, never mutated (snapshots and readers may hold it)."""
+
+    def _make(self, body, force, point, duration, now, source, ramp) -> ExternalForce:
+        return make_force(
+            self.model,
+            self.robot_bodies,
+            self.aliases,
+            body,
+            force,
+            point,
+            duration,
+            now,
+            source,
+            ramp,
+        )
+
+    def add(
+        self,
+        body: str,
+        force: object,
+        point: object | None,
+        duration: float | None,
+        now: float,
+        source: str = "api",
+        replaces: Sequence[str] = (),
+        ramp: float = 0.0,
+    ) -> ExternalForce:
+        """Validate and add a force; the forces of ``replaces`` go."""
+        ext = self._make(body, force, point, duration, now, source, ramp)
+        self._replace(replaces, [ext])
+        return ext
+
+    def add_many(self, requests: Sequence[tuple], now: float) -> None:
+        """(body, force, point, duration, source, replaces) each, all validated
+        before any is added."""
+        made = [
+            self._make(body, force, point, duration, now, source, 0.0)
+            for body, force, point, duration, source, _ in requests
+        ]
+        self._replace({s for r in requests for s in r[5]}, made)
+
+    def _replace(self, sources: object, new: list[ExternalForce]) -> None:
+        gone = set(sources)  # type: ignore[call-overload]
+        kept = [f for f in self.active if f.source not in gone]
+        if len(kept) + len(new) > MAX_FORCES:
+            raise CommandError(
+                f"at most {MAX_FORCES} external forces at once; clear some first"
+            )
+        self.active = [*kept, *new]
+
+    def clear(self, data: mujoco.MjData, source: str | None = None) -> None:
+        """Remove the forces of ``source`` (all when None)."""
+        self.active = (
+            [] if source is None else [f for f in self.active if f.source != source]
+        )
+        data.xfrc_applied[:] = 0.0
+
+    def apply(self, data: mujoco.MjData) -> None:
+        """Drop expired forces; write the others into ``xfrc_applied``."""
+        if not self.active:
+            return
+        now = data.time
+        kept = [f for f in self.active if f.expires_at is None or f.expires_at > now]
+        if len(kept) != len(self.active):
+            self.active = kept
+            data.xfrc_applied[:] = 0.0
+        apply_forces(self.model, data, self.active, now)
+
+    def as_json(self, now: float) -> tuple[dict[str, object], ...]:
+        return tuple(f.as_json(now) for f in self.active)

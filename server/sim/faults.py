@@ -1,9 +1,9 @@
-"""What the simulation does when something goes wrong in its loop: controller
-failures (safe torques), physics faults (MuJoCo warnings, non-finite state), and the
-one record of every fault that the state reports (``last_fault``, ``faults``).
+"""What the simulation does when something goes wrong in its loop: the one record
+of every fault (``last_fault``, ``faults`` in the state), safe torques while the
+controller fails, and the physics checks after each step.
 
-Part of :class:`server.sim.loop.Simulation` (a mixin); README "Faults" lists what
-the lab does for each kind and tests/test_faults.py injects each one.
+README "Faults" lists what the lab does for each kind; tests/sim/test_faults.py
+injects each one.
 """
 
 from __future__ import annotations
@@ -11,12 +11,14 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
 
-log = logging.getLogger("server.sim.loop")
+from server.core.types import FloatArray
+
+log = logging.getLogger("server.sim")
 
 PHYSICS_WARNINGS = tuple(
     int(w)
@@ -41,65 +43,29 @@ FAULT_LOG_PERIOD = 1.0
 FaultKind = Literal["controller", "physics", "loop", "fall"]
 
 
-class FaultHandlingMixin:
-    """Safe torques, physics checks and the fault record of the simulation loop."""
+class FaultLog:
+    """Every fault since start: the newest one and a count per kind."""
 
-    def _control(self) -> None:
-        """Controller torques into ``self._tau``; safe torques if it fails.
+    def __init__(self) -> None:
+        self.last_fault: dict[str, Any] | None = None
+        """The newest fault (kind, message, time); survives resets (JSON-ready)."""
+        self.counts: dict[str, int] = {}
+        """Faults per kind; replaced, never mutated (snapshots share it)."""
+        self._logged = 0.0
 
-        Safe torques: the last good torques, decaying (SAFE_TORQUE_DECAY per tick),
-        plus joint damping, within the effort limits — the robot holds its posture
-        for a moment instead of dropping, and the simulation thread goes on.
-        """
-        try:
-            tau = self.controller.compute(self._q, self._v)
-            if not math.isfinite(tau.sum()):  # one reduction, not isfinite + all
-                raise FloatingPointError("controller returned non-finite torques")
-            self._tau[:] = tau
-        except Exception as exc:  # the loop must go on
-            message = f"{type(exc).__name__}: {exc}"
-            if self.controller_fault is None:
-                self._record_fault("controller", message, exc)
-            self.controller_fault = message
-            self._good_tau *= SAFE_TORQUE_DECAY
-            np.clip(
-                self._good_tau - SAFE_JOINT_DAMPING * self._v[6:],
-                -self.effort_limits,
-                self.effort_limits,
-                out=self._tau,
-            )
-            return
-        if self.controller_fault is not None:
-            log.warning("Controller recovered at t = %.3f s", self.data.time)
-            self.controller_fault = None
-        self._good_tau[:] = self._tau
-
-    def _physics_ok(self) -> bool:
-        """False (fault recorded) after a MuJoCo warning or a non-finite state."""
-        d = self.data
-        warned = [i for i in PHYSICS_WARNINGS if self._warnings[i]]
-        if warned:
-            names = ", ".join(
-                f"{mujoco.mjtWarning(i).name} (info {d.warning[i].lastinfo})"
-                for i in warned
-            )
-            self._record_fault("physics", f"MuJoCo warning {names}")
-            return False
-        # one sum per array: NaN or ±inf anywhere makes it non-finite (2.7 µs
-        # against 6.8 µs for isfinite + all, every tick)
-        if not math.isfinite(d.qpos.sum() + d.qvel.sum()):
-            self._record_fault("physics", "non-finite qpos or qvel")
-            return False
-        return True
-
-    def _record_fault(
-        self, kind: FaultKind, message: str, exc: BaseException | None = None
+    def record(
+        self,
+        kind: FaultKind,
+        message: str,
+        sim_time: float,
+        exc: BaseException | None = None,
     ) -> None:
-        """Remember and log a fault (a repeating one at most every FAULT_LOG_PERIOD)."""
-        t = float(self.data.time) if np.isfinite(self.data.time) else None
-        counts = dict(self.fault_counts)
+        """Remember and log a fault (a repeating one at most every FAULT_LOG_PERIOD;
+        falls are logged where they are detected)."""
+        t = float(sim_time) if math.isfinite(sim_time) else None
+        counts = dict(self.counts)
         counts[kind] = counts.get(kind, 0) + 1
-        self.fault_counts = counts
+        self.counts = counts
         self.last_fault = {
             "kind": kind,
             "message": message,
@@ -108,10 +74,10 @@ class FaultHandlingMixin:
             "count": counts[kind],
         }
         if kind == "fall":
-            return  # _check_fall logged it
+            return
         now = time.monotonic()
-        if now - self._fault_logged >= FAULT_LOG_PERIOD:
-            self._fault_logged = now
+        if now - self._logged >= FAULT_LOG_PERIOD:
+            self._logged = now
             log.error(
                 "%s fault at t = %s s (%d so far): %s",
                 kind,
@@ -121,10 +87,73 @@ class FaultHandlingMixin:
                 exc_info=exc,
             )
 
-    def _reset_after_fault(self) -> None:
-        """Reset to the start pose; the fault stays in ``last_fault``."""
+
+class GuardedController:
+    """The controller's torques, or safe torques while it fails.
+
+    Safe torques: the last good torques, decaying (SAFE_TORQUE_DECAY per tick),
+    plus joint damping, within the effort limits — the robot holds its posture
+    for a moment instead of dropping, and the simulation thread goes on.
+    """
+
+    def __init__(
+        self,
+        controller: Any,
+        effort_limits: FloatArray,
+        faults: FaultLog,
+    ) -> None:
+        self._controller = controller
+        """Anything with ``compute(q, v) -> tau`` (looked up every tick)."""
+        self._limits = effort_limits
+        self._faults = faults
+        self.fault: str | None = None
+        """The controller's error while it fails (safe torques applied), else None."""
+        self._good = np.zeros(len(effort_limits))
+
+    def reset(self) -> None:
+        self.fault = None
+        self._good[:] = 0.0
+
+    def torques(
+        self, q: FloatArray, v: FloatArray, out: FloatArray, sim_time: float
+    ) -> None:
+        """Write this tick's joint torques into ``out``."""
         try:
-            self.reset()
-        except Exception as exc:  # a broken reset must not kill the thread either
-            self._record_fault("loop", f"reset failed: {exc}", exc)
-            self.paused = True
+            tau = self._controller.compute(q, v)
+            if not math.isfinite(tau.sum()):  # one reduction, not isfinite + all
+                raise FloatingPointError("controller returned non-finite torques")
+            out[:] = tau
+        except Exception as exc:  # the loop must go on
+            message = f"{type(exc).__name__}: {exc}"
+            if self.fault is None:
+                self._faults.record("controller", message, sim_time, exc)
+            self.fault = message
+            self._good *= SAFE_TORQUE_DECAY
+            np.clip(
+                self._good - SAFE_JOINT_DAMPING * v[6:],
+                -self._limits,
+                self._limits,
+                out=out,
+            )
+            return
+        if self.fault is not None:
+            log.warning("Controller recovered at t = %.3f s", sim_time)
+            self.fault = None
+        self._good[:] = out
+
+
+def physics_fault(warnings: Any, data: mujoco.MjData) -> str | None:
+    """Why the state after a step is garbage (a MuJoCo warning, a non-finite
+    state), or None. ``warnings``: ``data.warning.number`` (a live view)."""
+    warned = [i for i in PHYSICS_WARNINGS if warnings[i]]
+    if warned:
+        names = ", ".join(
+            f"{mujoco.mjtWarning(i).name} (info {data.warning[i].lastinfo})"
+            for i in warned
+        )
+        return f"MuJoCo warning {names}"
+    # one sum per array: NaN or ±inf anywhere makes it non-finite (2.7 µs
+    # against 6.8 µs for isfinite + all, every tick)
+    if not math.isfinite(data.qpos.sum() + data.qvel.sum()):
+        return "non-finite qpos or qvel"
+    return None

@@ -1,10 +1,16 @@
 """The simulation thread: the only code that touches MuJoCo data.
 
 Each tick it drains the command queue, runs the controller, steps physics (1 ms),
-checks the state, and publishes an immutable :class:`StateSnapshot`. Everyone else
-talks to it through :meth:`Simulation.submit` (a function run in the simulation
-thread between two ticks, its result handed back) and reads
-:attr:`Simulation.snapshot`.
+checks the state, and publishes an immutable :class:`StateSnapshot`. It is one
+implementation of :class:`~server.sim.handle.SimulationHandle`: readers hand it
+commands (:meth:`Simulation.run`) and read :attr:`Simulation.snapshot`.
+
+The loop composes its parts, each owning its state: the scene
+(:class:`~server.sim.scene.Scene`: models, data, geom tables), the guarded
+controller and the fault log (server/sim/faults.py), the contact tracker
+(server/sim/contacts.py), the scenario script and the end-effector moves
+(server/sim/events.py), the robot monitor (server/sim/monitoring.py) and the
+external forces (server/sim/external_forces.py).
 
 Pacing: simulated time advances ``realtime_factor`` times as fast as the wall
 clock (0 = as fast as possible). The thread sleeps only when it is ahead by more
@@ -19,39 +25,32 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from typing import Any, TypeVar
 
 import mujoco
-import numpy as np
 
-from server.control.balance_controller import (
-    BalanceController,
-    BalanceGains,
-    EndEffector,
-)
-from server.control.standing_controller import StandingController
+from server.control.balance_controller import BalanceGains
 from server.core.errors import CommandError
-from server.core.types import FloatArray
-from server.robot.dynamics import RobotDynamics
-from server.robot.model_loading import RobotModels, start_configuration
-from server.robot.state_mapping import StateMap
-from server.scenarios.loading import Scenario
-from server.sim.contacts import ContactStateMixin
-from server.sim.events import ScenarioEventsMixin
-from server.sim.external_forces import (
-    ExternalForce,
-    apply_forces,
-    make_force,
-    robot_body_names,
+from server.robot.model_loading import RobotModels, load_models
+from server.scenarios.loading import Scenario, load_scenario
+from server.sim.commands import Command
+from server.sim.contacts import ContactTracker
+from server.sim.events import EndEffectorMoves, ScenarioScript
+from server.sim.external_forces import ExternalForce, ForceSet
+from server.sim.faults import FaultKind, FaultLog, GuardedController, physics_fault
+from server.sim.monitoring import RobotMonitor
+from server.sim.scene import Scene
+from server.sim.values import (
+    ControllerView,
+    SceneDescription,
+    StateSnapshot,
+    Status,
+    frozen_copy,
 )
-from server.sim.faults import FaultHandlingMixin
-from server.sim.monitoring import RobotMonitoringMixin
-from server.sim.objects import ObjectAttachments
-from server.sim.values import ControllerView, StateSnapshot, Status, frozen_copy
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("server.sim")
 T = TypeVar("T")
 
 FALL_CHECK_PERIOD = 10
@@ -67,173 +66,69 @@ candidate potentials of a three-contact stance (measured): at every tick it was 
 much as the controller itself. Commands still publish the state they made at once."""
 RTF_WINDOW = 0.5
 """Wall-clock window over which the real-time factor is measured [s]."""
+MAX_REALTIME_FACTOR = 100.0
 
 
-class Simulation(
-    ContactStateMixin, ScenarioEventsMixin, RobotMonitoringMixin, FaultHandlingMixin
-):
-    """Owns MjData, the controller and the loop thread."""
+def _check_settings(realtime_factor: float, auto_reset: float | None) -> None:
+    if not math.isfinite(realtime_factor) or realtime_factor < 0:
+        raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
+    if auto_reset is not None and not (math.isfinite(auto_reset) and auto_reset >= 0):
+        raise CommandError(
+            f"auto_reset must be a delay >= 0 [s] or None (off), got {auto_reset}"
+        )
+
+
+class Simulation:
+    """Owns the scene's MjData, the controller and the loop thread."""
 
     def __init__(
         self,
         models: RobotModels,
         realtime_factor: float = 1.0,
-        scenario: str = "standing",
-        controller: str = "balance",
+        scenario: str | Scenario = "standing",
         auto_reset: float | None = None,
     ) -> None:
-        if not math.isfinite(realtime_factor) or realtime_factor < 0:
-            raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
-        if auto_reset is not None and not (
-            math.isfinite(auto_reset) and auto_reset >= 0
-        ):
-            raise CommandError(
-                f"auto_reset must be a delay >= 0 [s] or None (off), got {auto_reset}"
-            )
+        _check_settings(realtime_factor, auto_reset)
         self.auto_reset = auto_reset
         """Reset this many simulated seconds after a fall; None = never."""
-        self.last_fault: dict[str, Any] | None = None
-        """The newest fault (kind, message, time); survives resets (JSON-ready)."""
-        self.fault_counts: dict[str, int] = {}
-        """Faults per kind since start; replaced, never mutated (snapshots share it)."""
-        self.controller_fault: str | None = None
-        """Set while the controller fails and safe torques are applied."""
-        self._fault_logged = 0.0
-        self._fall_time = 0.0
-        self._controller_kind = controller
-        self._commands: queue.SimpleQueue[
-            tuple[Callable[[Simulation], Any], Future]
-        ] = queue.SimpleQueue()
+        self.faults = FaultLog()
+        self._commands: queue.SimpleQueue[tuple[Callable[[Simulation], Any], Future]]
+        self._commands = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.target_rtf = float(realtime_factor)
         self.paused = False
-        self.fall_reason: str | None = None
         self._rtf = 0.0
         self._rtf_mark = (time.monotonic(), 0.0)
         self._anchor = (time.monotonic(), 0.0)
-        self.step_count = 0
         self._last_publish = 0.0
         self.scene_version = 0
         """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
+        self._description: SceneDescription | None = None
         self._build(models, scenario)
         self.reset()
 
     def _build(self, models: RobotModels, scenario: str | Scenario) -> None:
         """Everything that depends on the compiled model (run before reset)."""
-        self.scenario_spec: Scenario | None = (
-            scenario if isinstance(scenario, Scenario) else None
+        spec = scenario if isinstance(scenario, Scenario) else None
+        self.scene = Scene(models, spec)
+        s = self.scene
+        self.scenario_spec = spec
+        self.scenario = spec.name if spec is not None else str(scenario)
+        self.models, self.model, self.data = models, s.model, s.data
+        self.dt = float(s.model.opt.timestep)
+        self.balance_controller = s.controller
+        self.guard = GuardedController(s.controller, s.effort_limits, self.faults)
+        self.contacts = ContactTracker(s.data, s.controller, s.robot_geom, s.ee_of_geom)
+        self.script = ScenarioScript(spec)
+        self.moves = EndEffectorMoves(s.controller)
+        self.monitor = RobotMonitor(
+            s.model, s.data, s.feet, s.robot_geom, s.foot_geom, s.map.root_qadr
         )
-        self.scenario = scenario.name if isinstance(scenario, Scenario) else scenario
-        controller = self._controller_kind
-        self.models = models
-        self.model = models.mj_model
-        self.data = mujoco.MjData(self.model)
-        self.map = StateMap(self.model, models.pin_model)
-        self.dt = float(self.model.opt.timestep)
-        ee_names = tuple(ee.name for ee in models.config.end_effectors)
-        self.feet = tuple(
-            ee.name for ee in models.config.end_effectors if ee.kind == "foot"
-        )
-        self.dynamics = RobotDynamics(models.pin_model, ee_names)
-        self.effort_limits = self.model.actuator_ctrlrange[
-            self.map.mj_actuator, 1
-        ].copy()
-        self.standing_controller = StandingController(
-            self.dynamics, self.map.joint_names, self.feet, self.effort_limits
-        )
-        self.balance_controller = BalanceController(
-            self.dynamics,
-            self.map.joint_names,
-            [
-                EndEffector(ee.name, ee.half_extents, ee.kind)
-                for ee in models.config.end_effectors
-            ],
-            self.effort_limits,
-        )
-        self.controller: BalanceController | StandingController = (
-            self.balance_controller
-            if controller == "balance"
-            else self.standing_controller
-        )
-        self.initial_balancing: tuple[str, ...] = self.feet
-        hands = tuple(
-            ee.name for ee in models.config.end_effectors if ee.kind == "hand"
-        )
-        self.initial_interacting: tuple[str, ...] = hands
-        if self.scenario_spec is not None:
-            self.initial_balancing = self.scenario_spec.balancing
-            self.initial_interacting = self.scenario_spec.interacting
-        base_body = mujoco.mj_name2id(
-            self.model, mujoco.mjtObj.mjOBJ_BODY, models.config.base_link
-        )
-        self.base_body = base_body
-        self.robot_bodies = robot_body_names(self.model, base_body)
-        self.forces: list[ExternalForce] = []
-        robot_body = np.zeros(self.model.nbody, dtype=bool)
-        for name in self.robot_bodies:
-            robot_body[
-                mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, name)
-            ] = True
-        foot_links = {models.config.end_effector(f).link for f in self.feet}
-        self._robot_geom = robot_body[self.model.geom_bodyid]
-        self._foot_geom = np.array(
-            [self.model.body(b).name in foot_links for b in self.model.geom_bodyid]
-        )
-        self._ee_of_geom: dict[int, str] = {}
-        for ee in models.config.end_effectors:
-            root = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, ee.link)
-            for g in range(self.model.ngeom):
-                b = int(self.model.geom_bodyid[g])
-                while b > 0 and b != root:
-                    b = int(self.model.body_parentid[b])
-                if b == root and self._robot_geom[g]:
-                    self._ee_of_geom[g] = ee.name
-        self._floor_geom = mujoco.mj_name2id(
-            self.model, mujoco.mjtObj.mjOBJ_GEOM, "floor"
-        )
-        self.attachments = ObjectAttachments(self.model, models.objects, hands)
-        self.q0 = start_configuration(models.config, models.pin_model)
-        if self.scenario_spec is not None:
-            pm = models.pin_model
-            for joint, angle in self.scenario_spec.posture.items():
-                if not pm.existJointName(joint) or joint in ("universe", "root_joint"):
-                    raise CommandError(
-                        f"posture: unknown joint '{joint}'; "
-                        f"valid: {', '.join(self.map.joint_names)}"
-                    )
-                jid = pm.getJointId(joint)
-                lo, hi = (
-                    pm.lowerPositionLimit[pm.idx_qs[jid]],
-                    pm.upperPositionLimit[pm.idx_qs[jid]],
-                )
-                if not lo <= angle <= hi:
-                    raise CommandError(
-                        f"posture: {joint} = {angle} outside its limits "
-                        f"[{lo:.3f}, {hi:.3f}]"
-                    )
-                self.q0[pm.idx_qs[jid]] = angle
-        self.body_names = tuple(
-            self.model.body(i).name for i in range(self.model.nbody)
-        )
-        self._foot_ids = {
-            foot: (
-                mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, foot),
-                self.model.sensor(f"{foot}_force").adr[0],
-                self.model.sensor(f"{foot}_torque").adr[0],
-                self.model.site_bodyid[
-                    mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, foot)
-                ],
-            )
-            for foot in self.feet
-        }
-        self._q = np.zeros(self.map.nq)
-        self._v = np.zeros(self.map.nv)
-        self._tau = np.zeros(self.map.n_joints)
-        self._good_tau = np.zeros(self.map.n_joints)
-        self._warnings = self.data.warning.number  # a live view, zeroed on reset
+        self.forces = ForceSet(s.model, s.robot_bodies, s.body_aliases)
+        self._description = None
 
-    # --- public, thread-safe ----------------------------------------------------
+    # --- the handle (server/sim/handle.py) ---------------------------------------
     @property
     def snapshot(self) -> StateSnapshot:
         """The newest published state (never blocks)."""
@@ -253,8 +148,21 @@ class Simulation(
             contacts=tuple(ctrl.contacts),
             giwc=pot.giwc if pot is not None else None,
             mass=float(ctrl.mass),
-            active=self.controller is ctrl,
+            active=True,
         )
+
+    @property
+    def scene_description(self) -> SceneDescription:
+        """What the view draws (built once per loaded model)."""
+        description = self._description
+        if description is None or description.version != self.scene_version:
+            description = self.scene.describe(self.scene_version)
+            self._description = description
+        return description
+
+    def run(self, command: Command[T], timeout: float = 5.0) -> T:
+        """Run ``command`` in the simulation thread; return its result."""
+        return self.submit(command.apply, timeout)
 
     def start(self) -> None:
         if self._thread is not None:
@@ -287,55 +195,88 @@ class Simulation(
         self._commands.put((command, future))
         return future.result(timeout)
 
-    # --- commands (run in the simulation thread) -------------------------------
+    # --- what commands do (run in the simulation thread) --------------------------
     def reset(self) -> None:
         """Back to the start pose, at rest, time 0; keeps pause and pacing."""
-        mujoco.mj_resetData(self.model, self.data)
-        self.map.write_mj(self.q0, None, self.data.qpos, self.data.qvel)
-        mujoco.mj_forward(self.model, self.data)
-        self.forces = []
-        self.data.xfrc_applied[:] = 0.0
-        self.attachments.reset(self.data)
-        if isinstance(self.controller, BalanceController):
-            spec = self.scenario_spec
-            if spec is not None:
-                self.balance_controller.mode = spec.mode  # type: ignore[assignment]
-                self.balance_controller.gains = BalanceGains().updated(spec.gains)
-            self.controller.reset(
-                self.q0, self.initial_balancing, self.initial_interacting
-            )
-        else:
-            self.controller.reset(self.q0)
-        self._next_event = 0
-        self._moves: dict[str, tuple[FloatArray, FloatArray, float, float]] = {}
-        self._move_start: dict[str, FloatArray] = {
-            name: ee.target_position.copy()
-            for name, ee in self.balance_controller.ee.items()
-        }
-        self._in_contact_cache: tuple[int, tuple[str, ...]] = (-1, ())
-        self._candidate_key: tuple[str, ...] | None = None
-        self.event_log: list[str] = []
-        self.fall_reason = None
-        self.controller_fault = None
+        s = self.scene
+        s.reset_data()
+        self.forces.clear(s.data)
+        ctrl = self.balance_controller
+        spec = self.scenario_spec
+        if spec is not None:
+            ctrl.mode = spec.mode  # type: ignore[assignment]
+            ctrl.gains = BalanceGains().updated(spec.gains)
+        ctrl.reset(s.q0, s.initial_balancing, s.initial_interacting)
+        self.moves.reset()
+        self.contacts.reset()
+        self.script.reset()
+        self.monitor.reset(start_height=float(s.q0[2]))
+        self.guard.reset()
         self.step_count = 0
-        self._tau[:] = 0.0
-        self._good_tau[:] = 0.0
+        s.tau[:] = 0.0
         self._reanchor()
         self._publish()
 
+    # read-only views of the scene (headless runs and tests)
+    @property
+    def dynamics(self) -> Any:
+        return self.scene.dynamics
+
+    @property
+    def map(self) -> Any:
+        return self.scene.map
+
+    @property
+    def feet(self) -> tuple[str, ...]:
+        return self.scene.feet
+
+    @property
+    def attachments(self) -> Any:
+        return self.scene.attachments
+
+    @property
+    def effort_limits(self) -> Any:
+        return self.scene.effort_limits
+
+    @property
+    def fall_reason(self) -> str | None:
+        return self.monitor.fall_reason
+
+    @property
+    def controller_fault(self) -> str | None:
+        return self.guard.fault
+
+    @property
+    def event_log(self) -> list[str]:
+        return self.script.log
+
     def set_paused(self, paused: bool) -> None:
-        self.paused = paused
+        self.paused = bool(paused)
         self._reanchor()
         self._publish()
 
     def set_realtime_factor(self, factor: float) -> None:
-        if not math.isfinite(factor) or factor < 0 or factor > 100:
+        if not (
+            isinstance(factor, int | float)
+            and math.isfinite(factor)
+            and 0 <= factor <= MAX_REALTIME_FACTOR
+        ):
             raise CommandError(
-                f"realtime_factor must be a number in [0, 100] (0 = as fast as "
-                f"possible), got {factor}"
+                f"realtime_factor must be a number in [0, {MAX_REALTIME_FACTOR:g}] "
+                f"(0 = as fast as possible), got {factor}"
             )
         self.target_rtf = float(factor)
         self._reanchor()
+
+    def configure_controller(self, mode: str | None, gains: dict[str, float]) -> None:
+        """Mode and/or gains; both validated before either changes."""
+        ctrl = self.balance_controller
+        if gains:
+            ctrl.gains.updated(gains)  # raises, changing nothing, if invalid
+        if mode is not None:
+            ctrl.set_mode(mode)  # validates before it changes anything
+        if gains:
+            ctrl.set_gains(gains)
 
     def add_force(
         self,
@@ -344,45 +285,57 @@ class Simulation(
         point: object | None = None,
         duration: float | None = None,
         source: str = "api",
-        replace_same_source: bool = False,
+        replaces: Sequence[str] = (),
         ramp: float = 0.0,
     ) -> ExternalForce:
-        """Validate and add an external force (see server/sim/external_forces.py)."""
-        ext = make_force(
-            self.model,
-            self.robot_bodies,
-            body,
-            force,
-            point,
-            duration,
-            self.data.time,
-            source,
-            ramp,
+        """Validate and add an external force (server/sim/external_forces.py)."""
+        return self.forces.add(
+            body, force, point, duration, self.data.time, source, replaces, ramp
         )
-        if replace_same_source:
-            self.forces = [f for f in self.forces if f.source != source]
-        self.forces = [*self.forces, ext]
-        return ext
+
+    def add_forces(self, requests: Sequence[tuple]) -> None:
+        """Several (body, force, point, duration, source, replaces) at once, all
+        validated before any is added."""
+        self.forces.add_many(requests, self.data.time)
 
     def clear_forces(self, source: str | None = None) -> None:
-        self.forces = (
-            [] if source is None else [f for f in self.forces if f.source != source]
-        )
-        self.data.xfrc_applied[:] = 0.0
+        self.forces.clear(self.data, source)
 
-    def _expire_forces(self) -> None:
-        now = self.data.time
-        kept = [f for f in self.forces if f.expires_at is None or f.expires_at > now]
-        if len(kept) != len(self.forces):
-            self.forces = kept
-            self.data.xfrc_applied[:] = 0.0
+    def move_end_effector(self, name: str, target: object, duration: float) -> None:
+        """Move an interaction end-effector's compliance target (world, [m])."""
+        self.moves.move(name, target, duration, self.data.time)
 
-    # --- scenarios, moves, contacts ------------------------------------------------
+    def end_effectors_in_contact(self) -> tuple[str, ...]:
+        return self.contacts.in_contact(self.step_count)
+
+    def contact_state(self) -> dict[str, Any]:
+        """What GET /api/contacts reports."""
+        com_xy = self.scene.dynamics.com[:2].copy()
+        return self.contacts.contact_state(self.step_count, com_xy)
+
+    def start_contact_switch(self, configuration: Sequence[str]) -> dict[str, Any]:
+        """Validate and start Algorithm 1 towards ``configuration``."""
+        return self.contacts.start_switch(configuration, self.step_count, self.dt)
+
+    def attach_object(self, name: str, holders: Sequence[str]) -> None:
+        """Weld object ``name`` to exactly ``holders`` ([] releases it)."""
+        self.scene.attachments.attach(self.data, name, holders)
+
     def load(self, models: RobotModels, scenario: Scenario) -> None:
         """Replace the scene (robot variant, objects) and scenario; then reset."""
         self._build(models, scenario)
         self.scene_version += 1
         self.reset()
+
+    def load_scenario(self, name: str) -> None:
+        """Load scenario ``name`` (a file stem of scenarios/): its models and
+        events, then reset."""
+        scenario = load_scenario(name)
+        self.load(load_models(scenario.variant, scenario.objects), scenario)
+
+    def measured_state(self) -> tuple[Any, Any]:
+        """Copies of the last tick's (q, v) in Pinocchio's coordinates."""
+        return self.scene.q.copy(), self.scene.v.copy()
 
     def step(self, n: int = 1) -> None:
         """Advance n ticks synchronously (tests, headless runs; not while running)."""
@@ -405,7 +358,7 @@ class Simulation(
             try:
                 self._tick()
             except Exception as exc:  # nothing may kill the simulation thread
-                self._record_fault("loop", f"{type(exc).__name__}: {exc}", exc)
+                self._fault("loop", f"{type(exc).__name__}: {exc}", exc)
                 self._reset_after_fault()
             self._pace()
         self._drain_commands()
@@ -428,39 +381,58 @@ class Simulation(
                 future.set_result(result)
 
     def _tick(self, publish: bool = True) -> None:
-        m, d = self.model, self.data
-        if self.scenario_spec is not None:
-            self._run_events()
-        if self._moves:
-            self._advance_moves()
-        self.map.q_pin(d.qpos, self._q)
-        self.map.v_pin(d.qpos, d.qvel, self._v)
-        self._control()
-        self.map.ctrl_from_tau(self._tau, d.ctrl)
-        if self.forces:
-            self._expire_forces()
-            apply_forces(m, d, self.forces, d.time)
+        s = self.scene
+        m, d = s.model, s.data
+        self.script.run_due(self, d.time)
+        self.moves.advance(d.time)
+        s.read_state()
+        self.guard.torques(s.q, s.v, s.tau, d.time)
+        s.write_torques()
+        self.forces.apply(d)
         mujoco.mj_step(m, d)
         self.step_count += 1
-        if not self._physics_ok():
+        fault = physics_fault(s.warnings, d)
+        if fault is not None:
+            self._fault("physics", fault)
             self._reset_after_fault()
             return
-        if self.step_count % FALL_CHECK_PERIOD == 0:
-            self._check_fall()
-            if (
-                self.fall_reason is not None
-                and self.auto_reset is not None
-                and d.time - self._fall_time >= self.auto_reset
-            ):
-                log.info(
-                    "Auto-reset %.1f s after the fall (%s)",
-                    self.auto_reset,
-                    self.fall_reason,
-                )
-                self.reset()
-                return
+        if self.step_count % FALL_CHECK_PERIOD == 0 and self._check_fall():
+            return
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
+
+    def _check_fall(self) -> bool:
+        """Check for a fall; True if it led to an auto-reset."""
+        reason = self.monitor.check_fall()
+        if reason is not None:
+            self._fault("fall", reason)
+        monitor, d = self.monitor, self.data
+        if (
+            monitor.fall_reason is not None
+            and self.auto_reset is not None
+            and d.time - monitor.fall_time >= self.auto_reset
+        ):
+            log.info(
+                "Auto-reset %.1f s after the fall (%s)",
+                self.auto_reset,
+                monitor.fall_reason,
+            )
+            self.reset()
+            return True
+        return False
+
+    def _fault(
+        self, kind: FaultKind, message: str, exc: BaseException | None = None
+    ) -> None:
+        self.faults.record(kind, message, float(self.data.time), exc)
+
+    def _reset_after_fault(self) -> None:
+        """Reset to the start pose; the fault stays in ``last_fault``."""
+        try:
+            self.reset()
+        except Exception as exc:  # a broken reset must not kill the thread either
+            self._fault("loop", f"reset failed: {exc}", exc)
+            self.paused = True
 
     def _reanchor(self) -> None:
         self._anchor = (time.monotonic(), self.data.time)
@@ -485,23 +457,23 @@ class Simulation(
 
     # --- publishing ---------------------------------------------------------------
     def _status(self) -> Status:
-        if self.fall_reason is not None:
+        if self.monitor.fall_reason is not None:
             return "fallen"
-        if self.controller_fault is not None:
+        if self.guard.fault is not None:
             return "fault"
         return "paused" if self.paused else "standing"
 
     def _publish(self) -> None:
-        d = self.data
-        r = self.map.root_qadr
+        s, d = self.scene, self.data
+        r = s.map.root_qadr
         self._snapshot = StateSnapshot(
             time=float(d.time),
             step=self.step_count,
             status=self._status(),
-            fall_reason=self.fall_reason,
-            last_fault=self.last_fault,
-            faults=self.fault_counts,
-            controller_fault=self.controller_fault,
+            fall_reason=self.monitor.fall_reason,
+            last_fault=self.faults.last_fault,
+            faults=self.faults.counts,
+            controller_fault=self.guard.fault,
             auto_reset=self.auto_reset,
             realtime_factor=self._rtf,
             target_realtime_factor=self.target_rtf,
@@ -510,16 +482,16 @@ class Simulation(
             base_position=frozen_copy(d.qpos[r : r + 3]),
             base_quat_wxyz=frozen_copy(d.qpos[r + 3 : r + 7]),
             com=frozen_copy(d.subtree_com[1]),
-            com_velocity=frozen_copy(self.dynamics.com_velocity),
-            joint_names=self.map.joint_names,
-            joint_angles=frozen_copy(d.qpos[self.map.mj_qadr]),
-            joint_torques=frozen_copy(self._tau),
-            body_names=self.body_names,
+            com_velocity=frozen_copy(s.dynamics.com_velocity),
+            joint_names=s.map.joint_names,
+            joint_angles=frozen_copy(d.qpos[s.map.mj_qadr]),
+            joint_torques=frozen_copy(s.tau),
+            body_names=s.body_names,
             body_xpos=frozen_copy(d.xpos),
             body_xquat=frozen_copy(d.xquat),
-            foot_wrenches=self._foot_wrenches(),
-            controller=self.controller.info(),
-            forces=tuple(f.as_json(d.time) for f in self.forces),
+            foot_wrenches=self.monitor.foot_wrenches(),
+            controller=self.balance_controller.info(),
+            forces=self.forces.as_json(d.time),
             wall_time=time.monotonic(),
         )
         self._last_publish = self._snapshot.wall_time

@@ -1,66 +1,107 @@
-"""What the simulation measures about the robot: falls and the feet's F/T sensors.
-
-Part of :class:`server.sim.loop.Simulation` (a mixin).
-"""
+"""What the simulation measures about the robot: falls and the feet's F/T sensors."""
 
 from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 
+import mujoco
 import numpy as np
 
 from server.core.types import FloatArray
 from server.sim.values import frozen_copy
 
-log = logging.getLogger("server.sim.loop")
+log = logging.getLogger("server.sim")
 
 FALL_HEIGHT_RATIO = 0.6
 """Fallen when the base is below this share of its start height."""
 FALL_TILT_DEG = 60.0
 """Fallen when the base tilts more than this from upright [deg] (a bowing pelvis
 recovers from 40°; lying robots are caught by the floor-contact test first)."""
-GRAVITY = 9.81
-"""[m/s²], as in models/scene.xml."""
 
 
-class RobotMonitoringMixin:
-    """Fall detection and the ground wrench on each foot."""
+class RobotMonitor:
+    """Fall detection and the ground wrench on each foot.
 
-    def _check_fall(self) -> None:
-        """Fallen: a link other than a foot touches the floor, the base sinks below
+    ``robot_geom`` / ``foot_geom``: per MuJoCo geom, whether it belongs to the
+    robot / to a foot; ``root_qadr``: the free joint's qpos address.
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        feet: Sequence[str],
+        robot_geom: np.ndarray,
+        foot_geom: np.ndarray,
+        root_qadr: int,
+    ) -> None:
+        self.model, self.data = model, data
+        self._robot_geom, self._foot_geom = robot_geom, foot_geom
+        self._root = root_qadr
+        self._floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        self.gravity = float(-model.opt.gravity[2])
+        """[m/s²], the model's own (models/scene.xml)."""
+        self._feet = {}
+        for foot in feet:
+            site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, foot)
+            self._feet[foot] = (
+                site,
+                model.sensor(f"{foot}_force").adr[0],
+                model.sensor(f"{foot}_torque").adr[0],
+                model.site_bodyid[site],
+            )
+        self.start_height = 0.0
+        self.fall_reason: str | None = None
+        self.fall_time = 0.0
+
+    def reset(self, start_height: float) -> None:
+        self.start_height = start_height
+        self.fall_reason = None
+
+    def check_fall(self) -> str | None:
+        """The fall's reason, when this check finds one (else None). Fallen: a
+        link other than a foot touches the floor, the base sinks below
         FALL_HEIGHT_RATIO of its start height, or it tilts past FALL_TILT_DEG."""
         if self.fall_reason is not None:
-            return
+            return None
+        d = self.data
+        reason = self._floor_touch() or self._low_or_tilted()
+        if reason is None:
+            return None
+        self.fall_reason = reason
+        self.fall_time = float(d.time)
+        log.warning("Robot fell at t = %.2f s: %s", d.time, reason)
+        return reason
+
+    def _floor_touch(self) -> str | None:
         d = self.data
         for i in range(d.ncon):
-            contact = d.contact[i]
-            g1, g2 = contact.geom[0], contact.geom[1]
-            other = (
-                g2 if g1 == self._floor_geom else g1 if g2 == self._floor_geom else -1
-            )
+            g1, g2 = d.contact[i].geom[0], d.contact[i].geom[1]
+            other = g2 if g1 == self._floor else g1 if g2 == self._floor else -1
             if other >= 0 and self._robot_geom[other] and not self._foot_geom[other]:
                 body = self.model.body(self.model.geom_bodyid[other]).name
-                self.fall_reason = f"{body} touches the floor"
-                break
-        height = d.qpos[self.map.root_qadr + 2]
-        if self.fall_reason is None and height < FALL_HEIGHT_RATIO * self.q0[2]:
-            self.fall_reason = (
-                f"base height {height:.2f} m < {FALL_HEIGHT_RATIO * self.q0[2]:.2f} m"
-            )
-        if self.fall_reason is None:
-            quat = d.qpos[self.map.root_qadr + 3 : self.map.root_qadr + 7]
-            # z axis of the base in the world: cos(tilt) = R[2, 2].
-            cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
-            tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
-            if tilt > FALL_TILT_DEG:
-                self.fall_reason = f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
-        if self.fall_reason is not None:
-            log.warning("Robot fell at t = %.2f s: %s", d.time, self.fall_reason)
-            self._fall_time = float(d.time)
-            self._record_fault("fall", self.fall_reason)
+                return f"{body} touches the floor"
+        return None
 
-    def _foot_wrenches(self) -> dict[str, FloatArray]:
+    def _low_or_tilted(self) -> str | None:
+        qpos = self.data.qpos
+        height = qpos[self._root + 2]
+        if height < FALL_HEIGHT_RATIO * self.start_height:
+            return (
+                f"base height {height:.2f} m < "
+                f"{FALL_HEIGHT_RATIO * self.start_height:.2f} m"
+            )
+        quat = qpos[self._root + 3 : self._root + 7]
+        # z axis of the base in the world: cos(tilt) = R[2, 2].
+        cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)
+        tilt = math.degrees(math.acos(max(-1.0, min(1.0, cos_tilt))))
+        if tilt > FALL_TILT_DEG:
+            return f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
+        return None
+
+    def foot_wrenches(self) -> dict[str, FloatArray]:
         """Ground wrench on each foot at its sole frame, world axes, from F/T data.
 
         MuJoCo's force/torque sensor gives the wrench the parent link exerts on the
@@ -69,13 +110,13 @@ class RobotMonitoringMixin:
         """
         m, d = self.model, self.data
         out = {}
-        for foot, (site, fadr, tadr, body) in self._foot_ids.items():
+        for foot, (site, fadr, tadr, body) in self._feet.items():
             rot = d.site_xmat[site].reshape(3, 3)
             force = -rot @ d.sensordata[fadr : fadr + 3]
             moment = -rot @ d.sensordata[tadr : tadr + 3]
             # Remove the foot's weight (0, 0, -w) acting at its CoM c: moment
             # about the sole p is (c - p) x (0, 0, -w) = w (-(c_y - p_y), c_x - p_x, 0).
-            weight = m.body_subtreemass[body] * GRAVITY
+            weight = m.body_subtreemass[body] * self.gravity
             lever = d.subtree_com[body] - d.site_xpos[site]
             force[2] += weight
             moment[0] -= weight * lever[1]

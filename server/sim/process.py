@@ -7,15 +7,18 @@ requests/s: the server used 0.89–0.9 of a core and the simulation fell to 0.7�
 :class:`~server.sim.loop.Simulation` (MuJoCo, Pinocchio, the controller, its
 1 kHz thread) and the parent keeps the views and the API.
 
-:class:`SimulationProcess` is the parent's stand-in with the interface readers use
-(``snapshot``, ``controller_view()``, ``submit``, ``scenario``, ``model``...):
+:class:`SimulationProcess` is the parent's implementation of
+:class:`~server.sim.handle.SimulationHandle`. The parent imports neither MuJoCo nor
+Pinocchio: what it draws comes from the child as data
+(:class:`~server.sim.values.SceneDescription`).
 
 * Snapshots and controller views flow child → parent over one pipe, at most every
   :data:`FORWARD_PERIOD` and after each command, so a reader sees what its
   command did (the reply follows the snapshot on the same pipe).
-* ``submit(command)`` pickles the command with cloudpickle (lambdas and closures
-  by value), runs it in the child's simulation thread, and returns its result or
-  raises its exception, as :meth:`Simulation.submit` does.
+* ``run(command)`` pickles the command (a :mod:`server.sim.commands` dataclass),
+  runs it in the child's simulation thread, and returns its result or raises its
+  exception, as :meth:`Simulation.run` does.
+* The scene description is sent once per loaded model (its ``version``).
 * The GIWC in a view is unpickled once per stance change, so readers may key
   caches on its identity, as with the in-process controller.
 * A reply's value travels pickled on its own, so one the parent cannot unpickle
@@ -41,20 +44,15 @@ import pickle
 import signal
 import threading
 import time
-from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
-import cloudpickle
-import mujoco
-
 from server.core.errors import BalanceLabError, CommandError, SimulationUnavailable
-from server.robot.model_loading import RobotModels, load_models
-from server.scenarios.loading import Scenario, load_scenario
-from server.sim.external_forces import robot_body_names
-from server.sim.values import ControllerView, StateSnapshot
+from server.scenarios.loading import load_scenario
+from server.sim.commands import Command
+from server.sim.values import ControllerView, SceneDescription, StateSnapshot
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -73,17 +71,8 @@ SAME_GIWC = "same"
 # --- the child -------------------------------------------------------------------
 
 
-def _child_load(sim: Any, name: str) -> None:
-    """Command: load scenario ``name`` (models built here, in the child)."""
-    scenario = load_scenario(name)
-    sim.load(load_models(scenario.variant, scenario.objects), scenario)
-
-
 def _dumps(value: object) -> bytes:
-    try:
-        return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
-    except Exception:  # a lambda or local class in a result: by value
-        return cloudpickle.dumps(value)
+    return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
 
 
 def _portable(exc: BaseException) -> BaseException:
@@ -95,10 +84,107 @@ def _portable(exc: BaseException) -> BaseException:
         return CommandError(f"{type(exc).__name__}: {exc}"[:500])
 
 
+class _Child:
+    """The child's side of the pipe: forwards the simulation's state, runs
+    commands. One lock covers every send, from reading the state to writing it,
+    and a command's "its state, then its reply": the pipe never carries an older
+    snapshot after a newer one, nor a reply before the state it made."""
+
+    def __init__(self, conn: Connection, sim: Any) -> None:
+        self.conn, self.sim = conn, sim
+        self.lock = threading.RLock()
+        self.stop = threading.Event()
+        self.sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
+        self.scene_version = -1
+
+    def forward(self) -> None:
+        """Send the newest snapshot (and the view and scene when they changed)."""
+        sim, sent = self.sim, self.sent
+        with self.lock:
+            snap = sim.snapshot
+            view = sim.controller_view()
+            key = view.key()
+            changed = key != sent["key"] or view.giwc is not sent["giwc"]
+            scene = None
+            if sim.scene_version != self.scene_version:
+                scene = sim.scene_description
+                self.scene_version = scene.version
+            if snap is sent["snap"] and not changed and scene is None:
+                return
+            out = None
+            if changed:  # the GIWC itself only when it is a new one
+                out = (
+                    view
+                    if view.giwc is not sent["giwc"]
+                    else replace(view, giwc=SAME_GIWC)
+                )
+            sent.update(snap=snap, key=key, giwc=view.giwc)
+            self.conn.send_bytes(_dumps(("state", snap, out, scene, sim.running)))
+
+    def forwarder(self) -> None:
+        while not self.stop.wait(FORWARD_PERIOD):
+            try:
+                self.forward()
+            except (OSError, EOFError):  # the parent is gone
+                self.stop.set()
+            except Exception:
+                log.exception("forwarding the simulation state failed")
+                self.stop.wait(1.0)
+
+    def run(self, ident: int, payload: bytes, timeout: float, deadline: float) -> None:
+        ok, value = False, None
+        if time.monotonic() > deadline:
+            value = SimulationUnavailable("the command waited too long; retry")
+        else:
+            try:
+                command = pickle.loads(payload)
+                if not isinstance(command, Command):
+                    raise CommandError(f"not a command: {type(command).__name__}")
+                value, ok = self.sim.run(command, timeout), True
+            except Exception as exc:  # the command's own error, for the caller
+                value = _portable(exc)
+        try:
+            data = _dumps(value)
+        except Exception as exc:  # an unpicklable result
+            ok, data = False, _dumps(CommandError(f"unsendable result: {exc!r:.200}"))
+        with self.lock:  # the state the command made, then its answer
+            self.sent["snap"] = None
+            try:
+                self.forward()
+            except (OSError, EOFError):
+                raise
+            except Exception:
+                log.exception("forwarding the simulation state failed")
+            self.conn.send_bytes(_dumps(("reply", ident, ok, data)))
+
+    def serve(self) -> None:
+        """Forward the state and run commands until the parent stops us."""
+        self.forward()
+        threading.Thread(target=self.forwarder, name="forwarder", daemon=True).start()
+        try:
+            while not self.stop.is_set():
+                try:
+                    message = pickle.loads(self.conn.recv_bytes())
+                except (OSError, EOFError):
+                    break
+                if message[0] == "stop":
+                    break
+                if message[0] == "start":
+                    self.sim.start()
+                    continue
+                try:
+                    self.run(*message[1:])
+                except (OSError, EOFError):
+                    break
+        finally:
+            self.stop.set()
+            self.sim.stop()
+
+
 def _child_main(
     conn: Connection,
     scenario: str,
-    variant: str,
+    variant: str | None,
     realtime_factor: float,
     auto_reset: float | None,
     log_level: int,
@@ -109,109 +195,36 @@ def _child_main(
     logging.basicConfig(
         level=log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    from server.sim.loop import Simulation  # the heavy imports, child only
+    # the heavy imports (MuJoCo, Pinocchio, piqp), in the child only
+    from server.robot.model_loading import load_models
+    from server.sim.loop import Simulation
 
     spec = load_scenario(scenario)
-    models = load_models(variant, spec.objects)
+    models = load_models(variant or spec.variant, spec.objects)
     sim = Simulation(models, realtime_factor, spec, auto_reset=auto_reset)
-    # every send holds it, from reading the state to writing it, and a command
-    # holds it across "its state, then its reply": the pipe never carries an
-    # older snapshot after a newer one, nor a reply before the state it made
-    lock = threading.RLock()
-    stop = threading.Event()
-    sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
-
-    def forward() -> None:
-        """Send the newest snapshot (and the view when it changed)."""
-        with lock:
-            snap = sim.snapshot
-            view = sim.controller_view()
-            key = view.key()
-            changed = key != sent["key"] or view.giwc is not sent["giwc"]
-            if snap is sent["snap"] and not changed:
-                return
-            out = None
-            if changed:  # the GIWC itself only when it is a new one
-                out = (
-                    view
-                    if view.giwc is not sent["giwc"]
-                    else replace(view, giwc=SAME_GIWC)
-                )
-            sent.update(snap=snap, key=key, giwc=view.giwc)
-            message = ("state", snap, out, sim.running)
-            conn.send_bytes(_dumps(message))
-
-    def forwarder() -> None:
-        while not stop.wait(FORWARD_PERIOD):
-            try:
-                forward()
-            except (OSError, EOFError):  # the parent is gone
-                stop.set()
-            except Exception:
-                log.exception("forwarding the simulation state failed")
-                stop.wait(1.0)
-
-    def run(ident: int, payload: bytes, timeout: float, deadline: float) -> None:
-        ok, value = False, None
-        if time.monotonic() > deadline:
-            value = SimulationUnavailable("the command waited too long; retry")
-        else:
-            try:
-                value, ok = sim.submit(pickle.loads(payload), timeout), True
-            except Exception as exc:  # the command's own error, for the caller
-                value = _portable(exc)
-        try:
-            data = _dumps(value)
-        except Exception as exc:  # an unpicklable result
-            ok, data = False, _dumps(CommandError(f"unsendable result: {exc!r:.200}"))
-        with lock:  # the state the command made, then its answer
-            sent["snap"] = None
-            try:
-                forward()
-            except (OSError, EOFError):
-                raise
-            except Exception:
-                log.exception("forwarding the simulation state failed")
-            conn.send_bytes(_dumps(("reply", ident, ok, data)))
-
-    forward()
-    threading.Thread(target=forwarder, name="forwarder", daemon=True).start()
-    try:
-        while not stop.is_set():
-            try:
-                message = pickle.loads(conn.recv_bytes())
-            except (OSError, EOFError):
-                break
-            kind = message[0]
-            if kind == "stop":
-                break
-            if kind == "start":
-                sim.start()
-                continue
-            try:
-                run(*message[1:])
-            except (OSError, EOFError):
-                break
-    finally:
-        stop.set()
-        sim.stop()
+    _Child(conn, sim).serve()
 
 
 # --- the parent ------------------------------------------------------------------
 
 
 class SimulationProcess:
-    """The simulation in a child process, seen through the interface of
-    :class:`~server.sim.loop.Simulation` that the views and the API use."""
+    """The simulation in a child process (a
+    :class:`~server.sim.handle.SimulationHandle`).
+
+    ``variant``: the robot model variant, None = the scenario's own.
+    """
 
     def __init__(
         self,
-        models: RobotModels,
-        scenario: Scenario,
+        scenario: str,
         realtime_factor: float = 1.0,
         auto_reset: float | None = None,
+        variant: str | None = None,
     ) -> None:
-        self._settings = (realtime_factor, auto_reset)
+        load_scenario(scenario)  # a bad name fails here, not in the child
+        self._settings = (realtime_factor, auto_reset, variant)
+        self._scenario = scenario
         self._lock = threading.Lock()  # sends
         self._life = threading.Lock()  # spawning, restarting and stopping
         self._ids = itertools.count()
@@ -221,16 +234,14 @@ class SimulationProcess:
         self._ready = threading.Event()
         """Set while a child runs and has published (cleared when it dies)."""
         self.restarts = 0
-        self._set_scene(models, scenario)
         self._snapshot: StateSnapshot | None = None
         self._view: ControllerView | None = None
+        self._scene: SceneDescription | None = None
         self._child_running = False
-        self.scene_version = 0
-        """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
         with self._life:
             self._spawn()
 
-    # -- what readers use --
+    # -- the handle --
 
     @property
     def snapshot(self) -> StateSnapshot:
@@ -242,12 +253,9 @@ class SimulationProcess:
         return self._view
 
     @property
-    def scenario(self) -> str:
-        return self.snapshot.scenario
-
-    @property
-    def target_rtf(self) -> float:
-        return self.snapshot.target_realtime_factor
+    def scene_description(self) -> SceneDescription:
+        assert self._scene is not None
+        return self._scene
 
     @property
     def running(self) -> bool:
@@ -263,11 +271,11 @@ class SimulationProcess:
         """The child's process id."""
         return self._proc.pid
 
-    def submit(self, command: Callable[[Any], T], timeout: float = 5.0) -> T:
-        """Run ``command(sim)`` in the child's simulation thread; its result."""
+    def run(self, command: Command[T], timeout: float = 5.0) -> T:
+        """Run ``command`` in the child's simulation thread; its result."""
         if not self._ready.is_set():
             raise SimulationUnavailable("the simulation process is restarting; retry")
-        payload = cloudpickle.dumps(command)
+        payload = _dumps(command)
         future: Future = Future()
         ident = next(self._ids)
         self._pending[ident] = future
@@ -277,13 +285,6 @@ class SimulationProcess:
             return future.result(timeout + 1.0)
         finally:
             self._pending.pop(ident, None)
-
-    def load_scenario(self, scenario: Scenario, models: RobotModels) -> None:
-        """Load ``scenario`` in the child (its own models) and ``models`` here."""
-        name = scenario.name
-        self.submit(lambda s: _child_load(s, name), timeout=60.0)
-        self._set_scene(models, scenario)
-        self.scene_version += 1
 
     def start(self) -> None:
         self._started = True
@@ -303,15 +304,6 @@ class SimulationProcess:
 
     # -- internals --
 
-    def _set_scene(self, models: RobotModels, scenario: Scenario) -> None:
-        self.models = models
-        self.model = models.mj_model
-        self.scenario_spec = scenario
-        base = mujoco.mj_name2id(
-            self.model, mujoco.mjtObj.mjOBJ_BODY, models.config.base_link
-        )
-        self.robot_bodies = robot_body_names(self.model, base)
-
     def _send(self, message: tuple) -> None:
         data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
         with self._lock:
@@ -326,17 +318,19 @@ class SimulationProcess:
         """Start a child and wait for its first state (caller holds ``_life``)."""
         ctx = multiprocessing.get_context("spawn")
         parent, child = ctx.Pipe()
-        rtf, auto_reset = self._settings
+        rtf, auto_reset, variant = self._settings
         snap = self._snapshot
-        if snap is not None:  # a restart keeps the pacing
-            rtf = snap.target_realtime_factor
+        scenario = self._scenario
+        if snap is not None:  # a restart keeps the pacing and the scenario
+            rtf, scenario = snap.target_realtime_factor, snap.scenario
+            variant = snap.variant
         first = threading.Event()
         proc = ctx.Process(
             target=_child_main,
             args=(
                 child,
-                self.scenario_spec.name,
-                self.models.variant,
+                scenario,
+                variant,
                 rtf,
                 auto_reset,
                 logging.getLogger().getEffectiveLevel(),
@@ -351,6 +345,12 @@ class SimulationProcess:
         threading.Thread(
             target=self._read, args=(parent, first), name="sim-reader", daemon=True
         ).start()
+        self._await_first(proc, first)
+        if self._started:
+            self._send(("start",))
+        self._ready.set()
+
+    def _await_first(self, proc: Any, first: threading.Event) -> None:
         deadline = time.monotonic() + START_TIMEOUT
         while not first.wait(0.1):
             if self._stopping or not proc.is_alive() or time.monotonic() > deadline:
@@ -362,9 +362,6 @@ class SimulationProcess:
                     if self._stopping
                     else f"the simulation process did not start (exit code {code})"
                 )
-        if self._started:
-            self._send(("start",))
-        self._ready.set()
 
     def _read(self, conn: Connection, first: threading.Event) -> None:
         while True:
@@ -388,12 +385,16 @@ class SimulationProcess:
 
     def _dispatch(self, message: tuple, first: threading.Event) -> None:
         if message[0] == "state":
-            _, snap, view, running = message
+            _, snap, view, scene, running = message
             if view is not None:
                 if isinstance(view.giwc, str):  # SAME_GIWC: keep our object
                     previous = self._view.giwc if self._view is not None else None
                     view = replace(view, giwc=previous)
                 self._view = view
+            if scene is not None:
+                # a restarted child counts from 0 again: keep versions increasing
+                old = self._scene.version + 1 if self._scene is not None else 0
+                self._scene = replace(scene, version=max(scene.version, old))
             self._snapshot = snap
             self._child_running = running
             first.set()
@@ -426,10 +427,11 @@ class SimulationProcess:
                 )
                 return
             self.restarts += 1
+            scenario = self._snapshot.scenario if self._snapshot else self._scenario
             log.error(
                 "simulation process died (exit code %s); restarting it on '%s'",
-                self._proc.exitcode,
-                self.scenario_spec.name,
+                code,
+                scenario,
             )
             try:
                 self._spawn()

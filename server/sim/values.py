@@ -1,8 +1,11 @@
-"""The immutable state snapshot the simulation thread publishes every tick.
+"""The values a simulation hands its readers: state snapshots, the controller as a
+value, and the description of the scene (what the view draws).
 
 Readers (the viser streaming thread, the API) take the newest snapshot by reading
 one attribute — an atomic reference swap under the GIL — and never hold a lock
-across a frame. Arrays in a snapshot are read-only copies.
+across a frame. Arrays in a snapshot are read-only copies. Every value here is
+picklable with the standard library (the simulation may run in another process)
+and imports neither MuJoCo nor Pinocchio.
 """
 
 from __future__ import annotations
@@ -101,8 +104,9 @@ class ControllerView:
     contacts: tuple[Any, ...]
     """The balancing :class:`~server.stability.contact_model.Contact` s."""
     giwc: Any
-    """The stance's :class:`~server.stability.giwc.Giwc` (None without a potential); the same
-    object until the stance changes, so readers may key caches on its identity."""
+    """The stance's :class:`~server.stability.giwc.Giwc` (None without a
+    potential); the same object until the stance changes, so readers may key
+    caches on its identity."""
     mass: float
     """Robot mass [kg]."""
     active: bool
@@ -121,3 +125,64 @@ class ControllerView:
             self.mass,
             self.active,
         )
+
+
+@dataclass(frozen=True)
+class BodyNode:
+    """One scene node of the kinematic tree: a moving MuJoCo body and its geometry.
+
+    Bodies welded to a moving body (no joint: TALOS's grippers, F/T sensors, IMU)
+    are merged into it, so they cost no messages of their own.
+    """
+
+    body_id: int
+    """The moving MuJoCo body the node follows."""
+    parent_id: int
+    """Body id of the parent node (0 = the world)."""
+    name: str
+    """Scene-node path, e.g. ``/robot/b1/b2``: viser composes the parents' poses."""
+    link: str
+    """MuJoCo body name (drag-to-push applies forces to it)."""
+    vertices: npt.NDArray[np.float32] | None
+    """(v, 3) merged visual geometry in the body frame [m], or None (frame only)."""
+    faces: npt.NDArray[np.int32] | None
+    color: tuple[int, int, int]
+    in_robot: bool
+
+
+@dataclass(frozen=True)
+class StaticBox:
+    """A fixed box of the world (a wall, a fixed table)."""
+
+    name: str
+    size: FloatArray
+    """(3,) full extents [m]."""
+    position: FloatArray
+    """(3,) centre in the world [m]."""
+    color: tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class SceneDescription:
+    """What a viewer needs to draw the current scene, as data: built where the
+    MuJoCo model lives, sent to wherever the view runs."""
+
+    version: int
+    """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
+    scenario: Any
+    """The :class:`~server.scenarios.loading.Scenario` running."""
+    nbody: int
+    """Bodies of the MuJoCo model (the length of a snapshot's body arrays)."""
+    nodes: tuple[BodyNode, ...]
+    """Moving bodies, parents before children."""
+    static_boxes: tuple[StaticBox, ...]
+    sites: dict[str, tuple[int, FloatArray]]
+    """Site name -> (body id, (3,) offset in the body frame [m])."""
+    body_ids: dict[str, int]
+    """Body name or alias (``right_hand``, ``torso``…) -> body id."""
+    robot_bodies: tuple[str, ...]
+    """Robot links an external force may act on."""
+    body_aliases: dict[str, str]
+    """Alias -> robot link, as accepted by forces."""
+    end_effectors: tuple[tuple[str, str], ...]
+    """(name, kind) of each end-effector of the robot config (kind: foot/hand)."""

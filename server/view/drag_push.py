@@ -10,8 +10,8 @@ frame at drag start; from then on, at :data:`PUSH_HZ`, the spring force
 
 (p_grab from the newest snapshot's link pose, ṗ_grab by finite differences of
 simulated time) is sent to the simulation with
-``add_force(link, F, point=local, source="drag", replace_same_source=True)``, and
-removed with ``clear_forces(source="drag")`` when the drag ends. Plain drags are not
+an :class:`~server.sim.commands.AddForce` (source ``drag``, replacing the previous
+one), and removed with ``ClearForces("drag")`` when the drag ends. Plain drags are not
 bound, so they still orbit the camera.
 
 Callbacks only record the pointer (they run on viser's event loop and must not
@@ -33,7 +33,8 @@ import viser
 
 from server.core.errors import BalanceLabError
 from server.core.types import FloatArray
-from server.sim.loop import Simulation
+from server.sim.commands import AddForce, ClearForces
+from server.sim.handle import SimulationHandle
 from server.view.overlays.geometry import COLOURS, point_in_body, point_in_world
 
 log = logging.getLogger(__name__)
@@ -89,7 +90,7 @@ class DragPush:
     def __init__(
         self,
         server: viser.ViserServer,
-        get_sim: Callable[[], Simulation],
+        get_sim: Callable[[], SimulationHandle],
         newtons_per_metre: Callable[[], float],
     ) -> None:
         self.server = server
@@ -241,9 +242,15 @@ class DragPush:
             grab.target, point, v, self.stiffness, self.damping, self.max_force
         )
         link, local = grab.link, grab.local_point.copy()
-        sim.submit(
-            lambda s: s.add_force(
-                link, force, point=local, source="drag", replace_same_source=True
+        fx, fy, fz = (float(x) for x in force)
+        px, py, pz = (float(x) for x in local)
+        sim.run(
+            AddForce(
+                link,
+                (fx, fy, fz),
+                point=(px, py, pz),
+                source="drag",
+                replaces=("drag",),
             )
         )
         self.pushes_sent += 1
@@ -251,7 +258,7 @@ class DragPush:
         self._draw(point, grab.target, force)
 
     def _release(self) -> None:
-        self._get_sim().submit(lambda s: s.clear_forces(source="drag"))
+        self._get_sim().run(ClearForces("drag"))
         self.last_force = np.zeros(3)
         with self.server.atomic():
             self._spring.visible = False

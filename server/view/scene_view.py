@@ -1,7 +1,7 @@
 """The browser view: TALOS and its world in viser, streamed from the snapshots.
 
 :class:`SceneView` owns the scene and one streaming thread. It composes the
-robot meshes (nodes from server/robot/scene_geometry.py, poses written by
+robot meshes (nodes from server/sim/scene_geometry.py, poses written by
 server/view/pose_streaming.py), the control panel (server/view/panel/control_panel.py), the overlays
 (server/view/overlays/toggles.py), drag-to-push (server/view/drag_push.py) and the live plots
 (server/view/live_plots.py).
@@ -15,9 +15,10 @@ streaming thread only reads :attr:`Simulation.snapshot` and immutable controller
 objects; it never touches MuJoCo data, and all viewers share its output (no
 per-viewer work).
 
-:meth:`SceneView.rebind` switches the view to another :class:`Simulation` (scenario
-loading builds a new one with other scene objects): the body meshes are rebuilt,
-the GUI stays.
+:meth:`SceneView.rebind` follows a new scene (a scenario loaded through the API or
+the panel raises the simulation's ``scene_description.version``): the body meshes
+are rebuilt from the new description, the GUI stays. The view reads the simulation
+only through its handle (server/sim/handle.py) and never imports MuJoCo.
 """
 
 from __future__ import annotations
@@ -25,17 +26,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Any
 
-import mujoco
 import numpy as np
 import viser
 
-from server.robot.model_loading import load_models
-from server.robot.scene_geometry import BodyNode, scene_tree, static_world_boxes
-from server.scenarios.loading import load_scenario
-from server.sim import external_forces
-from server.sim.loop import Simulation
+from server.sim.handle import SimulationHandle
+from server.sim.values import BodyNode
 from server.view.drag_push import DragPush
 from server.view.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
 from server.view.overlays.frame import Frame, SiteTable, derive_frame
@@ -98,12 +94,15 @@ class SceneView:
     """Builds the viser scene once and streams poses, overlays, plots and status."""
 
     def __init__(
-        self, server: viser.ViserServer, sim: Simulation, lab: Any | None = None
+        self,
+        server: viser.ViserServer,
+        sim: SimulationHandle,
+        token: str | None = None,
     ) -> None:
         self.server = server
         self.sim = sim
-        self._lab = lab
-        """The :class:`~server.app.lab.BalanceLab` (scenario loading, lecture token)."""
+        self.token = token
+        """The lecture token (None: every viewer may change the simulation)."""
         self._lock = threading.RLock()
         """Held while a frame is pushed and while rebinding (never across frames)."""
         server.scene.set_up_direction("+z")
@@ -144,21 +143,18 @@ class SceneView:
             self.overlays.build_gui,
             self._build_plots,
             self.drag,
-            get_token=self._token,
+            get_token=lambda: self.token,
         )
-        self.panel.load_scenario = self.load_scenario
         self.drag.allowed = self.panel.gate.allowed
         # the overlays and the lesson shown are shared by all viewers: the
         # teacher's choice on the projector, gated like the controls
         self.overlays.allowed = self.panel.gate.allowed
         self.panel.gate.gate(*self.overlays.controls)
-        if lab is not None:
-            self.attach_lab(lab)
         self._poses = PoseWriter()
         self._nodes: list[BodyNode] = []
         self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
         self._static: list[viser.SceneNodeHandle] = []
-        self._scene_version = getattr(sim, "scene_version", 0)
+        self._scene_version = -1
         self._build_bodies()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -169,30 +165,6 @@ class SceneView:
         self.busy_seconds = 0.0
         """CPU time the streaming thread has used so far [s] (benchmarks)."""
         server.on_client_connect(self._on_connect)
-
-    # -- the lab: scenario loading and the lecture token --
-
-    def attach_lab(self, lab: Any) -> None:
-        """Use ``lab``'s scenario loader and lecture token (``lab.config.token``,
-        checked by ``lab.token_matches`` when it has one)."""
-        self._lab = lab
-        self.panel.gate.set_matcher(getattr(lab, "token_matches", None))
-        self.panel.gate.refresh()  # gate (or open) the controls right away
-
-    def _token(self) -> str | None:
-        config = getattr(self._lab, "config", None)
-        token = getattr(config, "token", None)
-        return str(token) if token else None
-
-    def load_scenario(self, name: str) -> None:
-        """Load scenario ``name`` the way ``POST /api/scenario`` does."""
-        if self._lab is not None:
-            self._lab.load_scenario(name)  # rebinds this view
-            return
-        scenario = load_scenario(name)
-        models = load_models(scenario.variant, scenario.objects)
-        self.sim.submit(lambda s: s.load(models, scenario), timeout=30.0)
-        self.rebind(self.sim)
 
     def _build_plots(self, folder: viser.GuiFolderHandle) -> None:
         self.plots.set_container(folder)
@@ -207,12 +179,9 @@ class SceneView:
         relative position is constant, so a moving link costs one orientation
         message per frame instead of a position and an orientation.
         """
-        sim = self.sim
-        model = sim.model
-        robot_root = mujoco.mj_name2id(
-            model, mujoco.mjtObj.mjOBJ_BODY, sim.models.config.base_link
-        )
-        self._nodes = scene_tree(model, robot_root)
+        scene_description = self.sim.scene_description
+        self._scene_version = scene_description.version
+        self._nodes = list(scene_description.nodes)
         self._handles = []
         drag_targets = {}
         scene = self.server.scene
@@ -233,24 +202,24 @@ class SceneView:
                 if node.in_robot:
                     drag_targets[node.link] = (handle, node.body_id)
             self._handles.append((node.body_id, handle))
-        for name, size, pos, colour in static_world_boxes(model):
+        for box in scene_description.static_boxes:
             self._static.append(
                 scene.add_box(
-                    f"/objects/static/{name}",
-                    dimensions=tuple(size),
-                    color=colour,
-                    position=pos,
+                    f"/objects/static/{box.name}",
+                    dimensions=tuple(box.size),
+                    color=box.color,
+                    position=box.position,
                     opacity=OBJECT_OPACITY,
                 )
             )
         self.drag.attach(drag_targets)
         self._node_bodies = np.array([n.body_id for n in self._nodes], dtype=np.intp)
         self._node_parents = np.array([n.parent_id for n in self._nodes], dtype=np.intp)
-        self._nbody = model.nbody
+        self._nbody = scene_description.nbody
         self._sent_pos = np.full((len(self._nodes), 3), np.inf)
         self._sent_quat = np.full((len(self._nodes), 4), np.inf)
         self._last_refresh = 0.0
-        self._sites = SiteTable.from_model(model, dict(external_forces.BODY_ALIASES))
+        self._sites = SiteTable.from_description(scene_description)
 
     def _robot_opacity_prop(self) -> float | None:
         return None if self.robot_opacity >= 1.0 else self.robot_opacity
@@ -271,25 +240,19 @@ class SceneView:
         self._handles = []
         self._static = []
 
-    def rebind(self, sim: Simulation) -> None:
-        """Show ``sim`` instead of the current simulation: new meshes, same GUI.
-
-        Also right after ``sim`` reloaded its model in place (``scene_version``
-        changed); a call for what is already shown does nothing.
-        """
-        version = getattr(sim, "scene_version", 0)
-        if sim is self.sim and version == self._scene_version and self._handles:
+    def rebind(self) -> None:
+        """Show the simulation's new scene: new meshes, same GUI (a call for what
+        is already shown does nothing)."""
+        if self.sim.scene_description.version == self._scene_version and self._handles:
             return
         self.drag.cancel()
         with self._lock:
-            self.sim = sim
             self._remove_bodies()
             self._build_bodies()
-            self._scene_version = version
             self.overlays.set_stance((), None, 1.0)
             self.plots.clear()
-            self.panel.on_rebind(sim)
-        log.info("3-D view rebound to scenario '%s'", sim.scenario)
+            self.panel.on_rebind()
+        log.info("3-D view rebound to scenario '%s'", self.sim.snapshot.scenario)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self.panel.on_connect(client)
@@ -358,8 +321,8 @@ class SceneView:
                 next_frame = time.monotonic()
 
     def _iteration(self, now: float, last: dict[str, float]) -> None:
-        if getattr(self.sim, "scene_version", 0) != self._scene_version:
-            self.rebind(self.sim)  # the simulation reloaded its model in place
+        if self.sim.scene_description.version != self._scene_version:
+            self.rebind()  # the simulation loaded another scene
         self.push_frame()
         frame = None
         if now - last["overlay"] >= self.overlay_period:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import socket
 from collections.abc import Iterator
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import httpx
@@ -27,8 +27,15 @@ from hypothesis import strategies as st
 
 from server.api.routes import MAX_BODY_BYTES
 from server.scenarios.loading import scenario_names
+from server.sim.commands import (
+    Command,
+    LoadScenario,
+    Reset,
+    SetPaused,
+    SetRealtimeFactor,
+)
+from server.sim.handle import SimulationHandle
 from server.sim.loop import Simulation
-from server.sim.process import SimulationProcess
 from tests.conftest import RunningLab
 
 VALID_BODIES: dict[tuple[str, str], dict[str, Any] | None] = {
@@ -123,9 +130,17 @@ def routes(app: Any) -> list[tuple[str, str]]:
     return sorted(out)
 
 
-def fingerprint(sim: Simulation | SimulationProcess) -> tuple:
+def fingerprint(sim: SimulationHandle) -> tuple:
     """Everything a request could change (read in the simulation, paused)."""
-    return sim.submit(_fingerprint)
+    return sim.run(Fingerprint())
+
+
+@dataclass(frozen=True)
+class Fingerprint(Command[tuple]):
+    """A test-only command: reads the loop's own state, in its thread."""
+
+    def apply(self, sim: Simulation) -> tuple:
+        return _fingerprint(sim)
 
 
 def _fingerprint(sim: Simulation) -> tuple:
@@ -141,8 +156,8 @@ def _fingerprint(sim: Simulation) -> tuple:
         sim.models.variant,
         ctrl.mode,
         tuple(sorted(asdict(ctrl.gains).items())),
-        tuple(repr(f) for f in sim.forces),
-        tuple(sorted(sim._moves)),
+        tuple(repr(f) for f in sim.forces.active),
+        sim.moves.moving,
         tuple(ctrl.balancing),
         tuple(ctrl.interacting),
         ctrl.switch is None,
@@ -161,14 +176,10 @@ class Fuzzer:
         self.restore()
 
     def restore(self) -> None:
-        def command(s: Simulation) -> None:
-            s.reset()
-            s.set_realtime_factor(1.0)
-            s.set_paused(True)
-
-        if self.sim.scenario != "standing":
-            self.lab.lab.load_scenario("standing")
-        self.sim.submit(command)
+        if self.sim.snapshot.scenario != "standing":
+            self.sim.run(LoadScenario("standing"), timeout=60.0)
+        for command in (Reset(), SetRealtimeFactor(1.0), SetPaused(True)):
+            self.sim.run(command)
         self.before = fingerprint(self.sim)
 
     def send(
@@ -206,7 +217,7 @@ def fuzzer(running_lab: RunningLab) -> Iterator[Fuzzer]:
     fz = Fuzzer(running_lab)
     yield fz
     fz.client.close()
-    running_lab.lab.sim.submit(lambda s: s.set_paused(False))
+    running_lab.lab.sim.run(SetPaused(False))
 
 
 FUZZ = settings(

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from server.robot.model_loading import RobotModels
-from server.sim.monitoring import GRAVITY
 from tests.sim_helpers import (
     HANDS,
     holds_hand_force,
@@ -56,7 +55,7 @@ def test_steady_hand_force_shifts_com_by_statics(
     sim.step(6000)
     snap = sim.snapshot
     assert snap.status == "standing"
-    expected = -force_x * height / (sim.dynamics.mass * GRAVITY)
+    expected = -force_x * height / (sim.dynamics.mass * -sim.model.opt.gravity[2])
     shift = snap.com[0] - com0[0]
     print(
         f"F = {force_x:+.0f} N at h = {height:.3f} m: "

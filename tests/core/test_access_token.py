@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import ipaddress
 from collections.abc import Iterator
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import httpx
@@ -22,6 +22,7 @@ from server.app.lab import LabConfig
 from server.core.access_token import request_token, token_matches, validate_token
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels
+from server.sim.commands import Command
 from server.sim.loop import Simulation
 from tests.conftest import RunningLab, free_port
 
@@ -77,12 +78,16 @@ def test_default_mode_needs_no_token(running_lab: RunningLab) -> None:
     api = running_lab.api_url
     assert httpx.post(f"{api}/api/pause").status_code == 200
     assert httpx.post(f"{api}/api/resume").status_code == 200
-    assert running_lab.lab.token_matches(None) and running_lab.lab.token_matches("x")
+    assert running_lab.lab.view.panel.gate.token_ok("x")  # no token: no gate
+    assert token_matches(None, None) and token_matches("x", None)
 
 
-def settings(sim: Simulation) -> tuple:
-    """What a refused request must not change (run in the simulation)."""
-    return (sim.paused, sim.target_rtf, sim.balance_controller.mode, sim.scenario)
+@dataclass(frozen=True)
+class Settings(Command[tuple]):
+    """What a refused request must not change (read in the simulation)."""
+
+    def apply(self, sim: Simulation) -> tuple:
+        return (sim.paused, sim.target_rtf, sim.balance_controller.mode, sim.scenario)
 
 
 @pytest.mark.parametrize(
@@ -103,7 +108,7 @@ def test_token_protects_state_changing_endpoints(
 ) -> None:
     api = lecture_lab.api_url
     sim = lecture_lab.lab.sim
-    before = sim.submit(settings)
+    before = sim.run(Settings())
     step_before = sim.snapshot.step
     missing = httpx.request(method, f"{api}{path}", json=body)
     assert missing.status_code == 401
@@ -118,7 +123,7 @@ def test_token_protects_state_changing_endpoints(
         wrong = httpx.request(method, f"{api}{path}", json=body, headers=headers)
         assert wrong.status_code in (401, 403), headers
         assert "token" in wrong.json()["detail"]
-    after = sim.submit(settings)
+    after = sim.run(Settings())
     assert after == before
     assert sim.snapshot.step >= step_before  # still running, not reset
 
@@ -157,12 +162,14 @@ def test_watching_stays_open_with_a_token(lecture_lab: RunningLab) -> None:
     assert analysis.status_code == 200 and analysis.json()["feasible"] is True
 
 
-def test_gui_helper_compares_tokens(lecture_lab: RunningLab) -> None:
+def test_the_gui_and_the_api_compare_tokens_alike(lecture_lab: RunningLab) -> None:
     lab = lecture_lab.lab
+    gate = lab.view.panel.gate
     assert lab.config.token == TOKEN and TOKEN not in repr(lab.config)
-    assert lab.token_matches(TOKEN) and lab.token_matches(f" {TOKEN}\n")
-    for wrong in (None, "", TOKEN[:-1], TOKEN + "0", TOKEN.upper(), "é" * 12):
-        assert not lab.token_matches(wrong), wrong
+    for given in (TOKEN, f" {TOKEN}\n"):
+        assert gate.token_ok(given) and token_matches(given, TOKEN)
+    for wrong in ("", TOKEN[:-1], TOKEN + "0", TOKEN.upper(), "é" * 12):
+        assert not gate.token_ok(wrong) and not token_matches(wrong, TOKEN), wrong
 
 
 def test_token_helpers() -> None:

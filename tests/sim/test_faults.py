@@ -111,7 +111,7 @@ def test_nan_state_resets_instead_of_streaming_garbage(
 
 def test_controller_exception_keeps_the_loop_alive(running_sim: Simulation) -> None:
     sim = running_sim
-    ctrl = sim.controller
+    ctrl = sim.balance_controller
     assert wait_for(lambda: sim.snapshot.time > 0.3)
     calls = {"n": 0}
 
@@ -143,7 +143,7 @@ def test_non_finite_torques_count_as_a_controller_fault(
     running_sim: Simulation,
 ) -> None:
     sim = running_sim
-    ctrl = sim.controller
+    ctrl = sim.balance_controller
     good = ctrl.compute
 
     def nan_torques(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -188,12 +188,12 @@ def test_any_loop_exception_is_survived(running_sim: Simulation) -> None:
     def broken() -> None:
         raise ValueError("injected loop failure")
 
-    sim._check_fall = broken  # type: ignore[method-assign]
+    sim.monitor.check_fall = broken  # type: ignore[method-assign]
     try:
         assert wait_for(lambda: (sim.snapshot.last_fault or {}).get("kind") == "loop")
         assert "injected loop failure" in sim.snapshot.last_fault["message"]
     finally:
-        del sim._check_fall
+        del sim.monitor.check_fall
     assert sim.running
     t0 = sim.snapshot.time
     assert wait_for(lambda: sim.snapshot.time > t0 + 0.2)

@@ -9,6 +9,8 @@ import os
 import signal
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,18 +18,60 @@ from fastapi.testclient import TestClient
 
 from server.api.routes import create_app
 from server.core.errors import CommandError, SimulationUnavailable
-from server.robot.model_loading import load_models
-from server.scenarios.loading import load_scenario
+from server.sim.commands import (
+    AddForce,
+    ClearForces,
+    Command,
+    ConfigureController,
+    LoadScenario,
+    Reset,
+    SetPaused,
+    SetRealtimeFactor,
+)
+from server.sim.handle import SimulationHandle
 from server.sim.loop import Simulation
 from server.sim.process import SimulationProcess
 from tests.sim_helpers import process_alive
 from tests.sim_helpers import wait_until as wait_for
 
+# Commands of these tests only: they read what the API does not expose. They are
+# module-level dataclasses, so the child unpickles them by reference, like the
+# lab's own commands.
+
+
+@dataclass(frozen=True)
+class Pid(Command[int]):
+    def apply(self, sim: Simulation) -> int:
+        return os.getpid()
+
+
+@dataclass(frozen=True)
+class Settings(Command[tuple]):
+    def apply(self, sim: Simulation) -> tuple:
+        return (len(sim.forces.active), sim.target_rtf, sim.paused)
+
+
+@dataclass(frozen=True)
+class StepCount(Command[int]):
+    def apply(self, sim: Simulation) -> int:
+        return sim.step_count
+
+
+@dataclass(frozen=True)
+class ChildView(Command[Any]):
+    def apply(self, sim: Simulation) -> Any:
+        return sim.controller_view()
+
+
+@dataclass(frozen=True)
+class Answer(Command[int]):
+    def apply(self, sim: Simulation) -> int:
+        return 41 + 1
+
 
 @pytest.fixture(scope="module")
 def proc() -> Iterator[SimulationProcess]:
-    scenario = load_scenario("standing")
-    sim = SimulationProcess(load_models(scenario.variant, scenario.objects), scenario)
+    sim = SimulationProcess("standing")
     sim.start()
     yield sim
     sim.stop()
@@ -36,7 +80,8 @@ def proc() -> Iterator[SimulationProcess]:
 def test_the_simulation_runs_in_another_process_at_real_time(
     proc: SimulationProcess,
 ) -> None:
-    assert proc.submit(lambda s: os.getpid()) == proc.pid != os.getpid()
+    assert isinstance(proc, SimulationHandle)
+    assert proc.run(Pid()) == proc.pid != os.getpid()
     t0, w0 = proc.snapshot.time, time.monotonic()
     assert wait_for(lambda: proc.snapshot.time > t0 + 1.0)
     rate = (proc.snapshot.time - t0) / (time.monotonic() - w0)
@@ -47,23 +92,22 @@ def test_the_simulation_runs_in_another_process_at_real_time(
 def test_a_command_returns_its_result_and_the_state_it_made(
     proc: SimulationProcess,
 ) -> None:
-    ext = proc.submit(lambda s: s.add_force("torso", [20.0, 0.0, 0.0], duration=None))
-    assert ext.name == "torso" and np.allclose(ext.force, [20.0, 0.0, 0.0])
+    assert proc.run(AddForce("torso", (20.0, 0.0, 0.0))) is None
     # the reply follows the snapshot the command published: read-your-writes
     assert [f["body"] for f in proc.snapshot.forces] == ["torso"]
-    proc.submit(lambda s: s.clear_forces())
+    proc.run(ClearForces())
     assert proc.snapshot.forces == ()
 
 
 def test_a_refused_command_raises_its_own_error_and_changes_nothing(
     proc: SimulationProcess,
 ) -> None:
-    before = proc.submit(lambda s: (len(s.forces), s.target_rtf, s.paused))
+    before = proc.run(Settings())
     with pytest.raises(CommandError, match="Unknown body 'nope'; valid"):
-        proc.submit(lambda s: s.add_force("nope", [1.0, 0.0, 0.0]))
+        proc.run(AddForce("nope", (1.0, 0.0, 0.0)))
     with pytest.raises(CommandError, match=r"realtime_factor must be .* \[0, 100\]"):
-        proc.submit(lambda s: s.set_realtime_factor(float("nan")))
-    assert proc.submit(lambda s: (len(s.forces), s.target_rtf, s.paused)) == before
+        proc.run(SetRealtimeFactor(float("nan")))
+    assert proc.run(Settings()) == before
     assert proc.running
 
 
@@ -71,20 +115,20 @@ def test_the_controller_view_matches_the_child_and_keeps_its_giwc(
     proc: SimulationProcess,
 ) -> None:
     view = proc.controller_view()
-    child = proc.submit(lambda s: s.controller_view())
+    child = proc.run(ChildView())
     assert view.key()[:6] == child.key()[:6] and view.active
     assert view.balancing == ("left_foot", "right_foot")
     assert np.array_equal(view.giwc.A, child.giwc.A)
     time.sleep(0.2)  # many forwarded snapshots later: the same object
     assert proc.controller_view().giwc is view.giwc
     # a new view (mode, gains) without a new stance keeps the GIWC object too
-    proc.submit(lambda s: s.balance_controller.set_mode("com_compliance"))
+    proc.run(ConfigureController(mode="com_compliance"))
     assert proc.controller_view().mode == "com_compliance"
     assert proc.controller_view().giwc is view.giwc
-    proc.submit(lambda s: s.balance_controller.set_gains({"com_stiffness_xy": 900.0}))
+    proc.run(ConfigureController(gains=(("com_stiffness_xy", 900.0),)))
     assert proc.controller_view().gains.com_stiffness_xy == 900.0
     assert proc.controller_view().giwc is view.giwc
-    proc.submit(lambda s: s.reset())  # the scenario's own mode and gains, same stance
+    proc.run(Reset())  # the scenario's own mode and gains, same stance
     assert proc.controller_view().mode == "giwc"
 
 
@@ -94,10 +138,10 @@ def test_every_reply_follows_the_state_its_command_made(
     try:
         for k in range(40):
             paused = k % 2 == 0
-            proc.submit(lambda s, p=paused: s.set_paused(p))
+            proc.run(SetPaused(paused))
             assert (proc.snapshot.status == "paused") == paused, k
     finally:
-        proc.submit(lambda s: s.set_paused(False))
+        proc.run(SetPaused(False))
 
 
 class TwoArgumentError(Exception):
@@ -107,8 +151,10 @@ class TwoArgumentError(Exception):
         super().__init__(f"{a} and {b}")
 
 
-def _raise_two() -> None:
-    raise TwoArgumentError("this", "that")
+@dataclass(frozen=True)
+class RaiseTwo(Command[None]):
+    def apply(self, sim: Simulation) -> None:
+        raise TwoArgumentError("this", "that")
 
 
 class Unreadable:
@@ -122,55 +168,62 @@ def _explode() -> None:
     raise RuntimeError("cannot be rebuilt")
 
 
+@dataclass(frozen=True)
+class MakeUnreadable(Command[Any]):
+    def apply(self, sim: Simulation) -> Any:
+        return Unreadable()
+
+
 def test_results_and_errors_that_cannot_travel_fail_only_their_command(
     proc: SimulationProcess,
 ) -> None:
     with pytest.raises(CommandError, match="TwoArgumentError: this and that"):
-        proc.submit(lambda s: _raise_two())
+        proc.run(RaiseTwo())
     with pytest.raises(CommandError, match="unreadable reply.*cannot be rebuilt"):
-        proc.submit(lambda s: Unreadable())
-    assert proc.submit(lambda s: 41 + 1) == 42  # the reader goes on
+        proc.run(MakeUnreadable())
+    with pytest.raises(CommandError, match="not a command"):
+        proc.run(42)  # type: ignore[arg-type]
+    assert proc.run(Answer()) == 42  # the reader goes on
     t0 = proc.snapshot.time
     assert wait_for(lambda: proc.snapshot.time > t0 + 0.1)
 
 
-def test_loading_a_scenario_loads_it_on_both_sides(proc: SimulationProcess) -> None:
-    version = proc.scene_version
-    scenario = load_scenario("table_push")
-    proc.load_scenario(scenario, load_models(scenario.variant, scenario.objects))
-    assert proc.scenario == "table_push" and proc.scene_version == version + 1
+def test_loading_a_scenario_sends_its_scene_as_data(proc: SimulationProcess) -> None:
+    version = proc.scene_description.version
+    proc.run(LoadScenario("table_push"), timeout=60.0)
+    scene = proc.scene_description
+    assert proc.snapshot.scenario == "table_push" and scene.version == version + 1
     assert "table" in proc.snapshot.body_names
-    assert proc.model.nbody == len(proc.snapshot.body_names)
-    scenario = load_scenario("standing")
-    proc.load_scenario(scenario, load_models(scenario.variant, scenario.objects))
-    assert proc.scenario == "standing"
+    assert scene.nbody == len(proc.snapshot.body_names)
+    assert scene.scenario.name == "table_push"
+    assert any(n.link == "table" and n.vertices is not None for n in scene.nodes)
+    proc.run(LoadScenario("standing"), timeout=60.0)
+    assert proc.snapshot.scenario == "standing"
 
 
 def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> None:
-    scenario = load_scenario("table_push")
-    proc.load_scenario(scenario, load_models(scenario.variant, scenario.objects))
+    proc.run(LoadScenario("table_push"), timeout=60.0)
     restarts, old = proc.restarts, proc.pid
     assert old is not None
     os.kill(old, signal.SIGKILL)
     assert wait_for(lambda: not proc.ready, 10.0)
     with pytest.raises(SimulationUnavailable, match="restarting; retry"):
-        proc.submit(lambda s: s.reset())  # refused at once, never queued
+        proc.run(Reset())  # refused at once, never queued
     api = TestClient(create_app(proc))  # the API says so too (a new child takes
     down = api.post("/api/reset", json={})  # seconds to import and load)
     assert down.status_code == 503 and "retry" in down.json()["detail"]
     assert api.get("/api/health").status_code == 503
     assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
     assert api.get("/api/health").json() == {"status": "ok"}
-    assert proc.pid != old and proc.scenario == "table_push"
+    assert proc.pid != old and proc.snapshot.scenario == "table_push"
     t0 = proc.snapshot.time
     assert wait_for(lambda: proc.snapshot.time > t0 + 0.3)
-    assert proc.submit(lambda s: os.getpid()) == proc.pid
-    assert proc.submit(lambda s: s.step_count) > 0  # the refused reset never ran
+    assert proc.run(Pid()) == proc.pid
+    assert proc.run(StepCount()) > 0  # the refused reset never ran
 
 
 def test_stop_during_a_restart_leaves_no_process() -> None:
-    scenario = load_scenario("standing")
-    sim = SimulationProcess(load_models(scenario.variant, scenario.objects), scenario)
+    sim = SimulationProcess("standing")
     sim.start()
     first = sim.pid
     assert first is not None
@@ -186,3 +239,4 @@ def test_the_in_process_simulation_offers_the_same_view(models) -> None:  # noqa
     view = sim.controller_view()
     assert view.balancing == ("left_foot", "right_foot") and view.active
     assert view.giwc is sim.balance_controller.potential.giwc
+    assert isinstance(sim, SimulationHandle)

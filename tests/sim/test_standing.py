@@ -13,7 +13,6 @@ import pytest
 
 from server.robot.model_loading import RobotModels
 from server.sim.loop import Simulation
-from server.sim.monitoring import GRAVITY
 
 HEIGHT_TOLERANCE = 0.02  # [m] the issue's bound on base height drift
 TILT_TOLERANCE_DEG = 2.0  # [deg] the issue's bound on base tilt
@@ -49,7 +48,7 @@ def test_stands_10_seconds(stood_10s) -> None:
 def test_feet_carry_the_weight(stood_10s, models: RobotModels) -> None:
     sim, trace = stood_10s
     total = sum(w[:3] for w in trace[-1].foot_wrenches.values())
-    weight = sim.dynamics.mass * GRAVITY
+    weight = sim.dynamics.mass * -sim.model.opt.gravity[2]
     assert total[2] == pytest.approx(weight, rel=WEIGHT_TOLERANCE)
     assert (
         abs(total[0]) < WEIGHT_TOLERANCE * weight
@@ -60,7 +59,7 @@ def test_feet_carry_the_weight(stood_10s, models: RobotModels) -> None:
 def test_fall_is_detected(models: RobotModels) -> None:
     """Without torques the robot collapses, and the status says so with a reason."""
     sim = Simulation(models, realtime_factor=0.0)
-    sim.controller.compute = lambda q, v: np.zeros(sim.map.n_joints)  # limp robot
+    sim.balance_controller.compute = lambda q, v: np.zeros(sim.map.n_joints)  # limp
     sim.step(3000)
     snap = sim.snapshot
     assert snap.status == "fallen"

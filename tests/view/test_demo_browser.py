@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from server.sim.commands import LoadScenario
 from tests.browser import ARTIFACTS, chromium_browser
 from tests.conftest import RunningLab
 
@@ -442,8 +443,8 @@ def test_contact_switch_button_starts_the_switch(
     running_lab: RunningLab, page: Any
 ) -> None:
     lab = running_lab.lab
-    if lab.sim.scenario != "contact_switching":
-        lab.load_scenario("contact_switching")
+    if lab.sim.snapshot.scenario != "contact_switching":
+        lab.sim.run(LoadScenario("contact_switching"), timeout=60.0)
     api(running_lab, "POST", "/api/reset")
     # half speed: 3 s of wall time between the hand touching (t ≈ 2.5 s) and the
     # scenario's own switch (t = 4 s), for a loaded machine

@@ -18,10 +18,9 @@ import viser
 from scipy.spatial import cKDTree
 
 from server.robot.model_loading import RobotModels
-from server.robot.scene_geometry import scene_tree
 from server.scenarios.lessons import EXERCISES, exercise_for, markdown_to_html
-from server.sim import external_forces
 from server.sim.loop import Simulation
+from server.sim.scene_geometry import scene_tree
 from server.view.drag_push import spring_force
 from server.view.live_plots import RollingSeries
 from server.view.overlays.frame import SiteTable, Stance, derive_frame
@@ -58,7 +57,7 @@ def standing(models: RobotModels) -> Simulation:
 
 
 def test_sites_match_mujoco(standing: Simulation) -> None:
-    sites = SiteTable.from_model(standing.model, external_forces.BODY_ALIASES)
+    sites = SiteTable.from_description(standing.scene_description)
     snap = standing.snapshot
     for i in range(standing.model.nsite):
         name = standing.model.site(i).name
@@ -69,7 +68,7 @@ def test_sites_match_mujoco(standing: Simulation) -> None:
 
 def test_frame_agrees_with_the_controller(standing: Simulation) -> None:
     ctrl = standing.balance_controller
-    sites = SiteTable.from_model(standing.model, external_forces.BODY_ALIASES)
+    sites = SiteTable.from_description(standing.scene_description)
     stance = Stance.from_contacts(tuple(ctrl.contacts), ctrl.potential.giwc, ctrl.mass)
     snap = standing.snapshot
     frame = derive_frame(snap, sites, stance, ctrl.k_b)
@@ -97,7 +96,7 @@ def test_frame_agrees_with_the_controller(standing: Simulation) -> None:
     (point, force, source) = frame.external[0]
     np.testing.assert_allclose(force, [-40.0, 10.0, -20.0])
     assert source == "api"
-    hand = standing.model.body(external_forces.BODY_ALIASES["right_hand"]).id
+    hand = standing.model.body(standing.scene.body_aliases["right_hand"]).id
     np.testing.assert_allclose(point, standing.data.xpos[hand], atol=1e-9)
 
 
@@ -107,7 +106,7 @@ def test_overlay_toggles_hide_their_nodes(standing: Simulation) -> None:
         overlays = Overlays(server)
         ctrl = standing.balance_controller
         overlays.set_stance(tuple(ctrl.contacts), ctrl.potential.giwc, ctrl.mass)
-        sites = SiteTable.from_model(standing.model, external_forces.BODY_ALIASES)
+        sites = SiteTable.from_description(standing.scene_description)
         frame = derive_frame(standing.snapshot, sites, overlays.stance, ctrl.k_b)
         overlays.update(frame)
         for spec in SPECS:
@@ -235,7 +234,6 @@ def test_welded_links_are_merged_into_their_moving_parent(standing: Simulation) 
 
 
 def test_rebind_rebuilds_the_bodies_and_keeps_the_gui(models: RobotModels) -> None:
-    from server.robot.model_loading import SceneObject, load_models
     from server.view.scene_view import SceneView
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
@@ -246,17 +244,16 @@ def test_rebind_rebuilds_the_bodies_and_keeps_the_gui(models: RobotModels) -> No
         robot_nodes = len(view._handles)
         view.push_frame()
         view.update_overlays()
-        box = SceneObject("crate", (0.3, 0.3, 0.3), (0.8, 0.4, 0.15), mass=2.0)
-        second = Simulation(load_models("talos", objects=[box]))
-        view.rebind(second)
-        assert view.sim is second and view.panel is panel
-        assert len(view._handles) == robot_nodes + 1  # the crate
-        crate = [n for n in view._nodes if n.link == "crate"]
-        assert crate and crate[0].name.startswith("/objects/")
+        first.load_scenario("table_push")  # a new scene: the robot and a table
+        view.rebind()
+        assert view.sim is first and view.panel is panel
+        assert len(view._handles) == robot_nodes + 1  # the table
+        table = [n for n in view._nodes if n.link == "table"]
+        assert table and table[0].name.startswith("/objects/")
         view.push_frame()
         frame = view.update_overlays()
         assert frame is not None and view.overlays.stance is not None
-        view.rebind(second)  # already shown: nothing to do
+        view.rebind()  # already shown: nothing to do
         assert len(view._handles) == robot_nodes + 1
     finally:
         server.stop()

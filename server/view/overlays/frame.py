@@ -16,11 +16,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 
 from server.core.types import FloatArray
-from server.sim.values import StateSnapshot
+from server.sim.values import SceneDescription, StateSnapshot
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 from server.stability.giwc import Giwc
@@ -42,16 +41,8 @@ class SiteTable:
     """Body or alias name -> body id (for external forces)."""
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, aliases: dict[str, str]) -> SiteTable:
-        sites = {
-            model.site(i).name: (int(model.site_bodyid[i]), model.site_pos[i].copy())
-            for i in range(model.nsite)
-        }
-        bodies = {model.body(i).name: i for i in range(model.nbody)}
-        for alias, link in aliases.items():
-            if link in bodies:
-                bodies[alias] = bodies[link]
-        return cls(sites, bodies)
+    def from_description(cls, scene: SceneDescription) -> SiteTable:
+        return cls(dict(scene.sites), dict(scene.body_ids))
 
     def site_position(self, snap: StateSnapshot, name: str) -> FloatArray | None:
         entry = self.sites.get(name)

@@ -17,18 +17,19 @@ disabled; an authorised viewer gets per-client "enabled" updates for them. Every
 callback also checks :meth:`AccessGate.allowed` with the clicking viewer's id, so a
 modified browser cannot bypass the gate by enabling a button itself.
 
-The comparison is constant-time (:func:`hmac.compare_digest`). When the project's
-``server/core/access_token.py`` offers ``token_matches``, its policy decides instead.
+Tokens are compared by :func:`server.core.access_token.token_matches`, the one
+comparison the API uses too (constant-time, surrounding whitespace ignored).
 """
 
 from __future__ import annotations
 
-import hmac
 import logging
 import threading
 from collections.abc import Callable
 
 import viser
+
+from server.core.access_token import token_matches
 
 log = logging.getLogger(__name__)
 
@@ -38,11 +39,6 @@ LOCKED_NOTE = (
     "(the teacher has it)."
 )
 UNLOCKED_NOTE = "**Controls unlocked** for this browser."
-
-
-def tokens_equal(given: str, expected: str) -> bool:
-    """Constant-time comparison of two tokens (UTF-8 bytes)."""
-    return hmac.compare_digest(given.encode("utf-8"), expected.encode("utf-8"))
 
 
 class AccessGate:
@@ -56,11 +52,9 @@ class AccessGate:
         self,
         server: viser.ViserServer,
         get_token: Callable[[], str | None],
-        matches: Callable[[str], bool] | None = None,
     ) -> None:
         self.server = server
         self._get_token = get_token
-        self._matches = matches
         self._lock = threading.Lock()
         self._authorised: set[int] = set()
         self._gated: list[viser.GuiInputHandle] = []
@@ -79,17 +73,11 @@ class AccessGate:
         """Whether a token is configured (the controls are gated)."""
         return bool(self._get_token())
 
-    def set_matcher(self, matches: Callable[[str], bool] | None) -> None:
-        """Use ``matches(text)`` (e.g. the lab's ``token_matches``) to check tokens."""
-        self._matches = matches
-
     def token_ok(self, text: str) -> bool:
         token = self._get_token()
         if not token:
             return True
-        if self._matches is not None:
-            return bool(self._matches(text))
-        return tokens_equal(text, token)
+        return token_matches(text, token)
 
     def allowed(self, client_id: int | None) -> bool:
         """Whether the viewer ``client_id`` may change the simulation."""

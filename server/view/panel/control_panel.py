@@ -1,7 +1,7 @@
 """The control panel of the 3-D view: status, simulation, controller, forces, lessons.
 
-Every action goes through the same :class:`~server.sim.loop.Simulation` methods as
-the JSON API (``sim.submit(lambda s: ...)``), so each button has an endpoint:
+Every action is the same command (server/sim/commands.py) as the JSON API's, run
+through the simulation's handle, so each button has an endpoint:
 
 ==========================  ==============================================
 GUI                         JSON API
@@ -39,16 +39,24 @@ from typing import Any
 import numpy as np
 import viser
 
-from server.control.balance_controller import MODES
+from server.control.config import MODES
 from server.core.errors import BalanceLabError
 from server.scenarios.lessons import all_lessons, exercise_for
-from server.sim.loop import Simulation
+from server.sim.commands import (
+    Command,
+    ConfigureController,
+    LoadScenario,
+    Reset,
+    SetPaused,
+    SetRealtimeFactor,
+)
+from server.sim.handle import SimulationHandle
 from server.sim.values import StateSnapshot
 from server.view.overlays.frame import Frame
 from server.view.overlays.geometry import hex_colour, margin_colour
 from server.view.panel.access import AccessGate
 from server.view.panel.forces import ForceControls
-from server.view.panel.scenarios import SHORT, ScenarioControls
+from server.view.panel.scenarios import ScenarioControls, short_name
 
 log = logging.getLogger(__name__)
 
@@ -72,7 +80,7 @@ class ControlPanel:
     def __init__(
         self,
         server: viser.ViserServer,
-        get_sim: Callable[[], Simulation],
+        get_sim: Callable[[], SimulationHandle],
         build_overlays: Callable[[], None],
         build_plots: Callable[[viser.GuiFolderHandle], None],
         drag_settings: Any,
@@ -82,8 +90,6 @@ class ControlPanel:
         self._get_sim = get_sim
         self.drag_settings = drag_settings
         """The shift-drag spring (its stiffness slider lives in the forces folder)."""
-        self.load_scenario: Callable[[str], None] = self._no_loader
-        """Loads a scenario by name (the scene view sets the lab's loader)."""
         self.gate = AccessGate(server, get_token)
         self.forces = ForceControls(self)
         self.scenarios = ScenarioControls(self)
@@ -112,8 +118,12 @@ class ControlPanel:
             self.build_lessons_folder()
 
     @property
-    def sim(self) -> Simulation:
+    def sim(self) -> SimulationHandle:
         return self._get_sim()
+
+    def load_scenario(self, name: str) -> None:
+        """Load scenario ``name`` (the view follows the new scene by itself)."""
+        self.sim.run(LoadScenario(name), timeout=60.0)
 
     # -- helpers --
 
@@ -133,19 +143,13 @@ class ControlPanel:
                 build()
         return folder
 
-    @staticmethod
-    def _no_loader(name: str) -> None:
-        raise BalanceLabError("scenario loading needs the full lab (python -m server)")
-
-    def run(
-        self, event: viser.GuiEvent, what: str, command: Callable[[Simulation], Any]
-    ) -> bool:
-        """Submit ``command``; tell the clicking viewer if it was refused."""
+    def run(self, event: viser.GuiEvent, what: str, command: Command[Any]) -> bool:
+        """Run ``command``; tell the clicking viewer if it was refused."""
         if not self.gate.allowed(event.client_id):
             self.notify(event, f"{what}: locked", "Type the lecture token first.")
             return False
         try:
-            self.sim.submit(command)
+            self.sim.run(command)
             return True
         except BalanceLabError as exc:
             self.notify(event, f"{what} refused", str(exc))
@@ -183,7 +187,7 @@ class ControlPanel:
                 min=0.0,
                 max=4.0,
                 step=0.05,
-                initial_value=float(self.sim.target_rtf),
+                initial_value=float(self.sim.snapshot.target_realtime_factor),
                 hint="Simulated seconds per wall second; 0 = as fast as possible.",
             )
         self.gate.gate(self.pause_button, reset, self.speed)
@@ -191,22 +195,22 @@ class ControlPanel:
         @self.pause_button.on_click
         def _(event: viser.GuiEvent) -> None:
             if self.sim.snapshot.status == "paused":
-                self.run(event, "Resume", lambda s: s.set_paused(False))
+                self.run(event, "Resume", SetPaused(False))
                 self.pause_button.label = "Pause"
             else:
-                self.run(event, "Pause", lambda s: s.set_paused(True))
+                self.run(event, "Pause", SetPaused(True))
                 self.pause_button.label = "Resume"
 
         @reset.on_click
         def _(event: viser.GuiEvent) -> None:
-            self.run(event, "Reset", lambda s: s.reset())
+            self.run(event, "Reset", Reset())
 
         @self.speed.on_update
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
             value = float(event.target.value)
-            self.run(event, "Speed", lambda s: s.set_realtime_factor(value))
+            self.run(event, "Speed", SetRealtimeFactor(value))
 
     def build_controller_folder(self) -> None:
         gui = self.server.gui
@@ -231,17 +235,15 @@ class ControlPanel:
             if event.client is None:
                 return
             mode = str(event.target.value)
-            self.run(event, "Mode", lambda s: s.balance_controller.set_mode(mode))
+            self.run(event, "Mode", ConfigureController(mode=mode))
 
         for name, slider in self.gain_sliders.items():
 
             def on_gain(event: viser.GuiEvent, name: str = name) -> None:
                 if event.client is None:
                     return
-                change = {name: float(event.target.value)}
-                self.run(
-                    event, "Gain", lambda s: s.balance_controller.set_gains(change)
-                )
+                change = ((name, float(event.target.value)),)
+                self.run(event, "Gain", ConfigureController(gains=change))
 
             slider.on_update(on_gain)
 
@@ -294,7 +296,7 @@ class ControlPanel:
         )
         switch = ctrl.get("switch")
         if switch:
-            goal = " + ".join(SHORT.get(n, n) for n in switch.get("target", ()))
+            goal = " + ".join(short_name(n) for n in switch.get("target", ()))
             switch_text = (
                 f"{switch.get('phase', '?')} · α = {float(switch.get('alpha', 0)):.2f}"
                 f" → {goal}"
@@ -359,10 +361,10 @@ class ControlPanel:
         """A new viewer: its own token field when the controls are gated."""
         self.gate.add_token_field(client)
 
-    def on_rebind(self, sim: Simulation) -> None:
-        """A new simulation (scenario) is shown: offer its exercise."""
+    def on_rebind(self) -> None:
+        """A new scene (scenario) is shown: offer its exercise."""
         self.scenarios.on_rebind()
-        lesson = exercise_for(sim.snapshot.scenario)
+        lesson = exercise_for(self.sim.snapshot.scenario)
         if lesson is not None:
             self.lesson_pick.value = lesson.title
             self.lesson_text.content = lesson.text

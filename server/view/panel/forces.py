@@ -1,6 +1,6 @@
 """The "External forces" folder of the control panel: sliders, presets, drag spring.
 
-Each widget acts through the same :class:`~server.sim.loop.Simulation` methods as
+Each widget runs the same commands (server/sim/commands.py) as
 ``POST /api/forces`` / ``DELETE /api/forces``: the sliders put one force per body
 (source ``gui:<body>``, replacing the previous one), the presets replace their own
 earlier force (sources ``preset:hands``, ``preset:push``).
@@ -8,17 +8,10 @@ earlier force (sources ``preset:hands``, ``preset:push``).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING
-
-import numpy as np
 import viser
 
-from server.sim import external_forces
-from server.sim.loop import Simulation
-
-if TYPE_CHECKING:
-    from server.view.panel.control_panel import ControlPanel
+from server.sim.commands import AddForce, AddForces, ClearForces
+from server.view.panel.context import PanelContext
 
 FORCE_RANGE = 500.0
 """Force sliders span ±this [N]."""
@@ -40,13 +33,13 @@ def gui_force_source(body: str) -> str:
 class ForceControls:
     """Force sliders on a chosen body, apply/clear, presets, the drag spring."""
 
-    def __init__(self, panel: ControlPanel) -> None:
+    def __init__(self, panel: PanelContext) -> None:
         self.panel = panel
 
     def build(self) -> None:
         """The folder's widgets, in the current GUI container."""
         gui = self.panel.server.gui
-        aliases = tuple(external_forces.BODY_ALIASES)
+        aliases = tuple(self.panel.sim.scene_description.body_aliases)
         with gui.add_folder("External forces"):
             self.force_body = gui.add_dropdown(
                 "Body", aliases, initial_value="right_hand"
@@ -120,31 +113,31 @@ class ForceControls:
 
         @clear.on_click
         def _(event: viser.GuiEvent) -> None:
-            self.panel.run(event, "Clear all", lambda s: s.clear_forces())
+            self.panel.run(event, "Clear all", ClearForces())
             for slider in self.force_sliders:
                 slider.value = 0.0
 
         @box.on_click
         def _(event: viser.GuiEvent) -> None:
-            half = np.array([0.0, 0.0, BOX_FORCE / 2])
-            self.panel.run(event, "Box preset", _hands_preset(half))
+            half = (0.0, 0.0, BOX_FORCE / 2)
+            self.panel.run(event, "Box preset", self._hands_preset(half))
 
         @table.on_click
         def _(event: viser.GuiEvent) -> None:
-            half = np.array([TABLE_FORCE / 2, 0.0, 0.0])
-            self.panel.run(event, "Table preset", _hands_preset(half))
+            half = (TABLE_FORCE / 2, 0.0, 0.0)
+            self.panel.run(event, "Table preset", self._hands_preset(half))
 
         @push.on_click
         def _(event: viser.GuiEvent) -> None:
             self.panel.run(
                 event,
                 "Push",
-                lambda s: s.add_force(
+                AddForce(
                     "torso",
-                    [PUSH_FORCE, 0.0, 0.0],
+                    (PUSH_FORCE, 0.0, 0.0),
                     duration=PUSH_DURATION,
                     source="preset:push",
-                    replace_same_source=True,
+                    replaces=("preset:push",),
                 ),
             )
 
@@ -154,33 +147,30 @@ class ForceControls:
                 return
             self.panel.drag_settings.stiffness = float(event.target.value)
 
+    def _hands_preset(self, half: tuple[float, float, float]) -> AddForces:
+        """Every hand gets ``half`` [N], replacing any earlier hand preset."""
+        source = "preset:hands"
+        hands = [
+            name
+            for name, kind in self.panel.sim.scene_description.end_effectors
+            if kind == "hand"
+        ]
+        return AddForces(
+            tuple(AddForce(h, half, source=source, replaces=(source,)) for h in hands)
+        )
+
     def apply_slider_force(self, event: viser.GuiEvent) -> None:
         """The sliders' force on the chosen body (replacing its previous one)."""
         body = str(self.force_body.value)
-        force = [float(s.value) for s in self.force_sliders]
+        fx, fy, fz = (float(s.value) for s in self.force_sliders)
+        force = (fx, fy, fz)
         duration = float(self.force_duration.value) or None
         source = gui_force_source(body)
         if not any(force):
-            self.panel.run(event, "Clear", lambda s: s.clear_forces(source=source))
+            self.panel.run(event, "Clear", ClearForces(source))
             return
         self.panel.run(
             event,
             "Force",
-            lambda s: s.add_force(
-                body,
-                force,
-                duration=duration,
-                source=source,
-                replace_same_source=True,
-            ),
+            AddForce(body, force, duration=duration, source=source, replaces=(source,)),
         )
-
-
-def _hands_preset(half: np.ndarray) -> Callable[[Simulation], None]:
-    """Both hands get ``half`` (3,) [N], replacing any earlier hand preset."""
-
-    def command(s: Simulation) -> None:
-        s.add_force("left_hand", half, source="preset:hands", replace_same_source=True)
-        s.add_force("right_hand", half, source="preset:hands")
-
-    return command

@@ -9,8 +9,8 @@ Reasons, phase, α                      ``GET /api/contacts``
 "Right hand onto the wall"             ``POST /api/end_effectors/move``
 =====================================  ===========================================
 
-Loading goes through the lab's own ``load_scenario`` (the one the API calls, which
-also rebinds the 3-D view). The switch buttons follow
+Loading runs the same command as ``POST /api/scenario``; the 3-D view follows the
+new scene by itself. The switch buttons follow
 :meth:`Simulation.contact_state`, polled by a small thread (:data:`POLL_HZ`,
 never the streaming thread: a new stance's GIWC can take the simulation thread
 a few tenths of a second): one button per candidate configuration other than the
@@ -23,16 +23,20 @@ from __future__ import annotations
 import logging
 import threading
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import viser
 
 from server.core.errors import BalanceLabError
 from server.scenarios.loading import Scenario, load_scenario, scenario_names
-
-if TYPE_CHECKING:
-    from server.view.panel.control_panel import ControlPanel
+from server.sim.commands import (
+    GetContactState,
+    LoadScenario,
+    MoveEndEffector,
+    SwitchContacts,
+)
+from server.view.panel.context import PanelContext
 
 log = logging.getLogger(__name__)
 
@@ -42,17 +46,16 @@ the simulation thread ≈ 15 ms (the candidates' optimal CoMs), so 1.5 % of it."
 MOVE_DURATION = 2.0
 """Time the "hand onto the wall" move takes [s] (as in contact_switching.toml)."""
 REAL_ROBOT = "talos"
-SHORT = {
-    "left_foot": "left foot",
-    "right_foot": "right foot",
-    "left_hand": "left hand",
-    "right_hand": "right hand",
-}
+
+
+def short_name(end_effector: str) -> str:
+    """How the panel writes an end-effector: ``left_foot`` -> "left foot"."""
+    return end_effector.replace("_", " ")
 
 
 def configuration_label(configuration: Sequence[str]) -> str:
     """Button text of a configuration, e.g. "Switch to left foot + right hand"."""
-    return "Switch to " + " + ".join(SHORT.get(n, n) for n in configuration)
+    return "Switch to " + " + ".join(short_name(n) for n in configuration)
 
 
 def scenario_label(name: str, spec: Scenario | None) -> str:
@@ -92,7 +95,7 @@ def hand_target(spec: Scenario | None) -> tuple[str, np.ndarray, str] | None:
             nearest = min(fixed, key=lambda o: _box_distance(o, target))
             if _box_distance(nearest, target) < 0.05:
                 what = f"the {nearest.name}"
-        hand = SHORT.get(name, name)
+        hand = short_name(name)
         return name, target, f"{hand[0].upper()}{hand[1:]} onto {what}"
     return None
 
@@ -106,7 +109,7 @@ def _box_distance(obj: Any, point: np.ndarray) -> float:
 class ScenarioControls:
     """Picker, Load, the hand-to-target button and the contact-switch buttons."""
 
-    def __init__(self, panel: ControlPanel) -> None:
+    def __init__(self, panel: PanelContext) -> None:
         self.panel = panel
         self.specs: dict[str, Scenario | None] = {}
         self.errors: dict[str, str] = {}
@@ -132,7 +135,7 @@ class ScenarioControls:
 
     def build(self) -> None:
         gui = self.panel.server.gui
-        current = self.panel.sim.scenario
+        current = self.panel.sim.snapshot.scenario
         with gui.add_folder("Scenario & contacts") as folder:
             self.folder = folder
             options = tuple(self.labels) or (current,)
@@ -182,7 +185,7 @@ class ScenarioControls:
             self.panel.run(
                 event,
                 "Move",
-                lambda s: s.move_end_effector(name, target, MOVE_DURATION),
+                MoveEndEffector(name, tuple(target), MOVE_DURATION),
             )
 
     def _text_of(self, name: str) -> str:
@@ -199,7 +202,7 @@ class ScenarioControls:
                     "The simulation restarts with the new scene.",
                     auto_close_seconds=4.0,
                 )
-            self.panel.load_scenario(name)
+            self.panel.sim.run(LoadScenario(name), timeout=60.0)
         except BalanceLabError as exc:
             self.panel.notify(event, "Load refused", str(exc))
         except Exception as exc:  # a click must not kill the callback thread
@@ -210,7 +213,7 @@ class ScenarioControls:
 
     def on_rebind(self) -> None:
         """Another scenario is shown (loaded here or through the API)."""
-        name = self.panel.sim.scenario
+        name = self.panel.sim.snapshot.scenario
         label = self.label_of(name)
         if label in self.labels and self.picker.value != label:
             self.picker.value = label
@@ -223,7 +226,7 @@ class ScenarioControls:
             self.switch_buttons = {}
 
     def _show_move_target(self) -> None:
-        target = hand_target(getattr(self.panel.sim, "scenario_spec", None))
+        target = hand_target(self.panel.sim.scene_description.scenario)
         if target is None:
             self._move = None
             self.move_button.visible = False
@@ -259,7 +262,7 @@ class ScenarioControls:
             if not sim.running:  # contact_state must run in the simulation thread
                 continue
             try:
-                state = sim.submit(lambda s: s.contact_state(), timeout=3.0)
+                state = sim.run(GetContactState(), timeout=3.0)
                 self.show_contacts(state)
             except (BalanceLabError, TimeoutError) as exc:  # e.g. a scenario loading
                 log.debug("contact state unavailable: %r", exc)
@@ -275,7 +278,11 @@ class ScenarioControls:
         if self._move is None or self._move[0] in state["in_contact"]:
             return []
         hand = self._move[0]
-        feet = [n for n in SHORT if n.endswith("_foot")]
+        feet = [
+            name
+            for name, kind in self.panel.sim.scene_description.end_effectors
+            if kind == "foot"
+        ]
         known = {frozenset(e["configuration"]) for e in entries}
         known.add(frozenset(state["active"]))
         out = []
@@ -321,7 +328,7 @@ class ScenarioControls:
                         )
                     button.on_click(
                         lambda event, key=key: self.panel.run(
-                            event, "Switch", lambda s: s.start_contact_switch(key)
+                            event, "Switch", SwitchContacts(key)
                         )
                     )
                     self.switch_buttons[key] = button
@@ -345,7 +352,7 @@ def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
     reachability (the reasons the disabled buttons have)."""
 
     def names(items: Sequence[str]) -> str:
-        return ", ".join(SHORT.get(n, n) for n in items) or "—"
+        return ", ".join(short_name(n) for n in items) or "—"
 
     rows = [
         ("balancing on", names(state["active"])),

@@ -1,4 +1,4 @@
-"""The scene tree of a MuJoCo model for viser: one node per moving body.
+"""The scene of a MuJoCo model as data for the view: one node per moving body.
 
 A node per body with a joint (or a child of the world), all its visual geoms merged
 into one mesh; bodies welded to it (TALOS's grippers, F/T sensors, IMU) are merged
@@ -9,38 +9,13 @@ fixed boxes (walls, fixed tables) are listed by :func:`static_world_boxes`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
-import numpy.typing as npt
 import trimesh
 
 from server.core.types import FloatArray
 from server.robot.model_loading import COLLISION_GROUP, VISUAL_GROUP
-
-
-@dataclass(frozen=True)
-class BodyNode:
-    """One scene node of the kinematic tree: a moving MuJoCo body and its geometry.
-
-    Bodies welded to a moving body (no joint: TALOS's grippers, F/T sensors, IMU)
-    are merged into it, so they cost no messages of their own.
-    """
-
-    body_id: int
-    """The moving MuJoCo body the node follows."""
-    parent_id: int
-    """Body id of the parent node (0 = the world)."""
-    name: str
-    """Scene-node path, e.g. ``/robot/b1/b2``: viser composes the parents' poses."""
-    link: str
-    """MuJoCo body name (drag-to-push applies forces to it)."""
-    vertices: FloatArray | None
-    """(v, 3) merged visual geometry in the body frame [m], or None (frame only)."""
-    faces: npt.NDArray[np.int32] | None
-    color: tuple[int, int, int]
-    in_robot: bool
+from server.sim.values import BodyNode, StaticBox
 
 
 def _geom_mesh(model: mujoco.MjModel, geom: int) -> trimesh.Trimesh | None:
@@ -178,10 +153,8 @@ def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
     return False
 
 
-def static_world_boxes(
-    model: mujoco.MjModel,
-) -> list[tuple[str, FloatArray, FloatArray, tuple[int, int, int]]]:
-    """Fixed boxes of the world body (walls, fixed tables): name, size, pos, colour."""
+def static_world_boxes(model: mujoco.MjModel) -> list[StaticBox]:
+    """Fixed boxes of the world body (walls, fixed tables)."""
     out = []
     for g in range(
         model.body_geomadr[0], model.body_geomadr[0] + model.body_geomnum[0]
@@ -190,7 +163,7 @@ def static_world_boxes(
             continue
         rgb = np.clip(_geom_color(model, g)[:3], 0, 1)
         out.append(
-            (
+            StaticBox(
                 model.geom(g).name or f"geom{g}",
                 2 * model.geom_size[g].copy(),
                 model.geom_pos[g].copy(),

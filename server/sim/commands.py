@@ -1,0 +1,156 @@
+"""The commands a simulation runs: one named, typed, picklable value per action.
+
+The view and the API build these and hand them to a
+:class:`~server.sim.handle.SimulationHandle`; the simulation runs
+:meth:`Command.apply` in its own thread, between two ticks, on its loop object
+(:class:`server.sim.loop.Simulation`). A command validates first and mutates after,
+so one that raises changes nothing. Plain dataclasses of plain values: they cross
+the pipe to the simulation process with the standard ``pickle``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+if TYPE_CHECKING:  # the loop is the simulation's own; readers never import it
+    from server.sim.loop import Simulation
+
+T = TypeVar("T")
+
+
+class Command(Generic[T]):
+    """An action on the simulation; ``apply`` runs in the simulation thread."""
+
+    def apply(self, sim: Simulation) -> T:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Reset(Command[None]):
+    """Back to the start pose at t = 0 (``POST /api/reset``)."""
+
+    def apply(self, sim: Simulation) -> None:
+        sim.reset()
+
+
+@dataclass(frozen=True)
+class SetPaused(Command[None]):
+    """Freeze or continue simulated time (``POST /api/pause``, ``/api/resume``)."""
+
+    paused: bool
+
+    def apply(self, sim: Simulation) -> None:
+        sim.set_paused(self.paused)
+
+
+@dataclass(frozen=True)
+class SetRealtimeFactor(Command[None]):
+    """Pacing: simulated seconds per wall second, 0 = as fast as possible."""
+
+    factor: float
+
+    def apply(self, sim: Simulation) -> None:
+        sim.set_realtime_factor(self.factor)
+
+
+@dataclass(frozen=True)
+class ConfigureController(Command[None]):
+    """Controller mode and/or gains by name; all-or-nothing."""
+
+    mode: str | None = None
+    gains: tuple[tuple[str, float], ...] = ()
+
+    def apply(self, sim: Simulation) -> None:
+        sim.configure_controller(self.mode, dict(self.gains))
+
+
+@dataclass(frozen=True)
+class AddForce(Command[None]):
+    """An external force on a robot link (``POST /api/forces``).
+
+    ``replaces``: sources whose forces this one replaces (a GUI slider replaces
+    its own previous force; a preset on both hands replaces its earlier pair).
+    """
+
+    body: str
+    force: tuple[float, float, float]
+    point: tuple[float, float, float] | None = None
+    duration: float | None = None
+    source: str = "api"
+    replaces: tuple[str, ...] = ()
+
+    def apply(self, sim: Simulation) -> None:
+        sim.add_force(
+            self.body,
+            self.force,
+            self.point,
+            self.duration,
+            source=self.source,
+            replaces=self.replaces,
+        )
+
+
+@dataclass(frozen=True)
+class AddForces(Command[None]):
+    """Several forces at once, all validated before any is applied."""
+
+    forces: tuple[AddForce, ...]
+
+    def apply(self, sim: Simulation) -> None:
+        sim.add_forces(
+            [
+                (f.body, f.force, f.point, f.duration, f.source, f.replaces)
+                for f in self.forces
+            ]
+        )
+
+
+@dataclass(frozen=True)
+class ClearForces(Command[None]):
+    """Remove the forces of ``source`` (all forces when None)."""
+
+    source: str | None = None
+
+    def apply(self, sim: Simulation) -> None:
+        sim.clear_forces(self.source)
+
+
+@dataclass(frozen=True)
+class MoveEndEffector(Command[None]):
+    """Move an interaction end-effector's compliance target along a line."""
+
+    end_effector: str
+    target: tuple[float, float, float]
+    duration: float
+
+    def apply(self, sim: Simulation) -> None:
+        sim.move_end_effector(self.end_effector, self.target, self.duration)
+
+
+@dataclass(frozen=True)
+class SwitchContacts(Command[dict[str, Any]]):
+    """Start Algorithm 1 towards ``configuration``; the switch as JSON."""
+
+    configuration: tuple[str, ...]
+
+    def apply(self, sim: Simulation) -> dict[str, Any]:
+        return sim.start_contact_switch(self.configuration)
+
+
+@dataclass(frozen=True)
+class GetContactState(Command[dict[str, Any]]):
+    """What ``GET /api/contacts`` reports (candidate configurations and H)."""
+
+    def apply(self, sim: Simulation) -> dict[str, Any]:
+        return sim.contact_state()
+
+
+@dataclass(frozen=True)
+class LoadScenario(Command[None]):
+    """Replace the scene and scenario by scenario ``name`` (a file stem), then reset."""
+
+    name: str
+
+    def apply(self, sim: Simulation) -> None:
+        sim.load_scenario(self.name)

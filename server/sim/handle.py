@@ -1,0 +1,50 @@
+"""The one interface to a running simulation, whichever process it runs in.
+
+:class:`SimulationHandle` is what the view and the API hold. Two implementations:
+the loop itself (:class:`server.sim.loop.Simulation`, in this process) and the
+proxy of a simulation in a child process
+(:class:`server.sim.process.SimulationProcess`). Readers use only values
+(:mod:`server.sim.values`) and commands (:mod:`server.sim.commands`), never the
+loop's internals.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, TypeVar, runtime_checkable
+
+from server.sim.commands import Command
+from server.sim.values import ControllerView, SceneDescription, StateSnapshot
+
+T = TypeVar("T")
+
+
+@runtime_checkable
+class SimulationHandle(Protocol):
+    """A running simulation, seen from its readers."""
+
+    @property
+    def snapshot(self) -> StateSnapshot:
+        """The newest published state (never blocks)."""
+        ...
+
+    def controller_view(self) -> ControllerView:
+        """The balance controller as a value."""
+        ...
+
+    @property
+    def scene_description(self) -> SceneDescription:
+        """What the view draws; a new value (higher ``version``) after a load."""
+        ...
+
+    @property
+    def running(self) -> bool:
+        """The simulation loop runs (False while stopped or restarting)."""
+        ...
+
+    def run(self, command: Command[T], timeout: float = 5.0) -> T:
+        """Run ``command`` in the simulation thread; its result or its error."""
+        ...
+
+    def start(self) -> None: ...
+
+    def stop(self, timeout: float = 5.0) -> None: ...
