@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
 from typing import Any
@@ -20,6 +19,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from server.api.analysis import router as analysis_router
+from server.api.body_limit import MAX_BODY_BYTES, BodySizeLimit
 from server.api.models import (
     ControllerSettings,
     EmptyBody,
@@ -28,6 +28,11 @@ from server.api.models import (
     ScenarioRequest,
     SimulationSettings,
     SwitchRequest,
+)
+from server.api.state_json import (
+    ContactsCache,
+    jsonable,
+    snapshot_json,
 )
 from server.control.config import MODES
 from server.core.access_token import TokenMiddleware
@@ -40,7 +45,6 @@ from server.sim.commands import (
     ClearForces,
     Command,
     ConfigureController,
-    GetContactState,
     LoadScenario,
     MoveEndEffector,
     Reset,
@@ -49,57 +53,8 @@ from server.sim.commands import (
     SwitchContacts,
 )
 from server.sim.handle import SimulationHandle
-from server.sim.values import StateSnapshot
 
 log = logging.getLogger(__name__)
-CONTACTS_MAX_AGE = 0.1
-"""GET /api/contacts answers are reused for this long in simulated time [s]."""
-MAX_BODY_BYTES = 64 * 1024
-"""Largest request body accepted [bytes]; the biggest valid one (an analysis
-request with 8 contacts and 16 wrenches) is a few KiB."""
-
-
-def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
-    """The public JSON form of a snapshot (units: m, rad, s, N, N·m)."""
-    return {
-        "time": snap.time,
-        "step": snap.step,
-        "status": snap.status,
-        "fall_reason": snap.fall_reason,
-        "last_fault": _jsonable(snap.last_fault),
-        "faults": dict(snap.faults),
-        "controller_fault": snap.controller_fault,
-        "auto_reset": snap.auto_reset,
-        "realtime_factor": snap.realtime_factor,
-        "target_realtime_factor": snap.target_realtime_factor,
-        "scenario": snap.scenario,
-        "variant": snap.variant,
-        "base": {
-            "position": snap.base_position.tolist(),
-            "quaternion_wxyz": snap.base_quat_wxyz.tolist(),
-        },
-        "com": snap.com.tolist(),
-        "com_velocity": snap.com_velocity.tolist(),
-        "joints": dict(zip(snap.joint_names, snap.joint_angles.tolist(), strict=True)),
-        "joint_torques": dict(
-            zip(snap.joint_names, snap.joint_torques.tolist(), strict=True)
-        ),
-        "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
-        "controller": _jsonable(snap.controller),
-        "com_desired": _jsonable(snap.controller.get("com_desired")),
-        "forces": list(snap.forces),
-    }
-
-
-def _jsonable(value: Any) -> Any:
-    """Replace non-finite floats by None so the JSON stays standard."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_jsonable(v) for v in value]
-    return value
 
 
 def _validation_message(exc: RequestValidationError) -> str:
@@ -108,118 +63,6 @@ def _validation_message(exc: RequestValidationError) -> str:
         loc = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
         parts.append(f"{loc or 'body'}: {err.get('msg', 'invalid')}")
     return "; ".join(parts)
-
-
-class ContactsCache:
-    """The last ``GET /api/contacts`` answer, while it is still the current one.
-
-    The answer evaluates H and its minimizer for every candidate configuration,
-    ≈ 15 ms inside the simulation thread: 10 clients polling it would cost the
-    1 kHz loop a sixth of its time. It is reused within CONTACTS_MAX_AGE of
-    simulated time as long as nothing changed it: no state-changing request
-    (:meth:`invalidate`), the same scene, configuration, switch and status, and
-    simulated time has not gone back (a reset).
-    """
-
-    def __init__(self, sim: SimulationHandle) -> None:
-        self.sim = sim
-        self.generation = 0
-        self._key: tuple | None = None
-        self._time = 0.0
-        self._value: dict[str, Any] = {}
-
-    def invalidate(self) -> None:
-        self.generation += 1
-
-    def _current_key(self) -> tuple:
-        sim = self.sim
-        ctrl = sim.controller_view()
-        snap = sim.snapshot
-        return (
-            self.generation,
-            sim.scene_description.version,
-            snap.scenario,
-            int(snap.time // CONTACTS_MAX_AGE),
-            ctrl.balancing,
-            ctrl.interacting,
-            ctrl.switching,
-            snap.status,
-        )
-
-    def get(self) -> dict[str, Any]:
-        key = self._current_key()
-        now = self.sim.snapshot.time
-        if key != self._key or now < self._time:
-            self._value = _jsonable(self.sim.run(GetContactState()))
-            self._key, self._time = key, now
-        return self._value
-
-
-class BodySizeLimit:
-    """ASGI middleware: 413 for a request body over ``limit`` bytes.
-
-    Checks the declared Content-Length first, then counts a chunked body while
-    buffering it (at most ``limit`` bytes are ever held), so the app never sees an
-    oversized body whatever the client declares.
-    """
-
-    def __init__(self, app: Any, limit: int = MAX_BODY_BYTES) -> None:
-        self.app = app
-        self.limit = limit
-
-    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        headers = dict(scope.get("headers", []))
-        declared = headers.get(b"content-length")
-        if declared is not None and (
-            not declared.isdigit() or int(declared) > self.limit
-        ):
-            await self._refuse(send)
-            return
-        chunks, size, more = [], 0, True
-        while more:
-            message = await receive()
-            if message["type"] != "http.request":
-                break  # client went away: let the app see the disconnect
-            chunk = message.get("body", b"")
-            size += len(chunk)
-            if size > self.limit:
-                await self._refuse(send)
-                return
-            chunks.append(chunk)
-            more = message.get("more_body", False)
-        body = b"".join(chunks)
-        replayed = False
-
-        async def replay() -> Any:
-            nonlocal replayed
-            if not replayed:
-                replayed = True
-                return {"type": "http.request", "body": body, "more_body": False}
-            return await receive()
-
-        await self.app(scope, replay, send)
-
-    async def _refuse(self, send: Any) -> None:
-        detail = (
-            f"request body too large: at most {self.limit} bytes "
-            f"({self.limit // 1024} KiB)"
-        )
-        body = json.dumps({"detail": detail}).encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(body)).encode()),
-                    (b"connection", b"close"),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
 
 
 def create_app(
@@ -252,7 +95,7 @@ def create_app(
             status_code=422,
             content={
                 "detail": _validation_message(exc),
-                "errors": _jsonable(_errors(exc)),
+                "errors": jsonable(_errors(exc)),
             },
         )
 
@@ -272,6 +115,7 @@ def create_app(
 
     cache = ContactsCache(sim)
     app.include_router(_simulation_router(sim, cache))
+    app.include_router(_controller_router(sim, cache))
     app.include_router(_scenario_router(sim, cache))
     app.include_router(analysis_router)
     _mount_web(app)
@@ -291,15 +135,11 @@ def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
 def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
     router = APIRouter(prefix="/api", tags=["simulation"])
 
+    submit = _submitter(sim, cache)
+
     def run(command: Command[Any]) -> dict[str, Any]:
         submit(command)
         return snapshot_json(sim.snapshot)
-
-    def submit(command: Command[Any]) -> Any:
-        try:
-            return sim.run(command)
-        finally:
-            cache.invalidate()
 
     @router.get("/health", response_model=None)
     def health() -> dict[str, str] | JSONResponse:
@@ -329,6 +169,30 @@ def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
     def resume(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
         """Continue after a pause."""
         return run(SetPaused(False))
+
+    @router.post("/simulation")
+    def settings(body: SimulationSettings) -> dict[str, Any]:
+        """``realtime_factor`` in [0, 100]; 0 = as fast as possible."""
+        return run(SetRealtimeFactor(body.realtime_factor))
+
+    return router
+
+
+def _submitter(sim: SimulationHandle, cache: ContactsCache) -> Any:
+    """``submit(command)``: run it; the cached contact state is stale after."""
+
+    def submit(command: Command[Any]) -> Any:
+        try:
+            return sim.run(command)
+        finally:
+            cache.invalidate()
+
+    return submit
+
+
+def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
+    router = APIRouter(prefix="/api", tags=["simulation"])
+    submit = _submitter(sim, cache)
 
     @router.get("/controller")
     def controller() -> dict[str, Any]:
@@ -379,11 +243,6 @@ def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
         submit(ClearForces())
         return {"forces": []}
 
-    @router.post("/simulation")
-    def settings(body: SimulationSettings) -> dict[str, Any]:
-        """``realtime_factor`` in [0, 100]; 0 = as fast as possible."""
-        return run(SetRealtimeFactor(body.realtime_factor))
-
     return router
 
 
@@ -400,7 +259,7 @@ def _scenario_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
     def switch(body: SwitchRequest) -> dict[str, Any]:
         """Start a contact switch (Algorithm 1); refused with a reason if impossible."""
         try:
-            return _jsonable(sim.run(SwitchContacts(tuple(body.configuration))))
+            return jsonable(sim.run(SwitchContacts(tuple(body.configuration))))
         finally:
             cache.invalidate()
 

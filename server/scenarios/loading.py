@@ -47,7 +47,6 @@ from server.core.paths import SCENARIO_DIR
 from server.robot.model_loading import SceneObject, load_robot_config
 
 NAME_PATTERN = re.compile(r"^[a-z0-9_]{1,64}$")
-END_EFFECTORS = ("left_foot", "right_foot", "left_hand", "right_hand")
 MAX_COORDINATE = 50.0
 """Largest accepted |coordinate| [m] in a scenario."""
 
@@ -57,12 +56,77 @@ class ScenarioError(BalanceLabError):
 
 
 @dataclass(frozen=True)
+class ForceAction:
+    """``force``: a force on a robot link (replaces this body's scenario force)."""
+
+    body: str
+    force: tuple[float, float, float]
+    point: tuple[float, float, float] | None = None
+    """[m] in the body frame; None = the body origin."""
+    duration: float | None = None
+    ramp: float = 0.0
+    """[s] to ramp up from zero."""
+
+
+@dataclass(frozen=True)
+class ClearForcesAction:
+    """``clear_forces``: remove every external force."""
+
+
+@dataclass(frozen=True)
+class MoveAction:
+    """``move``: an end-effector's compliance target along a line, to ``target``
+    (world) or by ``offset`` from its start pose [m]."""
+
+    end_effector: str
+    duration: float
+    target: tuple[float, float, float] | None = None
+    offset: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class SwitchAction:
+    """``switch``: start Algorithm 1 towards ``configuration``."""
+
+    configuration: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ModeAction:
+    """``mode``: the controller mode."""
+
+    mode: str
+
+
+@dataclass(frozen=True)
+class AttachAction:
+    """``attach`` (to the holders) or ``release`` (``to`` empty) an object."""
+
+    object: str
+    to: tuple[str, ...] = ()
+
+
+Action = (
+    ForceAction
+    | ClearForcesAction
+    | MoveAction
+    | SwitchAction
+    | ModeAction
+    | AttachAction
+)
+
+
+@dataclass(frozen=True)
 class Event:
     """One timed action of a scenario."""
 
     time: float
-    action: str
-    params: dict[str, Any] = field(default_factory=dict)
+    action: Action
+
+    @property
+    def name(self) -> str:
+        """The action's name in the scenario file (``force``, ``move``…)."""
+        return _ACTION_NAMES[type(self.action)]
 
 
 @dataclass(frozen=True)
@@ -208,13 +272,18 @@ def _vector(
     )
 
 
+def _end_effectors() -> tuple[str, ...]:
+    return tuple(ee.name for ee in load_robot_config().end_effectors)
+
+
 def _names(value: Any, where: str) -> tuple[str, ...]:
+    valid = _end_effectors()
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
         raise ScenarioError(f"{where} must be a list of end-effector names")
-    bad = sorted(set(value) - set(END_EFFECTORS))
+    bad = sorted(set(value) - set(valid))
     if bad:
         raise ScenarioError(
-            f"{where}: unknown end-effector(s) {bad}; valid: {', '.join(END_EFFECTORS)}"
+            f"{where}: unknown end-effector(s) {bad}; valid: {', '.join(valid)}"
         )
     if len(set(value)) != len(value):
         raise ScenarioError(f"{where}: repeated names in {value}")
@@ -232,129 +301,15 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
             f"{where}.variant '{variant}' unknown; valid: {', '.join(variants)}"
         )
     duration = _number(raw["duration"], f"{where}.duration", 0.1, 3600.0)
-    ctrl = raw.get("controller", {})
-    _keys(ctrl, {"mode", "gains"}, f"{where}.controller")
-    mode = ctrl.get("mode", "giwc")
-    if mode not in MODES:
-        raise ScenarioError(
-            f"{where}.controller.mode '{mode}' unknown; valid: {', '.join(MODES)}"
-        )
-    gains_raw = ctrl.get("gains", {})
-    if not isinstance(gains_raw, dict):
-        raise ScenarioError(f"{where}.controller.gains must be a table")
-    gains = {
-        k: _number(v, f"{where}.controller.gains.{k}", 0.0, 1e5)
-        for k, v in gains_raw.items()
-    }
-    contacts = raw.get("contacts", {})
-    _keys(contacts, {"balancing", "interacting"}, f"{where}.contacts")
-    balancing = _names(
-        contacts.get("balancing", ["left_foot", "right_foot"]),
-        f"{where}.contacts.balancing",
-    )
-    interacting = _names(
-        contacts.get("interacting", [e for e in END_EFFECTORS if e not in balancing]),
-        f"{where}.contacts.interacting",
-    )
-    if not balancing:
-        raise ScenarioError(
-            f"{where}.contacts.balancing must name at least one end-effector"
-        )
-    objects = []
-    for i, obj in enumerate(raw.get("objects", [])):
-        w = f"{where}.objects[{i}]"
-        _keys(obj, _OBJECT_KEYS, w, {"name", "size", "position"})
-        oname = obj["name"]
-        if not isinstance(oname, str) or not NAME_PATTERN.match(oname):
-            raise ScenarioError(f"{w}.name must be lowercase letters, digits and '_'")
-        size = _vector(obj["size"], f"{w}.size", bound=10.0)
-        if min(size) <= 0:
-            raise ScenarioError(f"{w}.size must be positive, got {size}")
-        objects.append(
-            SceneObject(
-                name=oname,
-                size=size,  # type: ignore[arg-type]
-                position=_vector(obj["position"], f"{w}.position"),  # type: ignore[arg-type]
-                mass=_number(obj.get("mass", 1.0), f"{w}.mass", 1e-3, 1000.0),
-                friction=_number(obj.get("friction", 0.8), f"{w}.friction", 0.0, 5.0),
-                fixed=_flag(obj.get("fixed", False), f"{w}.fixed"),
-                attached_to=_holders(obj.get("attached_to", []), f"{w}.attached_to"),
-                robot_collision=_flag(
-                    obj.get("robot_collision", True), f"{w}.robot_collision"
-                ),
-                floor_friction=(
-                    _number(obj["floor_friction"], f"{w}.floor_friction", 0.0, 5.0)
-                    if "floor_friction" in obj
-                    else None
-                ),
-                rgba=_vector(
-                    obj.get("rgba", [0.55, 0.42, 0.3, 1.0]), f"{w}.rgba", 4, 1.0
-                ),  # type: ignore[arg-type]
-            )
-        )
-    for o in objects:
-        if o.fixed and (o.floor_friction is not None or o.attached_to):
-            raise ScenarioError(
-                f"{where}.objects '{o.name}': floor_friction and attached_to are for "
-                "movable objects (fixed = false)"
-            )
-    movable = [o.name for o in objects if not o.fixed]
-    if len({o.name for o in objects}) != len(objects):
-        raise ScenarioError(f"{where}.objects: names must be unique")
-    events = []
-    for i, ev in enumerate(raw.get("events", [])):
-        w = f"{where}.events[{i}]"
-        if not isinstance(ev, dict) or ev.get("action") not in _ACTION_KEYS:
-            raise ScenarioError(f"{w}.action must be one of {', '.join(_ACTION_KEYS)}")
-        action = ev["action"]
-        required, optional = _ACTION_KEYS[action]
-        _keys(ev, {"time", "action"} | required | optional, w, {"time"} | required)
-        t = _number(ev["time"], f"{w}.time", 0.0, duration)
-        params: dict[str, Any] = {}
-        if action == "force":
-            params["body"] = str(ev["body"])
-            params["force"] = _vector(ev["force"], f"{w}.force", bound=2500.0)
-            if "point" in ev:
-                params["point"] = _vector(ev["point"], f"{w}.point", bound=1.0)
-            if "duration" in ev:
-                params["duration"] = _number(
-                    ev["duration"], f"{w}.duration", 1e-3, 3600.0
-                )
-            params["ramp"] = _number(ev.get("ramp", 0.0), f"{w}.ramp", 0.0, 60.0)
-        elif action == "move":
-            if action == "move" and ("target" in ev) == ("offset" in ev):
-                raise ScenarioError(f"{w}: give exactly one of 'target' or 'offset'")
-            params["end_effector"] = _names([ev["end_effector"]], f"{w}.end_effector")[
-                0
-            ]
-            key = "target" if "target" in ev else "offset"
-            params[key] = _vector(ev[key], f"{w}.{key}")
-            params["duration"] = _number(ev["duration"], f"{w}.duration", 1e-3, 600.0)
-        elif action == "switch":
-            params["configuration"] = _names(ev["configuration"], f"{w}.configuration")
-            if not params["configuration"]:
-                raise ScenarioError(f"{w}.configuration must not be empty")
-        elif action in ("attach", "release"):
-            if ev["object"] not in movable:
-                raise ScenarioError(
-                    f"{w}.object must be a movable object of this scenario: "
-                    f"{', '.join(movable) or 'none'}"
-                )
-            params["object"] = ev["object"]
-            params["to"] = _holders(ev["to"], f"{w}.to") if action == "attach" else ()
-        elif action == "mode":
-            if ev["mode"] not in MODES:
-                raise ScenarioError(f"{w}.mode must be one of {', '.join(MODES)}")
-            params["mode"] = ev["mode"]
-        events.append(Event(t, action, params))
+    mode, gains = _controller(raw.get("controller", {}), f"{where}.controller")
+    balancing, interacting = _contacts(raw.get("contacts", {}), f"{where}.contacts")
+    objects = _objects(raw.get("objects", []), f"{where}.objects")
+    movable = tuple(o.name for o in objects if not o.fixed)
+    events = [
+        _event(ev, f"{where}.events[{i}]", duration, movable)
+        for i, ev in enumerate(raw.get("events", []))
+    ]
     events.sort(key=lambda e: e.time)
-    posture_raw = raw.get("posture", {})
-    if not isinstance(posture_raw, dict):
-        raise ScenarioError(f"{where}.posture must be a table of joint angles")
-    posture = {
-        str(k): _number(v, f"{where}.posture.{k}", -math.pi, math.pi)
-        for k, v in posture_raw.items()
-    }
     return Scenario(
         name=name,
         description=str(raw["description"]),
@@ -364,7 +319,158 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
         gains=gains,
         balancing=balancing,
         interacting=interacting,
-        objects=tuple(objects),
+        objects=objects,
         events=tuple(events),
-        posture=posture,
+        posture=_posture(raw.get("posture", {}), f"{where}.posture"),
     )
+
+
+def _controller(ctrl: Any, where: str) -> tuple[str, dict[str, float]]:
+    _keys(ctrl, {"mode", "gains"}, where)
+    mode = ctrl.get("mode", "giwc")
+    if mode not in MODES:
+        raise ScenarioError(f"{where}.mode '{mode}' unknown; valid: {', '.join(MODES)}")
+    gains_raw = ctrl.get("gains", {})
+    if not isinstance(gains_raw, dict):
+        raise ScenarioError(f"{where}.gains must be a table")
+    gains = {
+        k: _number(v, f"{where}.gains.{k}", 0.0, 1e5) for k, v in gains_raw.items()
+    }
+    return mode, gains
+
+
+def _contacts(contacts: Any, where: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(balancing, interacting); the defaults: the feet balance, the rest interact."""
+    _keys(contacts, {"balancing", "interacting"}, where)
+    config = load_robot_config()
+    feet = [ee.name for ee in config.end_effectors if ee.kind == "foot"]
+    balancing = _names(contacts.get("balancing", feet), f"{where}.balancing")
+    others = [e for e in _end_effectors() if e not in balancing]
+    interacting = _names(contacts.get("interacting", others), f"{where}.interacting")
+    if not balancing:
+        raise ScenarioError(f"{where}.balancing must name at least one end-effector")
+    return balancing, interacting
+
+
+def _objects(raw: Any, where: str) -> tuple[SceneObject, ...]:
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{where} must be a list of tables")
+    objects = tuple(_object(obj, f"{where}[{i}]") for i, obj in enumerate(raw))
+    for o in objects:
+        if o.fixed and (o.floor_friction is not None or o.attached_to):
+            raise ScenarioError(
+                f"{where} '{o.name}': floor_friction and attached_to are for "
+                "movable objects (fixed = false)"
+            )
+    if len({o.name for o in objects}) != len(objects):
+        raise ScenarioError(f"{where}: names must be unique")
+    return objects
+
+
+def _object(obj: Any, w: str) -> SceneObject:
+    _keys(obj, _OBJECT_KEYS, w, {"name", "size", "position"})
+    oname = obj["name"]
+    if not isinstance(oname, str) or not NAME_PATTERN.match(oname):
+        raise ScenarioError(f"{w}.name must be lowercase letters, digits and '_'")
+    size = _vector(obj["size"], f"{w}.size", bound=10.0)
+    if min(size) <= 0:
+        raise ScenarioError(f"{w}.size must be positive, got {size}")
+    return SceneObject(
+        name=oname,
+        size=size,  # type: ignore[arg-type]
+        position=_vector(obj["position"], f"{w}.position"),  # type: ignore[arg-type]
+        mass=_number(obj.get("mass", 1.0), f"{w}.mass", 1e-3, 1000.0),
+        friction=_number(obj.get("friction", 0.8), f"{w}.friction", 0.0, 5.0),
+        fixed=_flag(obj.get("fixed", False), f"{w}.fixed"),
+        attached_to=_holders(obj.get("attached_to", []), f"{w}.attached_to"),
+        robot_collision=_flag(obj.get("robot_collision", True), f"{w}.robot_collision"),
+        floor_friction=(
+            _number(obj["floor_friction"], f"{w}.floor_friction", 0.0, 5.0)
+            if "floor_friction" in obj
+            else None
+        ),
+        rgba=_vector(obj.get("rgba", [0.55, 0.42, 0.3, 1.0]), f"{w}.rgba", 4, 1.0),  # type: ignore[arg-type]
+    )
+
+
+def _event(ev: Any, w: str, duration: float, movable: tuple[str, ...]) -> Event:
+    if not isinstance(ev, dict) or ev.get("action") not in _ACTION_KEYS:
+        raise ScenarioError(f"{w}.action must be one of {', '.join(_ACTION_KEYS)}")
+    name = ev["action"]
+    required, optional = _ACTION_KEYS[name]
+    _keys(ev, {"time", "action"} | required | optional, w, {"time"} | required)
+    t = _number(ev["time"], f"{w}.time", 0.0, duration)
+    return Event(t, _ACTION_PARSERS[name](ev, w, movable))
+
+
+def _force_action(ev: dict, w: str, movable: tuple[str, ...]) -> ForceAction:
+    return ForceAction(
+        body=str(ev["body"]),
+        force=_vector(ev["force"], f"{w}.force", bound=2500.0),  # type: ignore[arg-type]
+        point=_vector(ev["point"], f"{w}.point", bound=1.0) if "point" in ev else None,  # type: ignore[arg-type]
+        duration=_number(ev["duration"], f"{w}.duration", 1e-3, 3600.0)
+        if "duration" in ev
+        else None,
+        ramp=_number(ev.get("ramp", 0.0), f"{w}.ramp", 0.0, 60.0),
+    )
+
+
+def _move_action(ev: dict, w: str, movable: tuple[str, ...]) -> MoveAction:
+    if ("target" in ev) == ("offset" in ev):
+        raise ScenarioError(f"{w}: give exactly one of 'target' or 'offset'")
+    key = "target" if "target" in ev else "offset"
+    return MoveAction(
+        end_effector=_names([ev["end_effector"]], f"{w}.end_effector")[0],
+        duration=_number(ev["duration"], f"{w}.duration", 1e-3, 600.0),
+        **{key: _vector(ev[key], f"{w}.{key}")},  # type: ignore[arg-type]
+    )
+
+
+def _switch_action(ev: dict, w: str, movable: tuple[str, ...]) -> SwitchAction:
+    configuration = _names(ev["configuration"], f"{w}.configuration")
+    if not configuration:
+        raise ScenarioError(f"{w}.configuration must not be empty")
+    return SwitchAction(configuration)
+
+
+def _attach_action(ev: dict, w: str, movable: tuple[str, ...]) -> AttachAction:
+    if ev["object"] not in movable:
+        raise ScenarioError(
+            f"{w}.object must be a movable object of this scenario: "
+            f"{', '.join(movable) or 'none'}"
+        )
+    to = _holders(ev["to"], f"{w}.to") if ev["action"] == "attach" else ()
+    return AttachAction(ev["object"], to)
+
+
+def _mode_action(ev: dict, w: str, movable: tuple[str, ...]) -> ModeAction:
+    if ev["mode"] not in MODES:
+        raise ScenarioError(f"{w}.mode must be one of {', '.join(MODES)}")
+    return ModeAction(ev["mode"])
+
+
+_ACTION_PARSERS = {
+    "force": _force_action,
+    "clear_forces": lambda ev, w, movable: ClearForcesAction(),
+    "move": _move_action,
+    "switch": _switch_action,
+    "mode": _mode_action,
+    "attach": _attach_action,
+    "release": _attach_action,
+}
+_ACTION_NAMES: dict[type, str] = {
+    ForceAction: "force",
+    ClearForcesAction: "clear_forces",
+    MoveAction: "move",
+    SwitchAction: "switch",
+    ModeAction: "mode",
+    AttachAction: "attach",
+}
+
+
+def _posture(raw: Any, where: str) -> dict[str, float]:
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where} must be a table of joint angles")
+    return {
+        str(k): _number(v, f"{where}.{k}", -math.pi, math.pi) for k, v in raw.items()
+    }

@@ -10,14 +10,23 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from server.control.balance_controller import BalanceController
 from server.core.errors import BalanceLabError, CommandError
 from server.core.types import FloatArray
-from server.scenarios.loading import Event, Scenario
+from server.scenarios.loading import (
+    AttachAction,
+    ClearForcesAction,
+    Event,
+    ForceAction,
+    ModeAction,
+    MoveAction,
+    Scenario,
+    SwitchAction,
+)
 
 if TYPE_CHECKING:
     from server.sim.loop import Simulation
@@ -109,14 +118,13 @@ class ScenarioScript:
         self._next = 0
         self.log: list[str] = []
         """What fired (or was refused) and when."""
-        self._handlers: dict[str, Callable[[Simulation, dict], None]] = {
-            "force": _force,
-            "clear_forces": lambda sim, p: sim.clear_forces(),
-            "move": _move,
-            "switch": lambda sim, p: sim.start_contact_switch(p["configuration"]),
-            "mode": lambda sim, p: sim.configure_controller(p["mode"], {}),
-            "attach": _attach,
-            "release": _attach,
+        self._handlers: dict[type, Callable[[Simulation, Any], None]] = {
+            ForceAction: _force,
+            ClearForcesAction: lambda sim, a: sim.clear_forces(),
+            MoveAction: _move,
+            SwitchAction: lambda sim, a: sim.start_contact_switch(a.configuration),
+            ModeAction: lambda sim, a: sim.configure_controller(a.mode, {}),
+            AttachAction: lambda sim, a: sim.attach_object(a.object, a.to),
         }
 
     def reset(self) -> None:
@@ -135,37 +143,25 @@ class ScenarioScript:
             self._next += 1
             try:
                 self._fire(sim, event)
-                self.log.append(f"{now:.3f} {event.action} {event.params}")
+                self.log.append(f"{now:.3f} {event.name} {event.action}")
             except BalanceLabError as exc:  # a scenario event must never stop the loop
                 log.warning("Scenario event at t = %.2f s refused: %s", event.time, exc)
-                self.log.append(f"{now:.3f} {event.action} refused: {exc}")
+                self.log.append(f"{now:.3f} {event.name} refused: {exc}")
 
     def _fire(self, sim: Simulation, event: Event) -> None:
-        self._handlers[event.action](sim, event.params)
+        self._handlers[type(event.action)](sim, event.action)
 
 
-def _force(sim: Simulation, p: dict) -> None:
-    source = f"scenario:{p['body']}"
+def _force(sim: Simulation, a: ForceAction) -> None:
+    source = f"scenario:{a.body}"
     sim.add_force(
-        p["body"],
-        p["force"],
-        p.get("point"),
-        p.get("duration"),
-        source=source,
-        replaces=(source,),
-        ramp=p.get("ramp", 0.0),
+        a.body, a.force, a.point, a.duration, source, replaces=(source,), ramp=a.ramp
     )
 
 
-def _move(sim: Simulation, p: dict) -> None:
-    name = p["end_effector"]
-    goal = (
-        np.array(p["target"])
-        if "target" in p
-        else sim.moves.start_targets[name] + np.array(p["offset"])
-    )
-    sim.move_end_effector(name, goal, p["duration"])
-
-
-def _attach(sim: Simulation, p: dict) -> None:
-    sim.attach_object(p["object"], p.get("to", ()))
+def _move(sim: Simulation, a: MoveAction) -> None:
+    if a.target is not None:
+        goal = np.array(a.target)
+    else:
+        goal = sim.moves.start_targets[a.end_effector] + np.array(a.offset)
+    sim.move_end_effector(a.end_effector, goal, a.duration)

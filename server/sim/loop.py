@@ -12,10 +12,7 @@ controller and the fault log (server/sim/faults.py), the contact tracker
 (server/sim/events.py), the robot monitor (server/sim/monitoring.py) and the
 external forces (server/sim/external_forces.py).
 
-Pacing: simulated time advances ``realtime_factor`` times as fast as the wall
-clock (0 = as fast as possible). The thread sleeps only when it is ahead by more
-than a couple of milliseconds, and forgives lateness larger than 0.1 s instead of
-racing to catch up.
+Pacing against the wall clock: server/sim/pacing.py.
 """
 
 from __future__ import annotations
@@ -41,13 +38,13 @@ from server.sim.events import EndEffectorMoves, ScenarioScript
 from server.sim.external_forces import ExternalForce, ForceSet
 from server.sim.faults import FaultKind, FaultLog, GuardedController, physics_fault
 from server.sim.monitoring import RobotMonitor
+from server.sim.pacing import Pacer
+from server.sim.publishing import build_snapshot, controller_view
 from server.sim.scene import Scene
 from server.sim.values import (
     ControllerView,
     SceneDescription,
     StateSnapshot,
-    Status,
-    frozen_copy,
 )
 
 log = logging.getLogger("server.sim")
@@ -55,18 +52,13 @@ T = TypeVar("T")
 
 FALL_CHECK_PERIOD = 10
 """Ticks between fall checks (a fall takes hundreds of ms; the check scans contacts)."""
-MAX_SLEEP_AHEAD = 0.002
-"""Sleep only when this far ahead of the pacing target [s]."""
-MAX_LATENESS = 0.1
-"""Lateness above this is forgiven (re-anchor the pacing clock) [s]."""
 PUBLISH_PERIOD = 0.005
 """Publish at most this often in wall time [s] (200 Hz: the 3-D view streams at
 30 Hz, API clients poll at most ~50 Hz). A snapshot costs ~60 µs, ~185 µs with the
 candidate potentials of a three-contact stance (measured): at every tick it was as
 much as the controller itself. Commands still publish the state they made at once."""
-RTF_WINDOW = 0.5
-"""Wall-clock window over which the real-time factor is measured [s]."""
 MAX_REALTIME_FACTOR = 100.0
+"""Fastest pacing a command may ask for."""
 
 
 def _check_settings(realtime_factor: float, auto_reset: float | None) -> None:
@@ -96,11 +88,8 @@ class Simulation:
         self._commands = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.target_rtf = float(realtime_factor)
+        self.pacer = Pacer(realtime_factor)
         self.paused = False
-        self._rtf = 0.0
-        self._rtf_mark = (time.monotonic(), 0.0)
-        self._anchor = (time.monotonic(), 0.0)
         self._last_publish = 0.0
         self.scene_version = 0
         """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
@@ -136,20 +125,7 @@ class Simulation:
 
     def controller_view(self) -> ControllerView:
         """The balance controller as a value (for readers in other threads)."""
-        ctrl = self.balance_controller
-        pot = ctrl.potential
-        return ControllerView(
-            mode=ctrl.mode,
-            gains=ctrl.gains,
-            k_b=float(ctrl.k_b),
-            balancing=tuple(ctrl.balancing),
-            interacting=tuple(ctrl.interacting),
-            switching=ctrl.switch is not None,
-            contacts=tuple(ctrl.contacts),
-            giwc=pot.giwc if pot is not None else None,
-            mass=float(ctrl.mass),
-            active=True,
-        )
+        return controller_view(self.balance_controller)
 
     @property
     def scene_description(self) -> SceneDescription:
@@ -239,6 +215,10 @@ class Simulation:
         return self.scene.effort_limits
 
     @property
+    def target_rtf(self) -> float:
+        return self.pacer.target
+
+    @property
     def fall_reason(self) -> str | None:
         return self.monitor.fall_reason
 
@@ -265,7 +245,7 @@ class Simulation:
                 f"realtime_factor must be a number in [0, {MAX_REALTIME_FACTOR:g}] "
                 f"(0 = as fast as possible), got {factor}"
             )
-        self.target_rtf = float(factor)
+        self.pacer.target = float(factor)
         self._reanchor()
 
     def configure_controller(self, mode: str | None, gains: dict[str, float]) -> None:
@@ -352,7 +332,7 @@ class Simulation:
         while not self._stop.is_set():
             self._drain_commands()
             if self.paused:
-                self._measure_rtf()
+                self.pacer.measure(self.data.time)
                 time.sleep(0.005)
                 continue
             try:
@@ -360,7 +340,7 @@ class Simulation:
             except Exception as exc:  # nothing may kill the simulation thread
                 self._fault("loop", f"{type(exc).__name__}: {exc}", exc)
                 self._reset_after_fault()
-            self._pace()
+            self.pacer.pace(self.data.time)
         self._drain_commands()
         log.info("Simulation thread stopped at t = %.3f s", self.data.time)
 
@@ -435,63 +415,9 @@ class Simulation:
             self.paused = True
 
     def _reanchor(self) -> None:
-        self._anchor = (time.monotonic(), self.data.time)
-
-    def _pace(self) -> None:
-        self._measure_rtf()
-        if self.target_rtf <= 0:
-            return
-        wall0, sim0 = self._anchor
-        ahead = (self.data.time - sim0) / self.target_rtf - (time.monotonic() - wall0)
-        if ahead > MAX_SLEEP_AHEAD:
-            time.sleep(ahead)
-        elif ahead < -MAX_LATENESS:
-            self._reanchor()
-
-    def _measure_rtf(self) -> None:
-        now = time.monotonic()
-        wall, sim = self._rtf_mark
-        if now - wall >= RTF_WINDOW:
-            self._rtf = max(0.0, (self.data.time - sim) / (now - wall))
-            self._rtf_mark = (now, self.data.time)
+        self.pacer.reanchor(self.data.time)
 
     # --- publishing ---------------------------------------------------------------
-    def _status(self) -> Status:
-        if self.monitor.fall_reason is not None:
-            return "fallen"
-        if self.guard.fault is not None:
-            return "fault"
-        return "paused" if self.paused else "standing"
-
     def _publish(self) -> None:
-        s, d = self.scene, self.data
-        r = s.map.root_qadr
-        self._snapshot = StateSnapshot(
-            time=float(d.time),
-            step=self.step_count,
-            status=self._status(),
-            fall_reason=self.monitor.fall_reason,
-            last_fault=self.faults.last_fault,
-            faults=self.faults.counts,
-            controller_fault=self.guard.fault,
-            auto_reset=self.auto_reset,
-            realtime_factor=self._rtf,
-            target_realtime_factor=self.target_rtf,
-            scenario=self.scenario,
-            variant=self.models.variant,
-            base_position=frozen_copy(d.qpos[r : r + 3]),
-            base_quat_wxyz=frozen_copy(d.qpos[r + 3 : r + 7]),
-            com=frozen_copy(d.subtree_com[1]),
-            com_velocity=frozen_copy(s.dynamics.com_velocity),
-            joint_names=s.map.joint_names,
-            joint_angles=frozen_copy(d.qpos[s.map.mj_qadr]),
-            joint_torques=frozen_copy(s.tau),
-            body_names=s.body_names,
-            body_xpos=frozen_copy(d.xpos),
-            body_xquat=frozen_copy(d.xquat),
-            foot_wrenches=self.monitor.foot_wrenches(),
-            controller=self.balance_controller.info(),
-            forces=self.forces.as_json(d.time),
-            wall_time=time.monotonic(),
-        )
+        self._snapshot = build_snapshot(self)
         self._last_publish = self._snapshot.wall_time

@@ -41,7 +41,6 @@ import itertools
 import logging
 import multiprocessing
 import pickle
-import signal
 import threading
 import time
 from concurrent.futures import Future
@@ -52,157 +51,16 @@ from typing import Any, TypeVar
 from server.core.errors import BalanceLabError, CommandError, SimulationUnavailable
 from server.scenarios.loading import load_scenario
 from server.sim.commands import Command
+from server.sim.process_child import child_main, dumps
 from server.sim.values import ControllerView, SceneDescription, StateSnapshot
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-FORWARD_PERIOD = 0.01
-"""The child forwards the newest snapshot at most this often [s] (100 Hz: the view
-streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)."""
 START_TIMEOUT = 120.0
 """Time for a child to import, load its models and publish [s]."""
 MAX_RESTARTS = 5
 """Restarts of a dying child before the lab gives up on it."""
-SAME_GIWC = "same"
-"""Sent in place of a view's GIWC that the parent already has (same object)."""
-
-
-# --- the child -------------------------------------------------------------------
-
-
-def _dumps(value: object) -> bytes:
-    return pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
-
-
-def _portable(exc: BaseException) -> BaseException:
-    """``exc`` if it survives pickling both ways, else a CommandError saying it."""
-    try:
-        pickle.loads(_dumps(exc))
-        return exc
-    except Exception:
-        return CommandError(f"{type(exc).__name__}: {exc}"[:500])
-
-
-class _Child:
-    """The child's side of the pipe: forwards the simulation's state, runs
-    commands. One lock covers every send, from reading the state to writing it,
-    and a command's "its state, then its reply": the pipe never carries an older
-    snapshot after a newer one, nor a reply before the state it made."""
-
-    def __init__(self, conn: Connection, sim: Any) -> None:
-        self.conn, self.sim = conn, sim
-        self.lock = threading.RLock()
-        self.stop = threading.Event()
-        self.sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
-        self.scene_version = -1
-
-    def forward(self) -> None:
-        """Send the newest snapshot (and the view and scene when they changed)."""
-        sim, sent = self.sim, self.sent
-        with self.lock:
-            snap = sim.snapshot
-            view = sim.controller_view()
-            key = view.key()
-            changed = key != sent["key"] or view.giwc is not sent["giwc"]
-            scene = None
-            if sim.scene_version != self.scene_version:
-                scene = sim.scene_description
-                self.scene_version = scene.version
-            if snap is sent["snap"] and not changed and scene is None:
-                return
-            out = None
-            if changed:  # the GIWC itself only when it is a new one
-                out = (
-                    view
-                    if view.giwc is not sent["giwc"]
-                    else replace(view, giwc=SAME_GIWC)
-                )
-            sent.update(snap=snap, key=key, giwc=view.giwc)
-            self.conn.send_bytes(_dumps(("state", snap, out, scene, sim.running)))
-
-    def forwarder(self) -> None:
-        while not self.stop.wait(FORWARD_PERIOD):
-            try:
-                self.forward()
-            except (OSError, EOFError):  # the parent is gone
-                self.stop.set()
-            except Exception:
-                log.exception("forwarding the simulation state failed")
-                self.stop.wait(1.0)
-
-    def run(self, ident: int, payload: bytes, timeout: float, deadline: float) -> None:
-        ok, value = False, None
-        if time.monotonic() > deadline:
-            value = SimulationUnavailable("the command waited too long; retry")
-        else:
-            try:
-                command = pickle.loads(payload)
-                if not isinstance(command, Command):
-                    raise CommandError(f"not a command: {type(command).__name__}")
-                value, ok = self.sim.run(command, timeout), True
-            except Exception as exc:  # the command's own error, for the caller
-                value = _portable(exc)
-        try:
-            data = _dumps(value)
-        except Exception as exc:  # an unpicklable result
-            ok, data = False, _dumps(CommandError(f"unsendable result: {exc!r:.200}"))
-        with self.lock:  # the state the command made, then its answer
-            self.sent["snap"] = None
-            try:
-                self.forward()
-            except (OSError, EOFError):
-                raise
-            except Exception:
-                log.exception("forwarding the simulation state failed")
-            self.conn.send_bytes(_dumps(("reply", ident, ok, data)))
-
-    def serve(self) -> None:
-        """Forward the state and run commands until the parent stops us."""
-        self.forward()
-        threading.Thread(target=self.forwarder, name="forwarder", daemon=True).start()
-        try:
-            while not self.stop.is_set():
-                try:
-                    message = pickle.loads(self.conn.recv_bytes())
-                except (OSError, EOFError):
-                    break
-                if message[0] == "stop":
-                    break
-                if message[0] == "start":
-                    self.sim.start()
-                    continue
-                try:
-                    self.run(*message[1:])
-                except (OSError, EOFError):
-                    break
-        finally:
-            self.stop.set()
-            self.sim.stop()
-
-
-def _child_main(
-    conn: Connection,
-    scenario: str,
-    variant: str | None,
-    realtime_factor: float,
-    auto_reset: float | None,
-    log_level: int,
-) -> None:
-    """The child: build the simulation, forward its state, run commands."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    logging.basicConfig(
-        level=log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
-    # the heavy imports (MuJoCo, Pinocchio, piqp), in the child only
-    from server.robot.model_loading import load_models
-    from server.sim.loop import Simulation
-
-    spec = load_scenario(scenario)
-    models = load_models(variant or spec.variant, spec.objects)
-    sim = Simulation(models, realtime_factor, spec, auto_reset=auto_reset)
-    _Child(conn, sim).serve()
 
 
 # --- the parent ------------------------------------------------------------------
@@ -275,7 +133,7 @@ class SimulationProcess:
         """Run ``command`` in the child's simulation thread; its result."""
         if not self._ready.is_set():
             raise SimulationUnavailable("the simulation process is restarting; retry")
-        payload = _dumps(command)
+        payload = dumps(command)
         future: Future = Future()
         ident = next(self._ids)
         self._pending[ident] = future
@@ -326,7 +184,7 @@ class SimulationProcess:
             variant = snap.variant
         first = threading.Event()
         proc = ctx.Process(
-            target=_child_main,
+            target=child_main,
             args=(
                 child,
                 scenario,

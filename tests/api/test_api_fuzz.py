@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from server.api.routes import MAX_BODY_BYTES
+from server.api.body_limit import MAX_BODY_BYTES
 from server.scenarios.loading import scenario_names
 from server.sim.commands import (
     Command,

@@ -23,7 +23,7 @@ import os
 import pytest
 
 from benchmarks.bench_load import measure_load, soak
-from server.api.routes import CONTACTS_MAX_AGE, ContactsCache
+from server.api.state_json import CONTACTS_MAX_AGE, ContactsCache
 from server.robot.model_loading import RobotModels
 from server.sim.loop import Simulation
 

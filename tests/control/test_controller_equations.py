@@ -98,7 +98,7 @@ def sim(request) -> Simulation:
 
 def test_tick_matches_the_equations(sim: Simulation) -> None:
     ctrl = sim.balance_controller
-    q, v = sim._q.copy(), sim._v.copy()
+    q, v = sim.measured_state()
     sim.map.q_pin(sim.data.qpos, q)
     sim.map.v_pin(sim.data.qpos, sim.data.qvel, v)
     ctrl.torque_map.ticks_since_projector = PROJECTOR_PERIOD  # P of this state

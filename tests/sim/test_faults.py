@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from server.api.routes import snapshot_json
+from server.api.state_json import snapshot_json
 from server.app.lab import BalanceLab, LabConfig
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels

@@ -29,7 +29,12 @@ import numpy as np
 import viser
 
 from server.core.errors import BalanceLabError
-from server.scenarios.loading import Scenario, load_scenario, scenario_names
+from server.scenarios.loading import (
+    MoveAction,
+    Scenario,
+    load_scenario,
+    scenario_names,
+)
 from server.sim.commands import (
     GetContactState,
     LoadScenario,
@@ -84,11 +89,11 @@ def hand_target(spec: Scenario | None) -> tuple[str, np.ndarray, str] | None:
     if spec is None:
         return None
     for event in spec.events:
-        p = event.params
-        if event.action != "move" or "target" not in p:
+        move = event.action
+        if not isinstance(move, MoveAction) or move.target is None:
             continue
-        name = str(p["end_effector"])
-        target = np.asarray(p["target"], dtype=float)
+        name = move.end_effector
+        target = np.asarray(move.target, dtype=float)
         what = "its scenario target"
         fixed = [o for o in spec.objects if o.fixed]
         if fixed:

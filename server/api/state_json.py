@@ -1,0 +1,102 @@
+"""The JSON the API answers with: the state snapshot, and the contact state shared
+by concurrent pollers."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from server.sim.commands import GetContactState
+from server.sim.handle import SimulationHandle
+from server.sim.values import StateSnapshot
+
+CONTACTS_MAX_AGE = 0.1
+"""GET /api/contacts answers are reused for this long in simulated time [s]."""
+
+
+def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
+    """The public JSON form of a snapshot (units: m, rad, s, N, N·m)."""
+    return {
+        "time": snap.time,
+        "step": snap.step,
+        "status": snap.status,
+        "fall_reason": snap.fall_reason,
+        "last_fault": jsonable(snap.last_fault),
+        "faults": dict(snap.faults),
+        "controller_fault": snap.controller_fault,
+        "auto_reset": snap.auto_reset,
+        "realtime_factor": snap.realtime_factor,
+        "target_realtime_factor": snap.target_realtime_factor,
+        "scenario": snap.scenario,
+        "variant": snap.variant,
+        "base": {
+            "position": snap.base_position.tolist(),
+            "quaternion_wxyz": snap.base_quat_wxyz.tolist(),
+        },
+        "com": snap.com.tolist(),
+        "com_velocity": snap.com_velocity.tolist(),
+        "joints": dict(zip(snap.joint_names, snap.joint_angles.tolist(), strict=True)),
+        "joint_torques": dict(
+            zip(snap.joint_names, snap.joint_torques.tolist(), strict=True)
+        ),
+        "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
+        "controller": jsonable(snap.controller),
+        "com_desired": jsonable(snap.controller.get("com_desired")),
+        "forces": list(snap.forces),
+    }
+
+
+def jsonable(value: Any) -> Any:
+    """Replace non-finite floats by None so the JSON stays standard."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    return value
+
+
+class ContactsCache:
+    """The last ``GET /api/contacts`` answer, while it is still the current one.
+
+    The answer evaluates H and its minimizer for every candidate configuration,
+    ≈ 15 ms inside the simulation thread: 10 clients polling it would cost the
+    1 kHz loop a sixth of its time. It is reused within CONTACTS_MAX_AGE of
+    simulated time as long as nothing changed it: no state-changing request
+    (:meth:`invalidate`), the same scene, configuration, switch and status, and
+    simulated time has not gone back (a reset).
+    """
+
+    def __init__(self, sim: SimulationHandle) -> None:
+        self.sim = sim
+        self.generation = 0
+        self._key: tuple | None = None
+        self._time = 0.0
+        self._value: dict[str, Any] = {}
+
+    def invalidate(self) -> None:
+        self.generation += 1
+
+    def _current_key(self) -> tuple:
+        sim = self.sim
+        ctrl = sim.controller_view()
+        snap = sim.snapshot
+        return (
+            self.generation,
+            sim.scene_description.version,
+            snap.scenario,
+            int(snap.time // CONTACTS_MAX_AGE),
+            ctrl.balancing,
+            ctrl.interacting,
+            ctrl.switching,
+            snap.status,
+        )
+
+    def get(self) -> dict[str, Any]:
+        key = self._current_key()
+        now = self.sim.snapshot.time
+        if key != self._key or now < self._time:
+            self._value = jsonable(self.sim.run(GetContactState()))
+            self._key, self._time = key, now
+        return self._value
