@@ -137,7 +137,7 @@ def full_space_qp(qp: WrenchDistributionQP, com, w_des, shares) -> np.ndarray:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_null_space_qp_is_the_full_space_qp(seed: int) -> None:
-    from tests.test_wrench_qp import feet, wall_hand
+    from tests.control.test_wrench_qp import feet, wall_hand
 
     rng = np.random.default_rng(seed)
     contacts = feet() + ([wall_hand()] if seed % 2 else [])
@@ -162,7 +162,7 @@ def test_null_space_qp_is_the_full_space_qp(seed: int) -> None:
 def test_active_set_shortcut_is_the_qp_optimum() -> None:
     """1 kHz-like sequences: most ticks reuse the last active set (no piqp call);
     every answer matches a fresh full-space solve of eq. (4)-(6)."""
-    from tests.test_wrench_qp import feet, wall_hand
+    from tests.control.test_wrench_qp import feet, wall_hand
 
     rng = np.random.default_rng(11)
     for contacts in (feet(), [*feet(), wall_hand()]):
