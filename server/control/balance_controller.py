@@ -49,7 +49,7 @@ from server.control.interaction_compliance import InteractionCompliances
 from server.control.stance import contact_models, cross3, stance_potential
 from server.control.torque_mapping import TorqueMapping
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
-from server.core.errors import CommandError
+from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
@@ -153,11 +153,11 @@ class BalanceController:
         """New balancing set: contacts at the current frame poses, GIWC, QP setup."""
         unknown = sorted((set(balancing) | set(interacting)) - set(self.ee))
         if unknown:
-            raise CommandError(
+            raise ControlError(
                 f"Unknown end-effector(s) {unknown}; valid: {', '.join(self.ee)}"
             )
         if not balancing:
-            raise CommandError("At least one balancing end-effector is needed")
+            raise ControlError("At least one balancing end-effector is needed")
         if prepared is None:
             contacts = self.make_contacts(balancing)
             potential = self.potential_of(contacts)
@@ -187,17 +187,17 @@ class BalanceController:
     ) -> ContactSwitch:
         """Begin Algorithm 1 from the current balancing set to ``target``.
 
-        Raises CommandError (and changes nothing) if a switch is running or the
+        Raises ControlError (and changes nothing) if a switch is running or the
         target configuration has no feasible CoM under the current interaction.
         """
         if self.switch is not None:
-            raise CommandError(
+            raise ControlError(
                 f"A switch to {list(self.switch.target)} is in progress "
                 f"(phase {self.switch.phase})"
             )
         target = tuple(target)
         if set(target) == set(self.balancing):
-            raise CommandError(f"Already balancing on {list(self.balancing)}")
+            raise ControlError(f"Already balancing on {list(self.balancing)}")
         assert self.potential is not None
         # The interaction wrenches that remain once joining end-effectors balance:
         # their compliance wrenches leave w_int (they become part of w_bal).
@@ -214,12 +214,12 @@ class BalanceController:
         target_potential.update_interaction_wrench_at_origin(w_int)
         target_opt = target_potential.argmin(com_xy)
         if not target_opt.feasible or target_opt.com_xy is None:
-            raise CommandError(
+            raise ControlError(
                 f"No CoM position balances the robot on {list(target)} under the "
                 "current interaction forces"
             )
         if not source_opt.feasible or source_opt.com_xy is None:
-            raise CommandError("The current configuration has no feasible CoM")
+            raise ControlError("The current configuration has no feasible CoM")
         union = tuple(dict.fromkeys((*self.balancing, *target)))
         union_contacts = {c.name: c for c in (*self.contacts, *target_contacts)}
         switch = ContactSwitch(
@@ -259,7 +259,7 @@ class BalanceController:
 
     def set_mode(self, mode: str) -> None:
         if mode not in MODES:
-            raise CommandError(
+            raise ControlError(
                 f"Unknown controller mode '{mode}'; valid: {', '.join(MODES)}"
             )
         self.mode = mode  # type: ignore[assignment]

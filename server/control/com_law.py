@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from server.control.config import BalanceGains
-from server.core.errors import CommandError
+from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.stability.balance_potential import BalancePotential
 
@@ -112,6 +112,6 @@ def gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:
     optimum = potential.argmin()
     potential.update_interaction_wrench_at_origin(saved)
     if not optimum.feasible or optimum.com_xy is None:
-        raise CommandError("No CoM position balances the robot on these contacts")
+        raise ControlError("No CoM position balances the robot on these contacts")
     largest = float(np.linalg.eigvalsh(potential.hessian(optimum.com_xy))[-1])
     return stiffness_xy / max(largest, 1e-12)

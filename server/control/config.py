@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from server.core.errors import CommandError
+from server.core.errors import ControlError
 from server.core.types import FloatArray
 
 Mode = Literal["giwc", "com_compliance"]
@@ -58,7 +58,7 @@ class BalanceGains:
         valid = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - valid)
         if unknown:
-            raise CommandError(
+            raise ControlError(
                 f"Unknown gain(s) {unknown}; valid gains: {', '.join(sorted(valid))}"
             )
         for name, value in changes.items():
@@ -68,7 +68,7 @@ class BalanceGains:
                 or value < 0
                 or value > 1e5
             ):
-                raise CommandError(
+                raise ControlError(
                     f"Gain '{name}' must be a number in [0, 1e5], got {value!r}"
                 )
         return replace(self, **{k: float(v) for k, v in changes.items()})

@@ -17,7 +17,7 @@ from dataclasses import fields, replace
 import numpy as np
 
 from server.control.config import FOOT_CONTACT, HAND_CONTACT, EndEffector
-from server.core.errors import CommandError
+from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
@@ -34,7 +34,7 @@ def contact_models(
     """Contact models (eq. 6) of end-effectors at their current frame poses."""
     unknown = sorted(set(names) - set(end_effectors))
     if unknown:
-        raise CommandError(
+        raise ControlError(
             f"Unknown end-effector(s) {unknown}; valid: {', '.join(end_effectors)}"
         )
     contacts = []

@@ -26,5 +26,10 @@ class CommandError(BalanceLabError):
     """A command to the simulation was refused; nothing was changed."""
 
 
+class ControlError(BalanceLabError):
+    """A controller request (mode, gains, contact configuration, switch) was
+    refused; nothing was changed."""
+
+
 class SimulationUnavailable(BalanceLabError):
     """The simulation process is down (being restarted): retry (HTTP 503)."""
