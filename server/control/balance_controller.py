@@ -13,7 +13,7 @@ twist and joint states):
    impedances.
 4. Wrench-distribution QP, eq. (4)–(6) (server/control/wrench_qp.py), for the balancing
    wrenches F_bal, with Σ Ad_balᵀ F_bal = F_c − m g0 − Σ Ad_intᵀ F_int (all wrenches
-   ON the robot, g0 the gravity acceleration (0, 0, −9.81)).
+   ON the robot, g0 = (0, 0, −g) the robot model's gravity).
 5. Torques by eq. (7), τ = −J̄_balᵀ F_bal − J̄_intᵀ F_int, with J̄ the joint part of
    the end-effector Jacobians in CoM coordinates (v_c, q̇): J̄ = J_q − [J_com,q; 0]
    (the end-effector moves with the CoM frame when only the CoM frame moves). A
@@ -56,7 +56,6 @@ from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 
 log = logging.getLogger(__name__)
-GRAVITY = 9.81
 
 
 class BalanceController:
@@ -78,6 +77,10 @@ class BalanceController:
         self.mode: Mode = mode
         self.gains = gains if gains is not None else BalanceGains()
         self.mass = dynamics.mass
+        self.gravity = dynamics.gravity_acceleration
+        """g [m/s²] of the robot model: gravity is (0, 0, −g)."""
+        self.weight = self.mass * self.gravity
+        """m g [N]."""
         self.n = len(joint_names)
         self.qp = WrenchDistributionQP()
         self.balancing: tuple[str, ...] = ()
@@ -142,7 +145,7 @@ class BalanceController:
     def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
         """H (eq. 13) on the GIWC (eq. 8) of these contacts, in the stance's heading."""
         feet = [n for n, e in self.ee.items() if e.kind == "foot"]
-        return stance_potential(contacts, feet, self.mass)
+        return stance_potential(contacts, feet, self.mass, self.gravity)
 
     def set_contact_configuration(
         self,
@@ -229,7 +232,7 @@ class BalanceController:
             w_opt_target=target_potential.balancing_wrench(target_opt.com_xy),
             com_opt_source=source_opt.com_xy,
             com_opt_target=target_opt.com_xy,
-            weight=self.mass * GRAVITY,
+            weight=self.weight,
             dt=dt,
         )
         self.qp.set_contacts([_qp_constraint(union_contacts[n]) for n in union])
@@ -361,7 +364,7 @@ class BalanceController:
         w_des[:] = (
             fcx - sfx,
             fcy - sfy,
-            fcz - sfz + self.mass * GRAVITY,
+            fcz - sfz + self.weight,
             f_c[3] - smx,
             f_c[4] - smy,
             f_c[5] - smz,

@@ -71,9 +71,12 @@ def contact_models(
 
 
 def stance_potential(
-    contacts: Sequence[Contact], foot_names: Collection[str], mass: float
+    contacts: Sequence[Contact],
+    foot_names: Collection[str],
+    mass: float,
+    gravity: float,
 ) -> BalancePotential:
-    """H (eq. 13) on the GIWC (eq. 8) of these contacts.
+    """H (eq. 13) on the GIWC (eq. 8) of these contacts, for mass [kg] and g [m/s²].
 
     The GIWC is computed in the stance's own heading (feet axis-aligned) and
     rotated back: exact, since the normalized GIWC turns with the stance, and
@@ -86,7 +89,9 @@ def stance_potential(
         yaws = [math.atan2(c.rotation[1, 0], c.rotation[0, 0]) for c in feet]
         yaw = math.atan2(float(np.mean(np.sin(yaws))), float(np.mean(np.cos(yaws))))
     if abs(yaw) < 1e-12:
-        return BalancePotential(compute_giwc(contacts, method="fast"), mass)
+        return BalancePotential(
+            compute_giwc(contacts, method="fast"), mass, gravity=gravity
+        )
     ref, length = stance_normalization(contacts)
     rot = yaw_matrix(-yaw)
     canonical = [
@@ -115,7 +120,7 @@ def stance_potential(
         summands=(),
         **extra,
     )
-    return BalancePotential(giwc, mass)
+    return BalancePotential(giwc, mass, gravity=gravity)
 
 
 FLAT_GROUND_TILT = np.radians(5.0)

@@ -44,9 +44,9 @@ are recomputed.)
 A point contact (its moment rows admit only τ = 0) adds τ_k = 0 to the equalities
 and drops those rows: fewer variables, and no bundle of always-tight rows.
 
-**Active-set shortcut** (server/control/qp_active_set.py). Each tick first tries the last
-piqp solution's active set; its candidate is the exact optimum iff every row holds
-and every multiplier is ≥ 0, both checked. Standing on two feet F = F_def and piqp
+**Active-set shortcut** (server/control/qp_active_set.py). Each tick first tries the
+last piqp solution's active set; its candidate is the exact optimum iff every row
+holds and every multiplier is ≥ 0, both checked. Standing on two feet F = F_def and piqp
 does not run (``iterations`` = 0 marks such a tick).
 
 The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
@@ -276,8 +276,9 @@ class WrenchDistributionQP:
     ) -> None:
         """Scale contact k's wrench set by shares[k] ∈ (0, 1], its weight by 1/share².
 
-        Used while switching contacts (server/control/contact_switching.py): a contact with a
-        small share can carry little and costs much, so load moves off it smoothly.
+        Used while switching contacts (server/control/contact_switching.py): a
+        contact with a small share can carry little and costs much, so load moves off
+        it smoothly.
         """
         shares = np.asarray(shares, dtype=float)
         if np.array_equal(shares, self._shares) or self._hard is None:

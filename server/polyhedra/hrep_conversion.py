@@ -28,8 +28,9 @@ near-degenerate stances) are below what float64 resolves and may be dropped or
 merged, enlarging the set by about that much (see :data:`FACE_EIGEN_TOLERANCE`).
 
 Public API: :func:`hrep_from_vrep`, :func:`minkowski_sum` (a sum of V-reps as an
-H-rep), :func:`minkowski_sum_hrep`. Step 3 is :mod:`server.polyhedra.facet_cleaning`; the
-representations are in :mod:`server.polyhedra.wrench_polyhedra`.
+H-rep), :func:`minkowski_sum_hrep`. Step 3 is
+:mod:`server.polyhedra.facet_cleaning`; the representations are in
+:mod:`server.polyhedra.wrench_polyhedra`.
 """
 
 from __future__ import annotations

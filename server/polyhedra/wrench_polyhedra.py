@@ -4,9 +4,10 @@ A polyhedron is given either by generators (:class:`VRep`: points, rays, lines â
 ``conv(points) + cone(rays) + span(lines)``) or by inequalities (:class:`HRep`:
 ``A x â‰¤ b``). Everything here works in any dimension n (6 for wrenches).
 
-Conversion between the two (:func:`~server.polyhedra.hrep_conversion.hrep_from_vrep`) and
-exact Minkowski sums of H-representations are in :mod:`server.polyhedra.hrep_conversion`;
-the facet checks they rely on in :mod:`server.polyhedra.facet_cleaning`.
+Conversion between the two
+(:func:`~server.polyhedra.hrep_conversion.hrep_from_vrep`) and exact Minkowski sums
+of H-representations are in :mod:`server.polyhedra.hrep_conversion`; the facet
+checks they rely on in :mod:`server.polyhedra.facet_cleaning`.
 
 Public API: :class:`VRep`, :class:`HRep`, :func:`normalize_rows`,
 :func:`merge_duplicate_rows`, :func:`support_function`, :func:`minkowski_sum_vrep`

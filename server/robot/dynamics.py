@@ -29,6 +29,19 @@ from server.core.types import FloatArray
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
+def vertical_gravity(gravity: FloatArray) -> float:
+    """g [m/s²] of a gravity vector (3,) that must be (0, 0, −g) with g > 0.
+
+    The controller and the stability analyses take the world's z axis as up.
+    """
+    gx, gy, gz = (float(x) for x in gravity)
+    if gx != 0.0 or gy != 0.0 or not gz < 0.0:
+        raise ModelError(
+            f"gravity must point along −z (z up), got ({gx}, {gy}, {gz}) m/s²"
+        )
+    return -gz
+
+
 class RobotDynamics:
     """Pinocchio model + data for one robot, updated once per tick."""
 
@@ -39,6 +52,8 @@ class RobotDynamics:
         self.n_joints = model.nv - 6
         self.mass = float(pin.computeTotalMass(model))
         """Total mass m [kg]."""
+        self.gravity_acceleration = vertical_gravity(model.gravity.linear)
+        """g [m/s²] of the model: gravity is (0, 0, −g) in the world."""
         missing = [name for name in end_effectors if not model.existFrame(name)]
         if missing:
             raise ModelError(f"Frames {missing} not in the Pinocchio model")

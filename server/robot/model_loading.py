@@ -33,6 +33,7 @@ import tomllib
 
 from server.core.errors import ModelError
 from server.core.paths import MODELS_DIR
+from server.robot.dynamics import vertical_gravity
 
 log = logging.getLogger(__name__)
 
@@ -482,6 +483,21 @@ class RobotModels:
     pin_model: pin.Model
     objects: tuple[SceneObject, ...] = ()
 
+    def __post_init__(self) -> None:
+        mj_gravity = np.asarray(self.mj_model.opt.gravity, dtype=float)
+        pin_gravity = np.asarray(self.pin_model.gravity.linear, dtype=float)
+        if not np.array_equal(mj_gravity, pin_gravity):
+            raise ModelError(
+                f"MuJoCo gravity {mj_gravity.tolist()} and Pinocchio gravity "
+                f"{pin_gravity.tolist()} differ [m/s²]"
+            )
+        vertical_gravity(mj_gravity)
+
+    @property
+    def gravity_acceleration(self) -> float:
+        """g [m/s²] of both models: gravity is (0, 0, −g) in the world."""
+        return vertical_gravity(self.mj_model.opt.gravity)
+
 
 def load_models(
     variant: str = "talos", objects: Sequence[SceneObject] = ()
@@ -495,6 +511,8 @@ def load_models(
     except ValueError as exc:
         raise ModelError(f"MuJoCo could not compile the scene: {exc}") from exc
     pin_model = build_pinocchio_model(config, variant)
+    # the scene (models/scene.xml) sets gravity; the controller's model takes it
+    pin_model.gravity.linear = np.array(mj_model.opt.gravity, dtype=float)
     log.info(
         "Loaded %s: MuJoCo nq=%d nv=%d nu=%d, Pinocchio nq=%d nv=%d, mass %.2f kg",
         variant,

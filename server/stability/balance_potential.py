@@ -21,8 +21,9 @@ stance (no threshold), and H stays convex. Every face decides feasibility and ma
 
 Public API: :class:`BalancePotential` (``evaluate``, ``hessian``, ``margin``,
 ``face_distances``, ``balancing_wrench``, ``update_interaction``,
-``update_interaction_wrench_at_origin``, ``argmin``) on a :class:`server.stability.giwc.Giwc`;
-:class:`InteractionWrench`, :func:`interaction_wrench_at_origin`.
+``update_interaction_wrench_at_origin``, ``argmin``, ``weight``) on a
+:class:`server.stability.giwc.Giwc`; :class:`InteractionWrench`,
+:func:`interaction_wrench_at_origin`.
 """
 
 from __future__ import annotations
@@ -35,10 +36,11 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import chebyshev_center
-from server.stability.giwc import GRAVITY, Giwc
+from server.stability.giwc import Giwc
 
 # --- interaction wrenches ------------------------------------------------------------
 
@@ -130,18 +132,27 @@ class BalancePotential:
         giwc: Giwc,
         mass: float,
         interaction_wrenches: Iterable[InteractionLike] = (),
+        gravity: float = STANDARD_GRAVITY,
     ) -> None:
         """Args:
         giwc: from :func:`compute_giwc`.
         mass: robot mass m [kg], > 0.
         interaction_wrenches: on the robot, as :class:`InteractionWrench` or
             ``(point, force, torque)`` triples.
+        gravity: g [m/s²], > 0: gravity is (0, 0, −g) (the controller passes its
+            robot model's).
         """
         if not (math.isfinite(mass) and mass > 0.0):
             raise GeometryError(f"mass must be finite and > 0 kg, got {mass}")
+        if not (math.isfinite(gravity) and gravity > 0.0):
+            raise GeometryError(f"gravity must be finite and > 0 m/s², got {gravity}")
         self.giwc = giwc
         self.mass = float(mass)
-        weight = self.mass * GRAVITY
+        self.gravity = float(gravity)
+        """g [m/s²]: gravity is (0, 0, −g) in the world."""
+        self.weight = self.mass * self.gravity
+        """m g [N]."""
+        weight = self.weight
         length = giwc.characteristic_length
         ref = giwc.reference_point
         a = np.ascontiguousarray(giwc.A)
@@ -256,7 +267,7 @@ class BalancePotential:
         The total wrench the balancing contacts must exert on the robot.
         """
         x, y = float(com_xy[0]), float(com_xy[1])  # type: ignore[index]
-        weight = self.mass * GRAVITY
+        weight = self.weight
         grav = np.array([0.0, 0.0, weight, weight * y, -weight * x, 0.0])
         return grav - self._x[:6]
 

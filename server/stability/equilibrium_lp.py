@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.linear_programs import solve_lp
 from server.stability.contact_model import Contact
-from server.stability.giwc import GRAVITY
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,7 @@ def static_equilibrium_lp(
     mass: float,
     com: npt.ArrayLike,
     interaction_wrench: npt.ArrayLike | None = None,
+    gravity: float = STANDARD_GRAVITY,
 ) -> EquilibriumLP:
     """Exact static feasibility: do per-contact wrenches in their sets balance gravity
     and the interaction wrench? An LP (HiGHS) over the 6k contact wrenches.
@@ -44,9 +45,10 @@ def static_equilibrium_lp(
         mass: [kg]. com: (3,) CoM position [m].
         interaction_wrench: (6,) total interaction wrench on the robot at the world
             origin [N, N·m] (see :func:`interaction_wrench_at_origin`).
+        gravity: g [m/s²]; gravity is (0, 0, −g).
     """
     com = np.asarray(com, dtype=float)
-    weight = mass * GRAVITY
+    weight = mass * gravity
     w_int = (
         np.zeros(6) if interaction_wrench is None else np.asarray(interaction_wrench)
     )

@@ -6,9 +6,10 @@ the Minkowski sum of the contacts' wrench sets (eq. 8), each mapped to the world
 redundant faces, in a **normalized wrench space** (below). Two routes:
 
 ``method="exact"``
-    The exact sum (:func:`server.polyhedra.hrep_conversion.minkowski_sum`, ``"robust"``):
-    extreme points of the sum pruned contact by contact with qhull, facets united
-    with cdd's Cayley-embedding rows, every row checked against the generators.
+    The exact sum (``"robust"``
+    :func:`server.polyhedra.hrep_conversion.minkowski_sum`): extreme points of the
+    sum pruned contact by contact with qhull, facets united with cdd's
+    Cayley-embedding rows, every row checked against the generators.
     Exact but combinatorial: ~0.1–0.3 s for two feet, seconds for three contacts, a
     minute for four, and thousands of faces. A reference, not for the control loop.
 ``method="fast"`` (what the controller uses)
@@ -24,8 +25,8 @@ redundant faces, in a **normalized wrench space** (below). Two routes:
     round-off. The gap is measured in ``benchmarks/bench_giwc.py``.
 
 Both routes convert with qhull and keep only rows verified against the exact
-generators (:mod:`server.polyhedra.hrep_conversion`): pycddlib's float double description
-alone silently lost facets on about half of random yawed stances.
+generators (:mod:`server.polyhedra.hrep_conversion`): pycddlib's float double
+description alone silently lost facets on about half of random yawed stances.
 
 **Normalization (frame invariance, beyond the paper).** H = Σ 1/d_i depends on the
 moment point and on the length unit (DESIGN.md). We use ``ŵ = (f, τ_r / L)``:
@@ -43,8 +44,9 @@ Rotating the stance about the vertical rotates (f, τ/L) orthogonally: H is also
 invariant under yaw. ``ŵ = N w_o`` with ``N = [[I, 0], [−[r]×/L, I/L]]`` for a wrench
 ``w_o`` at the world origin (:meth:`Giwc.normalize`).
 
-The balance potential H on the GIWC (eq. 9–16) is in :mod:`server.stability.balance_potential`,
-the exact LP feasibility test (no GIWC) in :mod:`server.stability.equilibrium_lp`.
+The balance potential H on the GIWC (eq. 9–16) is in
+:mod:`server.stability.balance_potential`, the exact LP feasibility test (no GIWC) in
+:mod:`server.stability.equilibrium_lp`.
 
 Public API: :func:`compute_giwc` → :class:`Giwc`; :func:`stance_normalization`,
 :func:`normalization_matrix`.
@@ -61,6 +63,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import ContactError, GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.hrep_conversion import hrep_from_vrep, minkowski_sum
@@ -75,8 +78,9 @@ from server.stability.contact_model import Contact, skew, wrench_contact_to_worl
 
 GiwcMethod = Literal["fast", "exact"]
 
-GRAVITY = 9.81
-"""g [m/s²]; gravity is g0 = (0, 0, −g) in the world (z up)."""
+GRAVITY = STANDARD_GRAVITY
+"""Deprecated alias of :data:`server.core.constants.STANDARD_GRAVITY`, kept only for
+server/view/overlays/giwc_slice.py until it reads ``BalancePotential.weight``."""
 FAST_MARGIN = 1e-2
 """[N] (normalized units) taken off every offset of the fast GIWC. Facets thinner
 than 1e-6 of the generators' size (near-degenerate stances) cannot be resolved in

@@ -42,7 +42,7 @@ from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import HRep, chebyshev_center, vrep_from_hrep
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact, skew
-from server.stability.giwc import GRAVITY, Giwc
+from server.stability.giwc import Giwc
 
 MIN_RADIUS = 1e-9
 """Chebyshev radius (relative to the box size) under which a set counts as empty."""
@@ -169,7 +169,7 @@ def zmp_support_area(
         extra_b.append(hi[axis] * den_0 - num_0[axis])
         extra_a.append(lo[axis] * den_m - num_m[axis])
         extra_b.append(num_0[axis] - lo[axis] * den_0)
-    weight = mass * GRAVITY
+    weight = potential.weight
     extra_a.append(-den_m)  # f_z ≥ 1e-6 m g: the ZMP is defined
     extra_b.append(den_0 - 1e-6 * weight)
     poly = HRep(np.vstack([rows_a, extra_a]), np.concatenate([rows_b, extra_b]))

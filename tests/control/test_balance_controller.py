@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from server.robot.model_loading import RobotModels
-from server.sim.monitoring import GRAVITY
 from tests.sim_helpers import (
     HANDS,
     holds_hand_force,
@@ -56,7 +55,8 @@ def test_steady_hand_force_shifts_com_by_statics(
     sim.step(6000)
     snap = sim.snapshot
     assert snap.status == "standing"
-    expected = -force_x * height / (sim.dynamics.mass * GRAVITY)
+    weight = sim.dynamics.mass * sim.dynamics.gravity_acceleration
+    expected = -force_x * height / weight
     shift = snap.com[0] - com0[0]
     print(
         f"F = {force_x:+.0f} N at h = {height:.3f} m: "

@@ -1,8 +1,8 @@
 """The optimized controller tick against the paper's equations written plainly.
 
-The tick (server/control/balance_controller.py) is written for speed: preallocated buffers,
-scalar arithmetic for 3-vectors, stacked Jacobians, the QP in the null space of
-eq. (5). Oracles here recompute one tick from the same state with the formulas as
+The tick (server/control/balance_controller.py) is written for speed: preallocated
+buffers, scalar arithmetic for 3-vectors, stacked Jacobians, the QP in the null space
+of eq. (5). Oracles here recompute one tick from the same state with the formulas as
 the paper and ref. [5] state them — the interaction compliances, F_c of eq. (15),
 w_des of eq. (5), torques of eq. (7) with an explicitly built null-space projector
 — and a full-space piqp solve of eq. (4)–(6) with its equality constraint.
@@ -15,9 +15,9 @@ import pinocchio as pin
 import piqp
 import pytest
 
-from server.control.balance_controller import GRAVITY
 from server.control.torque_mapping import PROJECTOR_PERIOD
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
+from server.core.constants import STANDARD_GRAVITY
 from server.robot.model_loading import load_models
 from server.scenarios.loading import load_scenario
 from server.sim.loop import Simulation
@@ -66,7 +66,7 @@ def plain_tick(ctrl, q: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
             - g.orientation_damping * (rot_hip @ v[3:6]),
         ]
     )
-    w_des = f_c - w_int_at_com + np.array([0, 0, ctrl.mass * GRAVITY, 0, 0, 0])
+    w_des = f_c - w_int_at_com + np.array([0, 0, ctrl.mass * ctrl.gravity, 0, 0, 0])
     forces = np.array([ctrl.info()["contact_wrenches"][n] for n in ctrl.balancing])
     jbar = np.vstack(
         [dyn.joint_jacobian_com_coordinates(n) for n in ctrl.balancing]
@@ -150,7 +150,7 @@ def test_null_space_qp_is_the_full_space_qp(seed: int) -> None:
         shares = rng.uniform(0.3, 1.0, len(contacts))
         qp.set_shares(shares)
     com = np.array([0.0, 0.0, 0.9]) + rng.uniform(-0.02, 0.02, 3)
-    w_des = np.array([0.0, 0.0, 90.0 * 9.81, 0.0, 0.0, 0.0])
+    w_des = np.array([0.0, 0.0, 90.0 * STANDARD_GRAVITY, 0.0, 0.0, 0.0])
     w_des[:2] += rng.uniform(-40, 40, 2)
     w_des[3:] += rng.uniform(-10, 10, 3)
     result = qp.solve(com, w_des)
@@ -175,7 +175,7 @@ def test_active_set_shortcut_is_the_qp_optimum() -> None:
         )
         shares = np.ones(len(contacts))
         com = np.array([0.02, 0.0, 0.9])
-        w_des = np.array([-20.0, 0.0, 90.0 * 9.81, 0.0, 2.0, 0.0])
+        w_des = np.array([-20.0, 0.0, 90.0 * STANDARD_GRAVITY, 0.0, 2.0, 0.0])
         reused = 0
         for tick in range(150):
             com += rng.normal(0.0, 1e-4, 3)  # a slowly drifting state

@@ -14,12 +14,13 @@ import pytest
 from scipy.optimize import linprog, minimize
 
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
+from server.core.constants import STANDARD_GRAVITY
 from server.stability.contact_model import Contact
 
 EQUALITY_TOLERANCE = 1e-3  # [N, N·m] piqp eps_abs ~1e-8 scaled by ~1e3 N wrenches
 INEQUALITY_TOLERANCE = 1e-3
 COST_TOLERANCE = 1e-4  # relative; SLSQP stops at ~1e-6 relative itself
-MASS, G = 90.0, 9.81
+MASS, G = 90.0, STANDARD_GRAVITY
 
 
 def feet(spread: float = 0.17, fmin: float = 50.0) -> list[Contact]:

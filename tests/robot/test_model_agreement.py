@@ -167,3 +167,30 @@ def test_variant_changes_only_named_limits(models: RobotModels) -> None:
         idx = pm.idx_vs[j]
         expected = overrides.get(name, stock[idx])
         assert raised[idx] == pytest.approx(expected), name
+
+
+def test_gravity_is_the_scenes_in_both_models(models: RobotModels) -> None:
+    """The scene sets gravity; Pinocchio's model takes it; the controller reads it."""
+    from server.robot.dynamics import RobotDynamics
+
+    assert np.array_equal(models.mj_model.opt.gravity, [0.0, 0.0, -9.81])
+    assert np.array_equal(models.pin_model.gravity.linear, models.mj_model.opt.gravity)
+    assert models.gravity_acceleration == 9.81
+    dyn = RobotDynamics(models.pin_model, END_EFFECTORS)
+    assert dyn.gravity_acceleration == models.gravity_acceleration
+
+
+def test_models_with_different_gravity_are_refused(models: RobotModels) -> None:
+    from dataclasses import replace
+
+    from server.core.errors import ModelError
+
+    other = pin.Model(models.pin_model)
+    other.gravity.linear = np.array([0.0, 0.0, -1.62])
+    with pytest.raises(ModelError, match="gravity"):
+        replace(models, pin_model=other)
+    other.gravity.linear = np.array([0.5, 0.0, -9.81])
+    with pytest.raises(ModelError, match="along −z"):
+        from server.robot.dynamics import RobotDynamics
+
+        RobotDynamics(other, END_EFFECTORS)

@@ -16,13 +16,14 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
+from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import ContactError, GeometryError
 from server.polyhedra.hrep_conversion import hrep_from_vrep
 from server.polyhedra.wrench_polyhedra import VRep
 from server.stability.balance_potential import BalancePotential, InteractionWrench
 from server.stability.contact_model import Contact
 from server.stability.equilibrium_lp import static_equilibrium_lp
-from server.stability.giwc import FAST_MARGIN, GRAVITY, Giwc, compute_giwc
+from server.stability.giwc import FAST_MARGIN, Giwc, compute_giwc
 
 TOL = {
     # LP boundary step vs the H-rep's, relative: HiGHS at 1e-10 feasibility on
@@ -470,7 +471,7 @@ def test_static_equilibrium_lp_agrees_with_oracle() -> None:
         com = np.r_[rng.uniform(-0.3, 0.4, 2), 0.9]
         push = np.r_[rng.normal(0, 80, 3), np.zeros(3)]
         w_int = np.r_[push[:3], np.cross([0.3, 0.0, 1.1], push[:3])]
-        weight = MASS * GRAVITY
+        weight = MASS * STANDARD_GRAVITY
         needed = np.array([0, 0, weight, weight * com[1], -weight * com[0], 0]) - w_int
         oracle = corner_force_lp(contacts, needed, np.zeros(6)) >= 0.0
         assert static_equilibrium_lp(contacts, MASS, com, w_int).feasible == oracle
@@ -561,7 +562,7 @@ def test_horizontal_push_moves_argmin_by_lever_arm(
     )
     opt = pot.argmin()
     assert opt.feasible and opt.converged
-    expected = -force * height / (MASS * GRAVITY)
+    expected = -force * height / (MASS * STANDARD_GRAVITY)
     assert abs(opt.com_xy[0] - expected) < TOL["argmin_m"]
     assert abs(opt.com_xy[1]) < TOL["argmin_m"]
 
@@ -572,7 +573,7 @@ def test_balancing_wrench_closes_eq_9() -> None:
     c = np.array([0.05, -0.02])
     w_bal = pot.balancing_wrench(c)
     com = np.r_[c, 0.9]
-    f_g = np.array([0, 0, -MASS * GRAVITY])
+    f_g = np.array([0, 0, -MASS * STANDARD_GRAVITY])
     w_grav = np.r_[f_g, np.cross(com, f_g)]
     p, f, t = (np.array(v) for v in (inter[0].point, inter[0].force, inter[0].torque))
     w_int = np.r_[f, t + np.cross(p, f)]
@@ -597,7 +598,7 @@ def test_outside_is_infinite_never_nan() -> None:
     slide = BalancePotential(
         giwc_of("two_feet_aligned", "fast"),
         MASS,
-        [((0, 0, 1.0), (0.9 * MASS * GRAVITY, 0, 0), (0, 0, 0))],
+        [((0, 0, 1.0), (0.9 * MASS * STANDARD_GRAVITY, 0, 0), (0, 0, 0))],
     )
     opt = slide.argmin()
     assert not opt.feasible and opt.com_xy is None and opt.potential == math.inf
@@ -791,3 +792,15 @@ def test_generators_of_giwc_are_inside_it() -> None:
     # on the faces of the un-margined polyhedron: at most FAST_MARGIN outside
     assert np.all(gens.points @ giwc.A.T <= giwc.b + FAST_MARGIN * (1 + 1e-9))
     assert np.all(gens.rays @ giwc.A.T <= 1e-9)
+
+
+def test_the_potential_takes_gravity_as_a_parameter() -> None:
+    """Only the weight m g enters H: doubling g is doubling m."""
+    giwc = giwc_of("two_feet_aligned", "fast")
+    heavier = BalancePotential(giwc, 2.0 * MASS)
+    stronger = BalancePotential(giwc, MASS, gravity=2.0 * STANDARD_GRAVITY)
+    assert stronger.weight == pytest.approx(heavier.weight, rel=1e-15)
+    assert np.allclose(stronger.offsets, heavier.offsets, rtol=1e-12, atol=0.0)
+    assert BalancePotential(giwc, MASS).gravity == STANDARD_GRAVITY
+    with pytest.raises(GeometryError, match="gravity"):
+        BalancePotential(giwc, MASS, gravity=0.0)

@@ -11,9 +11,10 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
+from server.core.constants import STANDARD_GRAVITY
 from server.stability.balance_potential import BalancePotential, InteractionWrench
 from server.stability.contact_model import Contact
-from server.stability.giwc import GRAVITY, compute_giwc
+from server.stability.giwc import compute_giwc
 from server.stability.support_areas import (
     force_slice_mesh,
     moment_slice_mesh,
@@ -39,7 +40,7 @@ LP_OPTIONS = {
     "dual_feasibility_tolerance": 1e-10,
 }
 MASS = 90.0
-WEIGHT = MASS * GRAVITY
+WEIGHT = MASS * STANDARD_GRAVITY
 
 
 def feet(f_min: float = 50.0, yaw: float = 0.0) -> list[Contact]:
