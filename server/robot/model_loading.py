@@ -2,9 +2,10 @@
 
 Both are built from the *same* URDF text, read at run time from the installed
 ``example-robot-data`` package (never copied into this repository), so that their
-dynamics agree to round-off (tests/test_model_agreement.py). What this project adds
-— end-effector frames, the scene, actuators, sensors, model variants — is described
-in ``models/talos.toml`` and ``models/scene.xml``.
+dynamics agree to round-off (tests/robot/test_model_agreement.py). What this project
+adds — end-effector frames, the scene, actuators, sensors, model variants — is
+described in ``models/talos.toml`` (read by :mod:`server.robot.config`, re-exported
+here) and ``models/scene.xml``.
 
 Pitfalls handled here (see DESIGN.md): MuJoCo does not resolve ``package://`` mesh
 paths; the ``<mujoco><compiler .../></mujoco>`` block must be inside the URDF; the
@@ -20,24 +21,31 @@ import logging
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import Literal
 
 import mujoco
 import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
-import tomllib
 
 from server.core.errors import ModelError
 from server.core.paths import MODELS_DIR
+
+# the configuration is re-exported ("as" names): callers may import it from here
+from server.robot.config import ROBOT_CONFIG_PATH as ROBOT_CONFIG_PATH
+from server.robot.config import EndEffectorConfig as EndEffectorConfig
+from server.robot.config import EndEffectorKind as EndEffectorKind
+from server.robot.config import RobotConfig as RobotConfig
+from server.robot.config import SceneObject as SceneObject
+from server.robot.config import VariantConfig as VariantConfig
+from server.robot.config import load_robot_config as load_robot_config
+from server.robot.config import weld_name as weld_name
 from server.robot.dynamics import vertical_gravity
 
 log = logging.getLogger(__name__)
 
-ROBOT_CONFIG_PATH = MODELS_DIR / "talos.toml"
 SCENE_PATH = MODELS_DIR / "scene.xml"
 
 ROOT_JOINT = "root"
@@ -46,133 +54,6 @@ ROOT_JOINT = "root"
 # Collision bits (see models/scene.xml): robot geoms touch the world, never the robot.
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
 VISUAL_GROUP, COLLISION_GROUP = 1, 0
-
-EndEffectorKind = Literal["foot", "hand"]
-
-
-@dataclass(frozen=True)
-class EndEffectorConfig:
-    """One end-effector frame (paper §II-A) attached to a robot link."""
-
-    name: str
-    """Alias used everywhere in the lab, e.g. ``left_foot``."""
-    link: str
-    """URDF link the frame is rigidly attached to."""
-    offset: tuple[float, float, float]
-    """Frame origin in the link frame [m]; the frame has the link's orientation."""
-    half_extents: tuple[float, float]
-    """Contact rectangle half-length (x) and half-width (y) [m]; zero for a point."""
-    kind: EndEffectorKind
-
-
-@dataclass(frozen=True)
-class VariantConfig:
-    """A named model variant; only ``talos`` is the real robot."""
-
-    name: str
-    label: str
-    effort_overrides: dict[str, float] = field(default_factory=dict)
-    """Joint name -> effort limit [N·m] replacing the URDF's."""
-
-
-@dataclass(frozen=True)
-class RobotConfig:
-    """Everything ``models/talos.toml`` says about the robot."""
-
-    package_dir: str
-    urdf: str
-    srdf: str
-    start_pose: str
-    base_link: str
-    hip_link: str
-    torso_link: str
-    joint_friction: bool
-    """Keep the URDF's Coulomb joint friction in the simulation."""
-    end_effectors: tuple[EndEffectorConfig, ...]
-    variants: dict[str, VariantConfig]
-
-    def end_effector(self, name: str) -> EndEffectorConfig:
-        for ee in self.end_effectors:
-            if ee.name == name:
-                return ee
-        valid = ", ".join(ee.name for ee in self.end_effectors)
-        raise ModelError(f"End-effector '{name}' not found; available: {valid}")
-
-    def variant(self, name: str) -> VariantConfig:
-        if name not in self.variants:
-            valid = ", ".join(self.variants)
-            raise ModelError(f"Model variant '{name}' not found; available: {valid}")
-        return self.variants[name]
-
-
-def _check_keys(table: dict, allowed: set[str], where: str) -> None:
-    unknown = set(table) - allowed
-    if unknown:
-        raise ModelError(
-            f"Unknown key(s) {sorted(unknown)} in {where}; allowed: {sorted(allowed)}"
-        )
-
-
-def _vector(value: object, size: int, where: str) -> tuple[float, ...]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
-        raise ModelError(f"{where} must be {size} finite numbers, got {value!r}")
-    return tuple(float(x) for x in arr)
-
-
-@cache
-def load_robot_config(path: Path = ROBOT_CONFIG_PATH) -> RobotConfig:
-    """Read and validate ``models/talos.toml`` (unknown keys are errors)."""
-    raw = tomllib.loads(Path(path).read_text())
-    _check_keys(raw, {"robot", "end_effectors", "variants"}, str(path))
-    robot = raw["robot"]
-    robot_keys = {
-        "package_dir",
-        "urdf",
-        "srdf",
-        "start_pose",
-        "base_link",
-        "hip_link",
-        "torso_link",
-        "joint_friction",
-    }
-    _check_keys(robot, robot_keys, f"{path} [robot]")
-    missing = robot_keys - set(robot)
-    if missing:
-        raise ModelError(f"Missing key(s) {sorted(missing)} in {path} [robot]")
-    ees = []
-    for name, table in raw.get("end_effectors", {}).items():
-        where = f"{path} [end_effectors.{name}]"
-        _check_keys(table, {"link", "offset", "half_extents", "kind"}, where)
-        if table.get("kind") not in ("foot", "hand"):
-            raise ModelError(f"{where}.kind must be 'foot' or 'hand'")
-        half = _vector(
-            table.get("half_extents", (0.0, 0.0)), 2, f"{where}.half_extents"
-        )
-        if min(half) < 0.0:
-            raise ModelError(f"{where}.half_extents must be >= 0, got {half}")
-        ees.append(
-            EndEffectorConfig(
-                name=name,
-                link=str(table["link"]),
-                offset=_vector(table.get("offset", (0, 0, 0)), 3, f"{where}.offset"),
-                half_extents=half,  # type: ignore[arg-type]
-                kind=table["kind"],
-            )
-        )
-    variants = {}
-    for name, table in raw.get("variants", {}).items():
-        where = f"{path} [variants.{name}]"
-        _check_keys(table, {"label", "effort_overrides"}, where)
-        overrides = {
-            str(k): float(v) for k, v in table.get("effort_overrides", {}).items()
-        }
-        if any(not np.isfinite(v) or v <= 0 for v in overrides.values()):
-            raise ModelError(f"{where}.effort_overrides must be positive numbers")
-        variants[name] = VariantConfig(name, str(table.get("label", name)), overrides)
-    if "talos" not in variants:
-        raise ModelError(f"{path} must define the stock variant [variants.talos]")
-    return RobotConfig(end_effectors=tuple(ees), variants=variants, **robot)
 
 
 @cache
@@ -264,30 +145,6 @@ def build_pinocchio_model(config: RobotConfig, variant: str = "talos") -> pin.Mo
     return model
 
 
-@dataclass(frozen=True)
-class SceneObject:
-    """A free rigid box added to the scene (tables, boxes, walls when ``fixed``)."""
-
-    name: str
-    size: tuple[float, float, float]
-    """Full lengths along x, y, z [m]."""
-    position: tuple[float, float, float]
-    """Centre in the world [m]."""
-    mass: float = 1.0
-    """[kg]; ignored for fixed objects."""
-    friction: float = 0.8
-    fixed: bool = False
-    rgba: tuple[float, float, float, float] = (0.55, 0.42, 0.3, 1.0)
-    floor_friction: float | None = None
-    """Friction with the floor, if it differs from ``friction`` (MuJoCo would take
-    the larger of the two geoms' values; an explicit contact pair sets it)."""
-    attached_to: tuple[str, ...] = ()
-    """Welded at the start to ``world`` (held by someone) and/or hand end-effectors
-    (carried); scenario events attach and release it (a movable object only)."""
-    robot_collision: bool = True
-    """Collides with the robot (off for a carried box welded between the hands)."""
-
-
 def build_mujoco_spec(
     config: RobotConfig,
     variant: str = "talos",
@@ -308,6 +165,19 @@ def build_mujoco_spec(
             geom.group = COLLISION_GROUP
         else:
             geom.group = VISUAL_GROUP
+    _add_end_effector_sites(robot, config)
+    _add_motors(robot)
+    scene = mujoco.MjSpec.from_file(str(SCENE_PATH))
+    frame = scene.worldbody.add_frame()
+    frame.attach_body(robot.body(config.base_link), "", "")
+    hand_links = {e.name: e.link for e in config.end_effectors if e.kind == "hand"}
+    for obj in objects:
+        _add_object(scene, obj, hand_links)
+    return scene
+
+
+def _add_end_effector_sites(robot: mujoco.MjSpec, config: RobotConfig) -> None:
+    """A site per end-effector frame, and force/torque sensors at the soles."""
     for ee in config.end_effectors:
         body = robot.body(ee.link)
         if body is None:
@@ -322,19 +192,22 @@ def build_mujoco_spec(
             size=[max(hx, 0.01), max(hy, 0.01), 0.001],
             rgba=[0.2, 0.6, 1.0, 0.0],
         )
-        if ee.kind == "foot":
+        if ee.kind != "foot":
+            continue
+        for quantity, kind in (
+            ("force", mujoco.mjtSensor.mjSENS_FORCE),
+            ("torque", mujoco.mjtSensor.mjSENS_TORQUE),
+        ):
             robot.add_sensor(
-                name=f"{ee.name}_force",
-                type=mujoco.mjtSensor.mjSENS_FORCE,
+                name=f"{ee.name}_{quantity}",
+                type=kind,
                 objtype=mujoco.mjtObj.mjOBJ_SITE,
                 objname=ee.name,
             )
-            robot.add_sensor(
-                name=f"{ee.name}_torque",
-                type=mujoco.mjtSensor.mjSENS_TORQUE,
-                objtype=mujoco.mjtObj.mjOBJ_SITE,
-                objname=ee.name,
-            )
+
+
+def _add_motors(robot: mujoco.MjSpec) -> None:
+    """A torque motor per hinge joint, limited to the URDF's effort limit."""
     for joint in robot.joints:
         if joint.type != mujoco.mjtJoint.mjJNT_HINGE:
             continue
@@ -345,20 +218,6 @@ def build_mujoco_spec(
         if effort > 0:
             act.ctrlrange = [-effort, effort]
             act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-
-    scene = mujoco.MjSpec.from_file(str(SCENE_PATH))
-    frame = scene.worldbody.add_frame()
-    frame.attach_body(robot.body(config.base_link), "", "")
-    hand_links = {e.name: e.link for e in config.end_effectors if e.kind == "hand"}
-    for obj in objects:
-        _add_object(scene, obj, hand_links)
-    return scene
-
-
-def weld_name(obj: str, target: str) -> str:
-    """Name of the (inactive at build) weld between a movable object and ``target``
-    (``world`` or a hand end-effector); the simulation turns them on and off."""
-    return f"{obj}@{target}"
 
 
 def _add_object(

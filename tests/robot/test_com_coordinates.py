@@ -12,11 +12,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from server.robot.config import load_robot_config
 from server.robot.dynamics import RobotDynamics
 from server.robot.model_loading import RobotModels, start_configuration
 
 TOLERANCE = 1e-10  # linear algebra on O(1) numbers: round-off only
-FRAMES = ("left_foot", "right_foot", "left_hand", "right_hand")
+FRAMES = load_robot_config().end_effector_names()
 
 
 @pytest.fixture(scope="module")

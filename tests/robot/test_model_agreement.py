@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from server.robot.config import load_robot_config
 from server.robot.model_loading import RobotModels
 from server.robot.state_mapping import StateMap
 
@@ -21,7 +22,7 @@ from server.robot.state_mapping import StateMap
 # left is round-off (~1e-13 seen), so 1e-9 relative is a strict but safe bound.
 RELATIVE_TOLERANCE = 1e-9
 N_STATES = 12
-END_EFFECTORS = ("left_foot", "right_foot", "left_hand", "right_hand")
+END_EFFECTORS = load_robot_config().end_effector_names()
 
 
 def random_states(
@@ -125,11 +126,10 @@ def test_model_structure(models: RobotModels) -> None:
         assert m.actuator_ctrlrange[a, 1] == pytest.approx(effort), joint
         assert m.actuator_gainprm[a, 0] == 1.0 and m.actuator_biastype[a] == 0
     sensors = {m.sensor(i).name for i in range(m.nsensor)}
+    feet = models.config.end_effector_names("foot")
+    assert len(feet) == 2
     assert {
-        "left_foot_force",
-        "left_foot_torque",
-        "right_foot_force",
-        "right_foot_torque",
+        f"{foot}_{kind}" for foot in feet for kind in ("force", "torque")
     } <= sensors
 
 
