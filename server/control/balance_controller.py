@@ -46,7 +46,7 @@ from server.control.com_law import (
 from server.control.config import MODES, BalanceGains, EndEffector, Mode
 from server.control.contact_switching import ContactSwitch
 from server.control.interaction_compliance import InteractionCompliances
-from server.control.stance import contact_models, cross3, stance_potential
+from server.control.stance import contact_models, stance_potential
 from server.control.torque_mapping import TorqueMapping
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
 from server.core.errors import ControlError
@@ -54,6 +54,7 @@ from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
+from server.stability.wrenches import move_moment_point
 
 log = logging.getLogger(__name__)
 
@@ -205,12 +206,11 @@ class BalanceController:
         # The interaction wrenches that remain once joining end-effectors balance:
         # their compliance wrenches leave w_int (they become part of w_bal).
         w_int = self.potential.interaction_wrench_at_origin
+        origin = np.zeros(3)
         for j, name in enumerate(self.interacting):
             if name in target:
                 f = self.compliances.wrenches[j]
-                p = self.dyn.frame_position(name)
-                w_int[:3] -= f[:3]
-                w_int[3:] -= f[3:] + cross3(p, f[:3])
+                w_int -= move_moment_point(f, self.dyn.frame_position(name), origin)
         self.potential.update_interaction_wrench_at_origin(w_int)
         com_xy = self.dyn.com[:2].copy()
         source_opt = self.potential.argmin(com_xy)
@@ -310,7 +310,8 @@ class BalanceController:
         # 3. CoM wrench F_c (world axes, at the CoM)
         pot = self.potential
         assert pot is not None
-        # the interaction total at the world origin, for the potential (eq. 9, 12)
+        # the interaction total at the world origin, for the potential (eq. 9, 12):
+        # move_moment_point written out in floats (0.3 µs; the call costs 2 µs)
         pot.update_interaction_wrench_at_origin(
             (
                 sfx,

@@ -81,6 +81,8 @@ class InteractionCompliances:
             my = dr * wy - kr * ey
             mz = dr * wz - kr * ez
             wrenches[j] = (fx, fy, fz, mx, my, mz)
+            # the total at the CoM: move_moment_point written out in floats
+            # (0.3 µs per end-effector; the call costs 2 µs)
             rx, ry, rz = px - cx, py - cy, pz - cz
             sfx += fx
             sfy += fy

@@ -128,7 +128,7 @@ FLAT_GROUND_TILT = np.radians(5.0)
 
 
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a × b for 3-vectors (np.cross costs ~50 µs per call on small arrays)."""
+    """a × b for 3-vectors: ~3 µs, where np.cross takes ~28 µs (numpy 2.4)."""
     return np.array(
         [
             a[1] * b[2] - a[2] * b[1],

@@ -353,7 +353,8 @@ class WrenchDistributionQP:
             )
         nf = 6 * psi
         start = time.perf_counter()
-        # w₀ = T(x_c)⁻¹ w_des: the same wrench with its moment at the world origin
+        # w₀ = T(x_c)⁻¹ w_des: the same wrench with its moment at the world origin,
+        # move_moment_point written out in floats (0.3 µs; the call costs 2 µs)
         cx, cy, cz = com.tolist()
         fx, fy, fz, mx, my, mz = wrench_at_com.tolist()
         w0 = self._w0

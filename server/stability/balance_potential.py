@@ -41,6 +41,7 @@ from server.core.errors import GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import chebyshev_center
 from server.stability.giwc import Giwc
+from server.stability.wrenches import wrench_of_force_at_point
 
 # --- interaction wrenches ------------------------------------------------------------
 
@@ -65,26 +66,15 @@ def _triple(v: npt.ArrayLike) -> tuple[float, float, float]:
 
 
 def interaction_wrench_at_origin(wrenches: Iterable[InteractionLike]) -> FloatArray:
-    """(6,) total wrench at the world origin of interaction wrenches on the robot.
-
-    Plain-float arithmetic: a few µs for a few wrenches (np.cross alone costs more).
-    """
-    fx = fy = fz = tx = ty = tz = 0.0
+    """(6,) total wrench at the world origin of interaction wrenches on the robot."""
+    total = np.zeros(6)
     for w in wrenches:
         if isinstance(w, InteractionWrench):
             p, f, t = w.point, w.force, w.torque
         else:
             p, f, t = w
-        px, py, pz = _triple(p)
-        ax, ay, az = _triple(f)
-        bx, by, bz = _triple(t)
-        fx += ax
-        fy += ay
-        fz += az
-        tx += bx + py * az - pz * ay
-        ty += by + pz * ax - px * az
-        tz += bz + px * ay - py * ax
-    return np.array([fx, fy, fz, tx, ty, tz])
+        total += wrench_of_force_at_point(_triple(p), _triple(f), _triple(t))
+    return total
 
 
 # --- the potential -------------------------------------------------------------------

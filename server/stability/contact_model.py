@@ -31,11 +31,13 @@ point (the moment rows force τ = 0, except τ_z in ``"paper"`` mode).
 
 Frames are spelled out in names: :func:`wrench_contact_to_world` is the 6 × 6 adjoint
 that maps a wrench at the contact point in contact axes to the same wrench in world
-axes with the moment at a reference point (default: the world origin).
+axes with the moment at a reference point (default: the world origin). It and the
+other wrench helpers live in :mod:`server.stability.wrenches` and are re-exported
+here.
 
-Public API: :class:`Contact`, :func:`skew`, :func:`wrench_contact_to_world`,
-:func:`wrench_world_to_contact`, :func:`move_moment_point`,
-:func:`wrench_of_force_at_point`.
+Public API: :class:`Contact`; re-exported: :func:`skew`,
+:func:`wrench_contact_to_world`, :func:`wrench_world_to_contact`,
+:func:`move_moment_point`, :func:`wrench_of_force_at_point`.
 """
 
 from __future__ import annotations
@@ -51,93 +53,22 @@ import numpy.typing as npt
 from server.core.errors import ContactError
 from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import VRep
+from server.stability.wrenches import move_moment_point as move_moment_point
+from server.stability.wrenches import skew as skew
+from server.stability.wrenches import (
+    wrench_contact_to_world as wrench_contact_to_world,
+)
+from server.stability.wrenches import (
+    wrench_of_force_at_point as wrench_of_force_at_point,
+)
+from server.stability.wrenches import (
+    wrench_world_to_contact as wrench_world_to_contact,
+)
 
 Torsion = Literal["exact", "paper"]
 
 ROTATION_TOLERANCE = 1e-6
 """Max |RᵀR − I| entry and |det R − 1| accepted for a contact rotation."""
-
-
-def skew(v: npt.ArrayLike) -> FloatArray:
-    """(3, 3) matrix ``[v]×`` with ``[v]× u = v × u``."""
-    x, y, z = np.asarray(v, dtype=float)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def wrench_contact_to_world(
-    rotation: npt.ArrayLike,
-    position: npt.ArrayLike,
-    reference_point: npt.ArrayLike | None = None,
-) -> FloatArray:
-    """(6, 6) map of a wrench at the contact point in contact axes to world axes.
-
-    ``w_world = X w_contact`` with ``f_w = R f_c`` and
-    ``τ_w = R τ_c + (p − o) × (R f_c)``, the moment taken at ``reference_point`` o
-    (default: world origin).
-
-    Args:
-        rotation: (3, 3) world-from-contact rotation R.
-        position: (3,) contact point p in the world [m].
-        reference_point: (3,) moment point o in the world [m].
-    """
-    rot = np.asarray(rotation, dtype=float)
-    lever = np.asarray(position, dtype=float)
-    if reference_point is not None:
-        lever = lever - np.asarray(reference_point, dtype=float)
-    out = np.zeros((6, 6))
-    out[:3, :3] = rot
-    out[3:, 3:] = rot
-    out[3:, :3] = skew(lever) @ rot
-    return out
-
-
-def wrench_world_to_contact(
-    rotation: npt.ArrayLike,
-    position: npt.ArrayLike,
-    reference_point: npt.ArrayLike | None = None,
-) -> FloatArray:
-    """(6, 6) inverse of :func:`wrench_contact_to_world`."""
-    rot_t = np.asarray(rotation, dtype=float).T
-    lever = np.asarray(position, dtype=float)
-    if reference_point is not None:
-        lever = lever - np.asarray(reference_point, dtype=float)
-    out = np.zeros((6, 6))
-    out[:3, :3] = rot_t
-    out[3:, 3:] = rot_t
-    out[3:, :3] = -rot_t @ skew(lever)
-    return out
-
-
-def move_moment_point(
-    wrench: npt.ArrayLike, from_point: npt.ArrayLike, to_point: npt.ArrayLike
-) -> FloatArray:
-    """(6,) the same wrench with its moment taken at ``to_point`` instead.
-
-    ``τ_to = τ_from + (from − to) × f`` [N·m]; points in the same frame [m].
-    """
-    w = np.asarray(wrench, dtype=float)
-    lever = np.asarray(from_point, dtype=float) - np.asarray(to_point, dtype=float)
-    return np.concatenate([w[:3], w[3:] + np.cross(lever, w[:3])])
-
-
-def wrench_of_force_at_point(
-    point: npt.ArrayLike,
-    force: npt.ArrayLike,
-    torque: npt.ArrayLike | None = None,
-    reference_point: npt.ArrayLike | None = None,
-) -> FloatArray:
-    """(6,) wrench of a force [N] (plus a pure torque [N·m]) applied at ``point`` [m].
-
-    The moment is taken at ``reference_point`` (default: world origin).
-    """
-    f = np.asarray(force, dtype=float)
-    lever = np.asarray(point, dtype=float)
-    if reference_point is not None:
-        lever = lever - np.asarray(reference_point, dtype=float)
-    tau = np.cross(lever, f)
-    if torque is not None:
-        tau = tau + np.asarray(torque, dtype=float)
-    return np.concatenate([f, tau])
 
 
 def _frozen(a: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -375,7 +306,7 @@ class Contact:
         if self.torsion == "exact":
             for p in corners:
                 for f in edges:
-                    rays.append(np.concatenate([f, np.cross(p, f)]))
+                    rays.append(wrench_of_force_at_point(p, f))
         else:
             x, y = self.half_extents
             moments = (

@@ -16,11 +16,11 @@ All polygons are returned as (k, 2) arrays of vertices in counter-clockwise orde
   angular momentum about it is constant; over every CoM acceleration c̈ for which the
   balancing wrench ``w_bal = −w_int + m (c̈ − g0, c × (c̈ − g0))`` lies in the GIWC, the
   set of ZMPs of ``w_bal`` on the plane z = h (the point where its moment is
-  vertical: ``p_x = (h f_x − τ_y)/f_z``, ``p_y = (h f_y + τ_x)/f_z``, τ at the
-  origin). The static ZMP (c̈ = 0) is one point of it. The feasible c̈ form a 3-D
-  polyhedron; the ZMP is a linear-fractional map of c̈, so the area is the convex
-  hull of the images of its vertices and rays. Unbounded areas are clipped to a box
-  (``box_half_size`` around the CoM) by linear constraints on c̈.
+  vertical, :mod:`server.stability.wrenches`). The static ZMP (c̈ = 0) is one
+  point of it. The feasible c̈ form a 3-D polyhedron; the ZMP is a
+  linear-fractional map of c̈, so the area is the convex hull of the images of its
+  vertices and rays. Unbounded areas are clipped to a box (``box_half_size``
+  around the CoM) by linear constraints on c̈.
 * :func:`force_slice_mesh` / :func:`moment_slice_mesh` — the 3-D slices of the GIWC
   at a fixed moment (at a stated point) or a fixed force, clipped to an axis-aligned
   box centred at zero (``box_half_size``, stated in the call).
@@ -41,8 +41,10 @@ from server.core.errors import GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import HRep, chebyshev_center, vrep_from_hrep
 from server.stability.balance_potential import BalancePotential
-from server.stability.contact_model import Contact, skew
+from server.stability.contact_model import Contact
 from server.stability.giwc import Giwc
+from server.stability.wrenches import move_moment_point, skew, zmp_numerator_rows
+from server.stability.wrenches import zmp_of_wrench as zmp_of_wrench  # re-exported
 
 MIN_RADIUS = 1e-9
 """Chebyshev radius (relative to the box size) under which a set counts as empty."""
@@ -122,14 +124,6 @@ def static_com_polygon(
     )
 
 
-def zmp_of_wrench(wrench_at_origin: npt.ArrayLike, plane_height: float) -> FloatArray:
-    """(2,) ZMP on the plane z = h of a wrench at the origin (f_z > 0 required)."""
-    fx, fy, fz, tx, ty, _ = np.asarray(wrench_at_origin, dtype=float)
-    if not fz > 0.0:
-        raise GeometryError(f"ZMP undefined: vertical force f_z = {fz} N is not > 0")
-    return np.array([(plane_height * fx - ty) / fz, (plane_height * fy + tx) / fz])
-
-
 def zmp_support_area(
     potential: BalancePotential,
     com: npt.ArrayLike,
@@ -154,10 +148,7 @@ def zmp_support_area(
     rows_a = giwc.A @ n_mat @ k_map
     rows_b = giwc.b + giwc.A @ n_mat @ w_int
     # ZMP numerators and denominator, affine in a: value = M a + m0
-    h = plane_height
-    sel = np.array(
-        [[h, 0.0, 0.0, 0.0, -1.0, 0.0], [0.0, h, 0.0, 1.0, 0.0, 0.0]]
-    )  # (h f_x − τ_y, h f_y + τ_x)
+    sel = zmp_numerator_rows(plane_height)  # (h f_x − τ_y, h f_y + τ_x)
     num_m, num_0 = sel @ k_map, -(sel @ w_int)
     den_m, den_0 = k_map[2], -w_int[2]
     lo = com[:2] - box_half_size
@@ -262,7 +253,8 @@ def moment_slice_mesh(
     f = np.asarray(force, dtype=float)
     length = giwc.characteristic_length
     a_f, a_t = giwc.A[:, :3], giwc.A[:, 3:]
-    shift = np.cross(np.asarray(point, dtype=float) - giwc.reference_point, f)
+    # τ_r = τ_p + (p − r) × f: the moment of f at p about r
+    shift = move_moment_point(np.r_[f, 0.0, 0.0, 0.0], point, giwc.reference_point)[3:]
     rows = a_t / length
     rhs = giwc.b - a_f @ f - a_t @ shift / length
     return _slice_mesh(HRep(rows, rhs), box_half_size)
