@@ -60,7 +60,12 @@ log = logging.getLogger(__name__)
 
 
 class BalanceController:
-    """Computes joint torques with the paper's controller; never raises in compute."""
+    """Computes joint torques with the paper's controller.
+
+    :meth:`compute` re-raises any failure of a tick after marking it in the
+    diagnostics; the configuration methods raise :class:`ControlError` and change
+    nothing.
+    """
 
     def __init__(
         self,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Sequence
-from dataclasses import fields, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -109,16 +109,14 @@ def stance_potential(
     back = yaw_matrix(yaw)
     a = np.hstack([giwc.A[:, :3] @ back.T, giwc.A[:, 3:] @ back.T])
     a.flags.writeable = False
-    # keep only what is rotated back: the H-rep (summands/generators stay in the
-    # canonical frame, so they are dropped rather than left inconsistent)
-    names = {f.name for f in fields(giwc)}
-    extra = {k: None for k in ("vrep", "inner_generators") if k in names}
+    # keep only what is rotated back: the H-rep (summands and generators stay in
+    # the canonical frame, so they are dropped rather than left inconsistent)
     giwc = replace(
         giwc,
         A=a,
         contact_names=tuple(c.name for c in contacts),
         summands=(),
-        **extra,
+        vrep=None,
     )
     return BalancePotential(giwc, mass, gravity=gravity)
 
@@ -190,9 +188,10 @@ def regularized_ground_poses(
 
     Each sole frame takes the floor's normal (:func:`surface_aligned`). Feet whose
     yaws differ by under 1° take their mean yaw, and heights within 2 mm their mean:
-    a 0.04° relative yaw splits every GIWC face into near-duplicates that bias
-    H = Σ 1/d_i (DESIGN.md) and defeat floating-point cdd, for a modelling change
-    far below what the sole's friction pyramid resolves.
+    a 0.04° relative yaw splits every GIWC face into near-duplicates, each of which
+    adds its own 1/d_i to H = Σ 1/d_i and so pulls its minimizer (docs/design-notes.md,
+    "The duplicate-face bias of H"), and defeats floating-point cdd — for a
+    modelling change far below what the sole's friction pyramid resolves.
     """
     out = {n: (p.copy(), surface_aligned(r)) for n, (p, r) in poses.items()}
     flat = [n for n, (_, r) in out.items() if abs(r[2, 2] - 1.0) < 1e-12]

@@ -17,12 +17,13 @@ F_def = Q⁻¹Gᵀ(GQ⁻¹Gᵀ)⁻¹ w_des (G the grasp matrix). Its linear cost
 the constant −λᵀw_des: minimizing (4) is the same as minimizing ½ FᵀQF. The solver
 therefore gets c = 0 for F and no 6 × 6 solve per tick.
 
-**Infeasible ticks.** No solver returns usable forces for an infeasible QP
-(DESIGN.md), so when piqp reports the hard problem infeasible (or fails), the tick
-solves the relaxed problem: (5) becomes ``Σ Ad_kᵀ F_k + s⁺ − s⁻ = w_des`` with
-s⁺, s⁻ ≥ 0 and the cost gains ρᵀ(s⁺ + s⁻) — an exact L1 penalty: with ρ large it
-reproduces the hard solution whenever that exists, and otherwise keeps the contact
-wrenches valid while meeting (5) as well as possible. The result says which one ran
+**Infeasible ticks.** For an infeasible QP no solver tried returned usable forces
+(docs/design-notes.md, "Solver behaviour"), so when piqp reports the hard problem
+infeasible (or fails), the tick solves the relaxed problem: (5) becomes
+``Σ Ad_kᵀ F_k + s⁺ − s⁻ = w_des`` with s⁺, s⁻ ≥ 0 and the cost gains
+ρᵀ(s⁺ + s⁻) — an exact L1 penalty: with ρ large it reproduces the hard solution
+whenever that exists, and otherwise keeps the contact wrenches valid while meeting
+(5) as well as possible. The result says which one ran
 (``ok`` / ``relaxed``) and the slack norm. If even that fails, F_def is returned
 (``failed``).
 

@@ -1,3 +1,3 @@
-"""Shared ground: errors, paths, typing and small spatial helpers. Imports nothing of
-the lab.
+"""Shared ground: errors, paths, array types, physical constants and the lecture
+token. Imports nothing else of the lab.
 """

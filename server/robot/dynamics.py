@@ -2,8 +2,8 @@
 
 One :meth:`RobotDynamics.update` per control tick computes what the balancing
 controller reads — the CoM, its velocity and Jacobian, and the pose, Jacobian and
-twist of every end-effector frame — and nothing more (eq. 7 needs no mass matrix).
-Gravity torques, M and the nonlinear effects are computed on request.
+twist of every end-effector frame — and nothing more (eq. 7 needs no mass matrix,
+no gravity torques and no nonlinear effects).
 
 Frames: end-effector Jacobians are ``LOCAL_WORLD_ALIGNED`` — the twist of the frame
 origin with axes parallel to the world — so a wrench (force, moment at the frame
@@ -12,10 +12,10 @@ origin) expressed in world axes maps to generalized forces by Jᵀ.
 Speed (the tick runs at 1 kHz): the frame Jacobians and J_com sit in one stacked
 array, so one matrix-vector product gives every frame twist and the CoM velocity;
 the CoM, the end-effector poses and the base rotation are read through numpy views
-of Pinocchio's data taken once (each attribute access costs ~1.5 µs); J̄ of eq. (7)
-is formed only when asked for (the torque map uses it every few ticks). Only the
-end-effector frames' placements are updated (``getFrameJacobian`` writes them):
-``data.oMf`` of other frames is not maintained.
+of Pinocchio's data taken once (an attribute access through ``data`` costs
+0.3–1.3 µs); J̄ of eq. (7) is formed only when asked for (the torque map uses it
+every few ticks). Only the end-effector frames' placements are updated
+(``getFrameJacobian`` writes them): ``data.oMf`` of other frames is not maintained.
 """
 
 from __future__ import annotations
@@ -89,8 +89,6 @@ class RobotDynamics:
         }
         self.q = pin.neutral(model)
         self.v = np.zeros(self.nv)
-        self.gravity = np.zeros(self.nv)
-        """Generalized gravity forces g(q) (nv,) [N, N·m], after compute_gravity()."""
 
     def update(self, q: FloatArray, v: FloatArray) -> None:
         """Kinematics, Jacobians, twists and CoM at (q (nq,), v (nv,)).
@@ -109,16 +107,6 @@ class RobotDynamics:
         self._jcom_copy[:] = self._jcom
         np.dot(self.jacobians, v, out=self._velocities)
         self._jbar_stale = True
-
-    def compute_gravity(self) -> FloatArray:
-        """g(q) (nv,) at the last update's configuration."""
-        self.gravity[:] = pin.computeGeneralizedGravity(self.model, self.data, self.q)
-        return self.gravity
-
-    def mass_matrix(self) -> FloatArray:
-        """M(q) (nv, nv), symmetric, at the last update's configuration."""
-        m = pin.crba(self.model, self.data, self.q)
-        return np.triu(m) + np.triu(m, 1).T
 
     # --- read-only accessors (valid after update) -----------------------------
     @property
@@ -143,10 +131,6 @@ class RobotDynamics:
     def frame_rotation(self, name: str) -> FloatArray:
         """World-from-frame rotation of an end-effector frame (3, 3) (a view)."""
         return self._frame_rotation[name]
-
-    def frame_pose(self, name: str) -> FloatArray:
-        """World-from-frame homogeneous transform of an end-effector frame (4, 4)."""
-        return self.data.oMf[self._frame_ids[name]].homogeneous
 
     def frame_jacobian(self, name: str) -> FloatArray:
         """LOCAL_WORLD_ALIGNED Jacobian of an end-effector frame (6, nv)."""
@@ -181,10 +165,6 @@ class RobotDynamics:
             jbar[:, 3:] = self._j_all[:, 3:, 6:]
             self._jbar_stale = False
         return self._jbar_all
-
-    def frame_velocity(self, name: str) -> FloatArray:
-        """Twist (linear, angular) of the frame origin in world axes (6,)."""
-        return self.twists[self.index[name]].copy()
 
     def base_rotation(self) -> FloatArray:
         """World-from-base rotation (3, 3), from the free-flyer joint's placement.

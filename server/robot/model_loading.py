@@ -7,10 +7,13 @@ adds — end-effector frames, the scene, actuators, sensors, model variants — 
 described in ``models/talos.toml`` (read by :mod:`server.robot.config`, re-exported
 here) and ``models/scene.xml``.
 
-Pitfalls handled here (see DESIGN.md): MuJoCo does not resolve ``package://`` mesh
-paths; the ``<mujoco><compiler .../></mujoco>`` block must be inside the URDF; the
-floating base must be added before compiling; robot geoms collide with the world but
-not with each other.
+Pitfalls handled here (docs/design-notes.md, "Model pitfalls"): MuJoCo does not
+resolve ``package://`` mesh paths, so they are made absolute; it reads compiler
+options only from a ``<mujoco><compiler .../></mujoco>`` block inside the URDF; the
+free joint is added before compiling (else the root's mass is lost); robot geoms
+collide with the world but not with each other (the start pose has self-contacts);
+Pinocchio is built from the URDF text, not from MuJoCo's saved MJCF (which drops
+frames and rounds numbers). The scene's gravity is copied into the Pinocchio model.
 """
 
 from __future__ import annotations

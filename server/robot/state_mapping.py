@@ -1,6 +1,6 @@
 """Map states between MuJoCo and Pinocchio — the only place that does.
 
-Differences handled (see DESIGN.md):
+Differences handled (docs/design-notes.md, "State conventions"):
 
 * joint order: Pinocchio orders the URDF tree depth-first (legs first), MuJoCo keeps
   the URDF order; both are matched by joint name, once, into index tables;

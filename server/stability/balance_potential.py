@@ -12,9 +12,11 @@ and ``feasible`` is False — never NaN.
 
 **Near-parallel faces (beyond the paper).** Near-degenerate stances (feet yawed
 1e-4 rad apart) have clusters of sliver faces whose number is decided by round-off;
-each would add a full 1/d_i to H, the duplicate-face bias of DESIGN.md in a softer
-form. So H weighs each face by ``w_i = 1 / Σ_j exp(−(‖a_i − a_j‖/θ)²)`` with
-θ = :data:`PARALLEL_FACE_SCALE` (1 mrad): ``H = Σ w_i/d_i``. A cluster of n nearly
+each would add a full 1/d_i to H — a softer form of the bias that duplicate faces
+give H, pulling its minimizer towards their side (docs/design-notes.md, "The
+duplicate-face bias of H"). So H weighs each face by
+``w_i = 1 / Σ_j exp(−(‖a_i − a_j‖/θ)²)`` with θ = :data:`PARALLEL_FACE_SCALE`
+(1 mrad): ``H = Σ w_i/d_i``. A cluster of n nearly
 equal faces counts about once, an isolated face has w_i = 1 to machine precision
 (faces of a generic stance are ≫ θ apart), the weights vary smoothly with the
 stance (no threshold), and H stays convex. Every face decides feasibility and margin.

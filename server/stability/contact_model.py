@@ -93,7 +93,7 @@ class Contact:
     """
 
     name: str
-    """Label used in messages and results (e.g. ``"left_sole"``)."""
+    """Label used in messages and results (e.g. ``"left_foot"``)."""
     position: FloatArray
     """(3,) contact point (sole centre) in the world [m]."""
     rotation: FloatArray

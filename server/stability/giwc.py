@@ -29,7 +29,9 @@ generators (:mod:`server.polyhedra.hrep_conversion`): pycddlib's float double
 description alone silently lost facets on about half of random yawed stances.
 
 **Normalization (frame invariance, beyond the paper).** H = Σ 1/d_i depends on the
-moment point and on the length unit (DESIGN.md). We use ``ŵ = (f, τ_r / L)``:
+moment point and on the length unit: expressing moments in N·cm instead of N·m moved
+the minimizer of H by 3.5 cm in an asymmetric stance (docs/design-notes.md, "GIWC
+normalization"). We use ``ŵ = (f, τ_r / L)``:
 
 * ``r`` — the **reference point**, the centroid of the contact positions;
 * ``L`` — the **characteristic length**, the RMS distance of the sole corners to
@@ -87,7 +89,8 @@ than 1e-6 of the generators' size (near-degenerate stances) cannot be resolved i
 floating point and may be dropped, which enlarges the set by at most ~1e-6 |ŵ|:
 the margin keeps the fast GIWC inside the exact one for wrenches up to 10 kN."""
 PARALLEL_FACE_SCALE = 1e-3
-"""θ [rad] of the near-parallel face weights of H (module docstring)."""
+"""θ [rad] of the near-parallel face weights of H (see the docstring of
+:mod:`server.stability.balance_potential`)."""
 MAX_BOUNDED_PRODUCT = 200
 """Above this many point combinations, bounded summands are summed with pruning."""
 
@@ -198,8 +201,8 @@ class Giwc:
 
     @cached_property
     def potential_weights(self) -> FloatArray:
-        """(m,) weights w_i of the faces in H (module docstring), 1 for a face with
-        no near-parallel neighbour."""
+        """(m,) weights w_i of the faces in H, 1 for a face with no near-parallel
+        neighbour (:mod:`server.stability.balance_potential`)."""
         return parallel_face_weights(self.A)
 
     def generators(self) -> VRep:
