@@ -1,15 +1,19 @@
 """Configuration of the balancing controller: modes, gains, contact parameters and
 the end-effectors it commands.
 
-Gains can be changed at run time (``POST /api/controller``);
+The controller modes are defined here and only here (:data:`MODES`, checked by
+:func:`checked_mode`). Gains can be changed at run time (``POST /api/controller``);
 :meth:`BalanceGains.updated` validates a change and names the valid gains. Contact
 parameters are those of eq. (6), per kind of balancing end-effector.
+
+Needs only numpy and :mod:`server.core`: the view and the API import it without
+Pinocchio or piqp.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -17,7 +21,19 @@ from server.core.errors import ControlError
 from server.core.types import FloatArray
 
 Mode = Literal["giwc", "com_compliance"]
-MODES: tuple[str, ...] = ("giwc", "com_compliance")
+"""``giwc``: the paper's law, eq. (15); ``com_compliance``: a spring to a fixed CoM
+(ref. [5]), the baseline to compare with."""
+MODES: tuple[Mode, ...] = get_args(Mode)
+"""Every controller mode, in the order the GUI lists them."""
+
+
+def checked_mode(mode: str) -> Mode:
+    """``mode`` if it is a controller mode, else :class:`ControlError` naming them."""
+    if mode not in MODES:
+        raise ControlError(
+            f"Unknown controller mode '{mode}'; valid: {', '.join(MODES)}"
+        )
+    return mode  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,10 @@ from typing import Literal
 
 import numpy as np
 
+from server.control.diagnostics import SwitchDiagnostics
+from server.core.errors import ControlError
 from server.core.types import FloatArray
+from server.stability.balance_potential import BalancePotential
 
 Phase = Literal["approach", "blend", "settle", "done"]
 
@@ -160,13 +163,59 @@ class ContactSwitch:
                 shares[name] = 1.0
         return shares
 
+    def diagnostics(self) -> SwitchDiagnostics:
+        sx, sy = self.com_opt_source.tolist()
+        tx, ty = self.com_opt_target.tolist()
+        return SwitchDiagnostics(
+            phase=self.phase,
+            alpha=self.alpha,
+            h_cs=self.h_cs if math.isfinite(self.h_cs) else None,
+            source=tuple(self.source),
+            target=tuple(self.target),
+            com_opt_source=(sx, sy),
+            com_opt_target=(tx, ty),
+        )
+
     def as_json(self) -> dict[str, object]:
-        return {
-            "phase": self.phase,
-            "alpha": self.alpha,
-            "h_cs": self.h_cs if math.isfinite(self.h_cs) else None,
-            "source": list(self.source),
-            "target": list(self.target),
-            "com_opt_source": self.com_opt_source.tolist(),
-            "com_opt_target": self.com_opt_target.tolist(),
-        }
+        return self.diagnostics().as_json()
+
+
+def plan_switch(
+    source: tuple[str, ...],
+    target: tuple[str, ...],
+    source_potential: BalancePotential,
+    target_potential: BalancePotential,
+    remaining_interaction: FloatArray,
+    com_xy: FloatArray,
+    weight: float,
+    dt: float,
+) -> ContactSwitch:
+    """The switch Υ1 → Υ2 from the optima of both configurations (eq. 16, 12).
+
+    Both potentials take ``remaining_interaction`` (6,), the interaction wrench at
+    the world origin that stays once the joining end-effectors balance; each is
+    minimized from ``com_xy`` (2,) [m]. Raises :class:`ControlError` when either
+    configuration has no feasible CoM (the potentials keep the new interaction
+    wrench: the caller restores it).
+    """
+    source_potential.update_interaction_wrench_at_origin(remaining_interaction)
+    source_opt = source_potential.argmin(com_xy)
+    target_potential.update_interaction_wrench_at_origin(remaining_interaction)
+    target_opt = target_potential.argmin(com_xy)
+    if not target_opt.feasible or target_opt.com_xy is None:
+        raise ControlError(
+            f"No CoM position balances the robot on {list(target)} under the "
+            "current interaction forces"
+        )
+    if not source_opt.feasible or source_opt.com_xy is None:
+        raise ControlError("The current configuration has no feasible CoM")
+    return ContactSwitch(
+        source=source,
+        target=target,
+        w_opt_source=source_potential.balancing_wrench(source_opt.com_xy),
+        w_opt_target=target_potential.balancing_wrench(target_opt.com_xy),
+        com_opt_source=source_opt.com_xy,
+        com_opt_target=target_opt.com_xy,
+        weight=weight,
+        dt=dt,
+    )

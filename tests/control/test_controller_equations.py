@@ -110,8 +110,8 @@ def test_tick_matches_the_equations(sim: Simulation) -> None:
     assert (
         np.abs(ctrl.compliances.wrenches[:k] - plain["f_int"]).max() < WRENCH_TOLERANCE
     )
-    assert np.abs(ctrl._f_c - plain["f_c"]).max() < WRENCH_TOLERANCE
-    assert np.abs(ctrl._w_des - plain["w_des"]).max() < WRENCH_TOLERANCE
+    assert np.abs(ctrl.com_wrench - plain["f_c"]).max() < WRENCH_TOLERANCE
+    assert np.abs(ctrl.desired_contact_wrench - plain["w_des"]).max() < WRENCH_TOLERANCE
     assert np.abs(tau - plain["tau"]).max() < TORQUE_TOLERANCE
 
 

@@ -1,0 +1,212 @@
+"""The controller's contact configuration: which end-effectors balance, their
+contact models and GIWC potential, the QP set up for them, and Algorithm 1's
+switches from one configuration to another.
+
+:class:`ContactConfiguration` holds that state and the requests that change it
+(called from the simulation thread between ticks); every refused request raises
+:class:`ControlError` and changes nothing. :class:`BalanceController
+<server.control.balance_controller.BalanceController>` adds the tick on top.
+
+Gains: in ``giwc`` mode the gradient gain is k_b = K_xy / λ_max(∇²H) at the
+optimum of H for the current contacts, so that near its optimum the GIWC law is as
+stiff as the ``com_compliance`` spring K_xy — the two modes compare at the same CoM
+stiffness; what differs is where they pull the CoM to.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+
+from server.control.com_law import gradient_gain
+from server.control.config import BalanceGains, EndEffector, Mode, checked_mode
+from server.control.contact_switching import ContactSwitch, plan_switch
+from server.control.interaction_compliance import InteractionCompliances
+from server.control.stance import contact_models, stance_potential
+from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
+from server.core.errors import ControlError
+from server.core.types import FloatArray
+from server.robot.dynamics import RobotDynamics
+from server.stability.balance_potential import BalancePotential
+from server.stability.contact_model import Contact
+from server.stability.wrenches import move_moment_point
+
+log = logging.getLogger(__name__)
+
+
+class ContactConfiguration:
+    """Balancing and interacting end-effectors, their contacts, H and the QP."""
+
+    def __init__(
+        self,
+        dynamics: RobotDynamics,
+        end_effectors: Sequence[EndEffector],
+        mode: Mode = "giwc",
+        gains: BalanceGains | None = None,
+    ) -> None:
+        self.dyn = dynamics
+        self.ee = {e.name: e for e in end_effectors}
+        self.mode: Mode = mode
+        self.gains = gains if gains is not None else BalanceGains()
+        self.mass = dynamics.mass
+        self.gravity = dynamics.gravity_acceleration
+        """g [m/s²] of the robot model: gravity is (0, 0, −g)."""
+        self.weight = self.mass * self.gravity
+        """m g [N]."""
+        self.qp = WrenchDistributionQP()
+        self.balancing: tuple[str, ...] = ()
+        self._interacting: tuple[str, ...] = ()
+        self._int_rows: tuple[int, ...] = ()
+        """Blocks of the interacting end-effectors in the dynamics' arrays."""
+        self.compliances = InteractionCompliances(len(self.ee))
+        self.contacts: tuple[Contact, ...] = ()
+        self.potential: BalancePotential | None = None
+        self.k_b = 0.0
+        """Gradient gain k_b of eq. (15) [N²·m]."""
+        self.switch: ContactSwitch | None = None
+        """The running switch (Algorithm 1), or None."""
+        self._switch_union: tuple[str, ...] = ()
+        """While switching: the QP's contacts, both configurations'."""
+        self._switch_joining = np.zeros(0, dtype=bool)
+        """While switching: which of them join (are in the target only)."""
+        self._switch_target: tuple[list[Contact], BalancePotential] | None = None
+        """While switching: the target's contacts and potential."""
+        self.surface_normals: dict[str, FloatArray] = {}
+        """End-effector -> measured contact normal into the robot (from MuJoCo)."""
+        self.candidates: dict[tuple[str, ...], BalancePotential] = {}
+        """Potentials of candidate configurations (for display and switching)."""
+
+    # --- configuration (called from the simulation thread) ---------------------
+    @property
+    def interacting(self) -> tuple[str, ...]:
+        """End-effectors under an interaction compliance (not balancing)."""
+        return self._interacting
+
+    @interacting.setter
+    def interacting(self, names: Sequence[str]) -> None:
+        self._interacting = tuple(names)
+        self._int_rows = tuple(self.dyn.index[n] for n in self._interacting)
+
+    def make_contacts(self, names: Sequence[str]) -> list[Contact]:
+        """Contact models (eq. 6) of end-effectors at their current frame poses."""
+        return contact_models(names, self.dyn, self.ee, self.surface_normals)
+
+    def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
+        """H (eq. 13) on the GIWC (eq. 8) of these contacts, in the stance's heading."""
+        feet = [n for n, e in self.ee.items() if e.kind == "foot"]
+        return stance_potential(contacts, feet, self.mass, self.gravity)
+
+    def set_contact_configuration(
+        self,
+        balancing: Sequence[str],
+        interacting: Sequence[str],
+        prepared: tuple[list[Contact], BalancePotential] | None = None,
+    ) -> None:
+        """New balancing set: contacts at the current frame poses, GIWC, QP setup."""
+        unknown = sorted((set(balancing) | set(interacting)) - set(self.ee))
+        if unknown:
+            raise ControlError(
+                f"Unknown end-effector(s) {unknown}; valid: {', '.join(self.ee)}"
+            )
+        if not balancing:
+            raise ControlError("At least one balancing end-effector is needed")
+        if prepared is None:
+            contacts = self.make_contacts(balancing)
+            potential = self.potential_of(contacts)
+        else:
+            contacts, potential = prepared
+        k_b = gradient_gain(potential, self.gains.com_stiffness_xy)
+        self.qp.set_contacts([_qp_constraint(c) for c in contacts])
+        self.balancing = tuple(balancing)
+        self.interacting = tuple(n for n in interacting if n not in balancing)
+        self.contacts = tuple(contacts)
+        self.potential = potential
+        self.k_b = k_b
+        self.switch = None
+        log.info(
+            "Contact configuration %s (%d GIWC faces), interaction %s",
+            self.balancing,
+            potential.giwc.A.shape[0],
+            self.interacting,
+        )
+
+    def start_switch(
+        self,
+        target: Sequence[str],
+        target_potential: BalancePotential,
+        target_contacts: Sequence[Contact],
+        dt: float,
+    ) -> ContactSwitch:
+        """Begin Algorithm 1 from the current balancing set to ``target``.
+
+        Raises ControlError (and changes nothing) if a switch is running or the
+        target configuration has no feasible CoM under the current interaction.
+        """
+        if self.switch is not None:
+            raise ControlError(
+                f"A switch to {list(self.switch.target)} is in progress "
+                f"(phase {self.switch.phase})"
+            )
+        target = tuple(target)
+        if set(target) == set(self.balancing):
+            raise ControlError(f"Already balancing on {list(self.balancing)}")
+        potential = self.potential
+        assert potential is not None
+        saved = potential.interaction_wrench_at_origin
+        # The interaction wrenches that remain once joining end-effectors balance:
+        # their compliance wrenches leave w_int (they become part of w_bal).
+        w_int = saved.copy()
+        origin = np.zeros(3)
+        for j, name in enumerate(self.interacting):
+            if name in target:
+                f = self.compliances.wrenches[j]
+                w_int -= move_moment_point(f, self.dyn.frame_position(name), origin)
+        try:
+            switch = plan_switch(
+                *(self.balancing, target, potential, target_potential),
+                *(w_int, self.dyn.com[:2].copy(), self.weight, dt),
+            )
+        except ControlError:
+            potential.update_interaction_wrench_at_origin(saved)
+            raise
+        union = switch.union
+        union_contacts = {c.name: c for c in (*self.contacts, *target_contacts)}
+        self.qp.set_contacts([_qp_constraint(union_contacts[n]) for n in union])
+        self._switch_joining = np.array([n not in self.balancing for n in union])
+        self.qp.set_shares(
+            np.array([switch.contact_shares()[n] for n in union]), self._switch_joining
+        )
+        self._switch_target = (list(target_contacts), target_potential)
+        self._switch_union = union
+        # a joining end-effector stops being an interaction compliance: it balances
+        self.interacting = tuple(n for n in self.interacting if n not in union)
+        self.switch = switch
+        log.info("Contact switch %s -> %s started", list(self.balancing), list(target))
+        return switch
+
+    def _finish_switch(self) -> None:
+        switch = self.switch
+        assert switch is not None
+        freed = [n for n in switch.source if n not in switch.target]
+        for name in freed:  # a freed end-effector holds where it is, then can move
+            self.ee[name].target_position = self.dyn.frame_position(name).copy()
+            self.ee[name].target_rotation = self.dyn.frame_rotation(name).copy()
+        interacting = [n for n in (*self.interacting, *freed) if n not in switch.target]
+        self.set_contact_configuration(switch.target, interacting, self._switch_target)
+        log.info("Contact switch to %s done", list(switch.target))
+
+    def set_mode(self, mode: str) -> None:
+        self.mode = checked_mode(mode)
+
+    def set_gains(self, changes: dict[str, float]) -> None:
+        gains = self.gains.updated(changes)
+        if "com_stiffness_xy" in changes and self.potential is not None:
+            self.k_b = gradient_gain(self.potential, gains.com_stiffness_xy)
+        self.gains = gains
+
+
+def _qp_constraint(contact: Contact) -> ContactConstraint:
+    a_world, b = contact.hrep_world_axes
+    return ContactConstraint(contact.name, contact.position.copy(), a_world, b)
