@@ -40,8 +40,8 @@ def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
             zip(snap.joint_names, snap.joint_torques.tolist(), strict=True)
         ),
         "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
-        "controller": jsonable(snap.controller),
-        "com_desired": jsonable(snap.controller.get("com_desired")),
+        "controller": jsonable(snap.controller.as_json()),
+        "com_desired": jsonable(snap.controller.com_desired),
         "forces": list(snap.forces),
     }
 

@@ -53,6 +53,10 @@ def measured_zmp(
     return num_x / fz, num_y / fz
 
 
+def _or_nan(value: float | None) -> float:
+    return math.nan if value is None else value
+
+
 def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list[dict]]:
     """Run scenario ``name`` headless; return the CSV path, PNG path and the rows."""
     spec = load_scenario(name)
@@ -74,7 +78,7 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
         soles = {
             f: sim.dynamics.frame_position(f).copy()
             for f in sim.feet
-            if f in ctrl.get("balancing", sim.feet)
+            if f in (ctrl.balancing or sim.feet)
         }
         zmp = measured_zmp(snap, soles)
         row = {
@@ -85,13 +89,13 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
             "com_z": snap.com[2],
             "zmp_x": zmp[0],
             "zmp_y": zmp[1],
-            "potential": ctrl.get("potential", math.nan),
-            "margin": ctrl.get("margin", math.nan),
-            "qp_status": ctrl.get("qp_status", ""),
-            "balancing": "+".join(ctrl.get("balancing", [])),
-            "switch_phase": (ctrl.get("switch") or {}).get("phase", ""),
+            "potential": _or_nan(ctrl.potential),
+            "margin": _or_nan(ctrl.margin),
+            "qp_status": ctrl.qp_status or "",
+            "balancing": "+".join(ctrl.balancing or ()),
+            "switch_phase": ctrl.switch.phase if ctrl.switch else "",
         }
-        row["interacting"] = "+".join(ctrl.get("interacting", []))
+        row["interacting"] = "+".join(ctrl.interacting or ())
         for obj, body in movable.items():
             for axis, k in zip("xyz", range(3), strict=True):
                 row[f"{obj}_{axis}"] = float(sim.data.xpos[body, k])
@@ -99,13 +103,13 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
             # the force the end-effector exerts on the environment: the compliance's
             # F_cmd = −F_int while it interacts, −(its QP contact wrench) while it
             # balances
-            w = ctrl.get("interaction_wrenches", {}).get(ee)
+            w = (ctrl.interaction_wrenches or {}).get(ee)
             if w is None:
-                w = ctrl.get("contact_wrenches", {}).get(ee)
+                w = (ctrl.contact_wrenches or {}).get(ee)
             for axis, k in zip("xyz", range(3), strict=True):
                 row[f"{ee}_f{axis}"] = -w[k] if w is not None else math.nan
         for foot in sim.feet:
-            w = ctrl.get("interaction_wrenches", {}).get(foot)
+            w = (ctrl.interaction_wrenches or {}).get(foot)
             force = float(np.linalg.norm(w[:3])) if w is not None else 0.0
             if force > largest_foot_force:
                 # the CoM area of Fig. 7e: static equilibrium under this push
@@ -118,11 +122,11 @@ def run(name: str, out: Path, mode: str | None = None) -> tuple[Path, Path, list
                     )
                 )
                 areas["com_area"] = static_com_polygon(ctrl_obj.potential)
-        for cname, w in ctrl.get("contact_wrenches", {}).items():
+        for cname, w in (ctrl.contact_wrenches or {}).items():
             row[f"fz_cmd[{cname}]"] = w[2]
         for foot, w in snap.foot_wrenches.items():
             row[f"fz_meas[{foot}]"] = w[2]
-        for cname, value in ctrl.get("candidate_potentials", {}).items():
+        for cname, value in (ctrl.candidate_potentials or {}).items():
             row[f"H[{cname}]"] = value
         rows.append(row)
     out.mkdir(parents=True, exist_ok=True)

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Sequence
-from dataclasses import fields, replace
+from dataclasses import replace
 
 import numpy as np
 
 from server.control.config import FOOT_CONTACT, HAND_CONTACT, EndEffector
-from server.core.errors import CommandError
+from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
@@ -34,7 +34,7 @@ def contact_models(
     """Contact models (eq. 6) of end-effectors at their current frame poses."""
     unknown = sorted(set(names) - set(end_effectors))
     if unknown:
-        raise CommandError(
+        raise ControlError(
             f"Unknown end-effector(s) {unknown}; valid: {', '.join(end_effectors)}"
         )
     contacts = []
@@ -71,9 +71,12 @@ def contact_models(
 
 
 def stance_potential(
-    contacts: Sequence[Contact], foot_names: Collection[str], mass: float
+    contacts: Sequence[Contact],
+    foot_names: Collection[str],
+    mass: float,
+    gravity: float,
 ) -> BalancePotential:
-    """H (eq. 13) on the GIWC (eq. 8) of these contacts.
+    """H (eq. 13) on the GIWC (eq. 8) of these contacts, for mass [kg] and g [m/s²].
 
     The GIWC is computed in the stance's own heading (feet axis-aligned) and
     rotated back: exact, since the normalized GIWC turns with the stance, and
@@ -86,7 +89,9 @@ def stance_potential(
         yaws = [math.atan2(c.rotation[1, 0], c.rotation[0, 0]) for c in feet]
         yaw = math.atan2(float(np.mean(np.sin(yaws))), float(np.mean(np.cos(yaws))))
     if abs(yaw) < 1e-12:
-        return BalancePotential(compute_giwc(contacts, method="fast"), mass)
+        return BalancePotential(
+            compute_giwc(contacts, method="fast"), mass, gravity=gravity
+        )
     ref, length = stance_normalization(contacts)
     rot = yaw_matrix(-yaw)
     canonical = [
@@ -104,18 +109,16 @@ def stance_potential(
     back = yaw_matrix(yaw)
     a = np.hstack([giwc.A[:, :3] @ back.T, giwc.A[:, 3:] @ back.T])
     a.flags.writeable = False
-    # keep only what is rotated back: the H-rep (summands/generators stay in the
-    # canonical frame, so they are dropped rather than left inconsistent)
-    names = {f.name for f in fields(giwc)}
-    extra = {k: None for k in ("vrep", "inner_generators") if k in names}
+    # keep only what is rotated back: the H-rep (summands and generators stay in
+    # the canonical frame, so they are dropped rather than left inconsistent)
     giwc = replace(
         giwc,
         A=a,
         contact_names=tuple(c.name for c in contacts),
         summands=(),
-        **extra,
+        vrep=None,
     )
-    return BalancePotential(giwc, mass)
+    return BalancePotential(giwc, mass, gravity=gravity)
 
 
 FLAT_GROUND_TILT = np.radians(5.0)
@@ -123,7 +126,7 @@ FLAT_GROUND_TILT = np.radians(5.0)
 
 
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a × b for 3-vectors (np.cross costs ~50 µs per call on small arrays)."""
+    """a × b for 3-vectors: ~3 µs, where np.cross takes ~28 µs (numpy 2.4)."""
     return np.array(
         [
             a[1] * b[2] - a[2] * b[1],
@@ -185,9 +188,10 @@ def regularized_ground_poses(
 
     Each sole frame takes the floor's normal (:func:`surface_aligned`). Feet whose
     yaws differ by under 1° take their mean yaw, and heights within 2 mm their mean:
-    a 0.04° relative yaw splits every GIWC face into near-duplicates that bias
-    H = Σ 1/d_i (DESIGN.md) and defeat floating-point cdd, for a modelling change
-    far below what the sole's friction pyramid resolves.
+    a 0.04° relative yaw splits every GIWC face into near-duplicates, each of which
+    adds its own 1/d_i to H = Σ 1/d_i and so pulls its minimizer (docs/design-notes.md,
+    "The duplicate-face bias of H"), and defeats floating-point cdd — for a
+    modelling change far below what the sole's friction pyramid resolves.
     """
     out = {n: (p.copy(), surface_aligned(r)) for n, (p, r) in poses.items()}
     flat = [n for n, (_, r) in out.items() if abs(r[2, 2] - 1.0) < 1e-12]

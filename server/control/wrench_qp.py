@@ -17,12 +17,13 @@ F_def = Q⁻¹Gᵀ(GQ⁻¹Gᵀ)⁻¹ w_des (G the grasp matrix). Its linear cost
 the constant −λᵀw_des: minimizing (4) is the same as minimizing ½ FᵀQF. The solver
 therefore gets c = 0 for F and no 6 × 6 solve per tick.
 
-**Infeasible ticks.** No solver returns usable forces for an infeasible QP
-(DESIGN.md), so when piqp reports the hard problem infeasible (or fails), the tick
-solves the relaxed problem: (5) becomes ``Σ Ad_kᵀ F_k + s⁺ − s⁻ = w_des`` with
-s⁺, s⁻ ≥ 0 and the cost gains ρᵀ(s⁺ + s⁻) — an exact L1 penalty: with ρ large it
-reproduces the hard solution whenever that exists, and otherwise keeps the contact
-wrenches valid while meeting (5) as well as possible. The result says which one ran
+**Infeasible ticks.** For an infeasible QP no solver tried returned usable forces
+(docs/design-notes.md, "Solver behaviour"), so when piqp reports the hard problem
+infeasible (or fails), the tick solves the relaxed problem: (5) becomes
+``Σ Ad_kᵀ F_k + s⁺ − s⁻ = w_des`` with s⁺, s⁻ ≥ 0 and the cost gains
+ρᵀ(s⁺ + s⁻) — an exact L1 penalty: with ρ large it reproduces the hard solution
+whenever that exists, and otherwise keeps the contact wrenches valid while meeting
+(5) as well as possible. The result says which one ran
 (``ok`` / ``relaxed``) and the slack norm. If even that fails, F_def is returned
 (``failed``).
 
@@ -44,9 +45,9 @@ are recomputed.)
 A point contact (its moment rows admit only τ = 0) adds τ_k = 0 to the equalities
 and drops those rows: fewer variables, and no bundle of always-tight rows.
 
-**Active-set shortcut** (server/control/qp_active_set.py). Each tick first tries the last
-piqp solution's active set; its candidate is the exact optimum iff every row holds
-and every multiplier is ≥ 0, both checked. Standing on two feet F = F_def and piqp
+**Active-set shortcut** (server/control/qp_active_set.py). Each tick first tries the
+last piqp solution's active set; its candidate is the exact optimum iff every row
+holds and every multiplier is ≥ 0, both checked. Standing on two feet F = F_def and piqp
 does not run (``iterations`` = 0 marks such a tick).
 
 The solvers live as long as the contact set: :meth:`set_contacts` calls ``setup``,
@@ -276,8 +277,9 @@ class WrenchDistributionQP:
     ) -> None:
         """Scale contact k's wrench set by shares[k] ∈ (0, 1], its weight by 1/share².
 
-        Used while switching contacts (server/control/contact_switching.py): a contact with a
-        small share can carry little and costs much, so load moves off it smoothly.
+        Used while switching contacts (server/control/contact_switching.py): a
+        contact with a small share can carry little and costs much, so load moves off
+        it smoothly.
         """
         shares = np.asarray(shares, dtype=float)
         if np.array_equal(shares, self._shares) or self._hard is None:
@@ -352,7 +354,8 @@ class WrenchDistributionQP:
             )
         nf = 6 * psi
         start = time.perf_counter()
-        # w₀ = T(x_c)⁻¹ w_des: the same wrench with its moment at the world origin
+        # w₀ = T(x_c)⁻¹ w_des: the same wrench with its moment at the world origin,
+        # move_moment_point written out in floats (0.3 µs; the call costs 2 µs)
         cx, cy, cz = com.tolist()
         fx, fy, fz, mx, my, mz = wrench_at_com.tolist()
         w0 = self._w0

@@ -44,7 +44,7 @@ import tomllib
 from server.control.config import MODES
 from server.core.errors import BalanceLabError
 from server.core.paths import SCENARIO_DIR
-from server.robot.model_loading import SceneObject, load_robot_config
+from server.robot.config import SceneObject, load_robot_config
 
 NAME_PATTERN = re.compile(r"^[a-z0-9_]{1,64}$")
 MAX_COORDINATE = 50.0

@@ -66,7 +66,7 @@ def build_snapshot(sim: Simulation) -> StateSnapshot:
         body_xpos=frozen_copy(d.xpos),
         body_xquat=frozen_copy(d.xquat),
         foot_wrenches=sim.monitor.foot_wrenches(),
-        controller=sim.balance_controller.info(),
+        controller=sim.balance_controller.diagnostics(),
         forces=sim.forces.as_json(d.time),
         wall_time=time.monotonic(),
     )

@@ -16,6 +16,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from server.control.diagnostics import ControllerDiagnostics
 from server.core.types import FloatArray
 
 Status = Literal["standing", "fallen", "fault", "paused"]
@@ -77,8 +78,10 @@ class StateSnapshot:
     foot_wrenches: dict[str, FloatArray] = field(default_factory=dict)
     """Foot name -> (6,) measured wrench on the robot at the sole frame
     (force [N], moment [N·m]) in world axes, from the F/T sensors."""
-    controller: dict[str, Any] = field(default_factory=dict)
-    """Controller mode and diagnostics (JSON-ready)."""
+    controller: ControllerDiagnostics = field(
+        default_factory=lambda: ControllerDiagnostics(mode="giwc")
+    )
+    """The controller's mode and its last tick's values."""
     forces: tuple[dict[str, Any], ...] = ()
     """Active external forces (JSON-ready)."""
     wall_time: float = 0.0

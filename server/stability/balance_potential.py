@@ -12,17 +12,20 @@ and ``feasible`` is False — never NaN.
 
 **Near-parallel faces (beyond the paper).** Near-degenerate stances (feet yawed
 1e-4 rad apart) have clusters of sliver faces whose number is decided by round-off;
-each would add a full 1/d_i to H, the duplicate-face bias of DESIGN.md in a softer
-form. So H weighs each face by ``w_i = 1 / Σ_j exp(−(‖a_i − a_j‖/θ)²)`` with
-θ = :data:`PARALLEL_FACE_SCALE` (1 mrad): ``H = Σ w_i/d_i``. A cluster of n nearly
+each would add a full 1/d_i to H — a softer form of the bias that duplicate faces
+give H, pulling its minimizer towards their side (docs/design-notes.md, "The
+duplicate-face bias of H"). So H weighs each face by
+``w_i = 1 / Σ_j exp(−(‖a_i − a_j‖/θ)²)`` with θ = :data:`PARALLEL_FACE_SCALE`
+(1 mrad): ``H = Σ w_i/d_i``. A cluster of n nearly
 equal faces counts about once, an isolated face has w_i = 1 to machine precision
 (faces of a generic stance are ≫ θ apart), the weights vary smoothly with the
 stance (no threshold), and H stays convex. Every face decides feasibility and margin.
 
 Public API: :class:`BalancePotential` (``evaluate``, ``hessian``, ``margin``,
 ``face_distances``, ``balancing_wrench``, ``update_interaction``,
-``update_interaction_wrench_at_origin``, ``argmin``) on a :class:`server.stability.giwc.Giwc`;
-:class:`InteractionWrench`, :func:`interaction_wrench_at_origin`.
+``update_interaction_wrench_at_origin``, ``argmin``, ``weight``) on a
+:class:`server.stability.giwc.Giwc`; :class:`InteractionWrench`,
+:func:`interaction_wrench_at_origin`.
 """
 
 from __future__ import annotations
@@ -35,10 +38,12 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import chebyshev_center
-from server.stability.giwc import GRAVITY, Giwc
+from server.stability.giwc import Giwc
+from server.stability.wrenches import wrench_of_force_at_point
 
 # --- interaction wrenches ------------------------------------------------------------
 
@@ -63,26 +68,15 @@ def _triple(v: npt.ArrayLike) -> tuple[float, float, float]:
 
 
 def interaction_wrench_at_origin(wrenches: Iterable[InteractionLike]) -> FloatArray:
-    """(6,) total wrench at the world origin of interaction wrenches on the robot.
-
-    Plain-float arithmetic: a few µs for a few wrenches (np.cross alone costs more).
-    """
-    fx = fy = fz = tx = ty = tz = 0.0
+    """(6,) total wrench at the world origin of interaction wrenches on the robot."""
+    total = np.zeros(6)
     for w in wrenches:
         if isinstance(w, InteractionWrench):
             p, f, t = w.point, w.force, w.torque
         else:
             p, f, t = w
-        px, py, pz = _triple(p)
-        ax, ay, az = _triple(f)
-        bx, by, bz = _triple(t)
-        fx += ax
-        fy += ay
-        fz += az
-        tx += bx + py * az - pz * ay
-        ty += by + pz * ax - px * az
-        tz += bz + px * ay - py * ax
-    return np.array([fx, fy, fz, tx, ty, tz])
+        total += wrench_of_force_at_point(_triple(p), _triple(f), _triple(t))
+    return total
 
 
 # --- the potential -------------------------------------------------------------------
@@ -130,18 +124,27 @@ class BalancePotential:
         giwc: Giwc,
         mass: float,
         interaction_wrenches: Iterable[InteractionLike] = (),
+        gravity: float = STANDARD_GRAVITY,
     ) -> None:
         """Args:
         giwc: from :func:`compute_giwc`.
         mass: robot mass m [kg], > 0.
         interaction_wrenches: on the robot, as :class:`InteractionWrench` or
             ``(point, force, torque)`` triples.
+        gravity: g [m/s²], > 0: gravity is (0, 0, −g) (the controller passes its
+            robot model's).
         """
         if not (math.isfinite(mass) and mass > 0.0):
             raise GeometryError(f"mass must be finite and > 0 kg, got {mass}")
+        if not (math.isfinite(gravity) and gravity > 0.0):
+            raise GeometryError(f"gravity must be finite and > 0 m/s², got {gravity}")
         self.giwc = giwc
         self.mass = float(mass)
-        weight = self.mass * GRAVITY
+        self.gravity = float(gravity)
+        """g [m/s²]: gravity is (0, 0, −g) in the world."""
+        self.weight = self.mass * self.gravity
+        """m g [N]."""
+        weight = self.weight
         length = giwc.characteristic_length
         ref = giwc.reference_point
         a = np.ascontiguousarray(giwc.A)
@@ -256,7 +259,7 @@ class BalancePotential:
         The total wrench the balancing contacts must exert on the robot.
         """
         x, y = float(com_xy[0]), float(com_xy[1])  # type: ignore[index]
-        weight = self.mass * GRAVITY
+        weight = self.weight
         grav = np.array([0.0, 0.0, weight, weight * y, -weight * x, 0.0])
         return grav - self._x[:6]
 

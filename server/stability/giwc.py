@@ -6,9 +6,10 @@ the Minkowski sum of the contacts' wrench sets (eq. 8), each mapped to the world
 redundant faces, in a **normalized wrench space** (below). Two routes:
 
 ``method="exact"``
-    The exact sum (:func:`server.polyhedra.hrep_conversion.minkowski_sum`, ``"robust"``):
-    extreme points of the sum pruned contact by contact with qhull, facets united
-    with cdd's Cayley-embedding rows, every row checked against the generators.
+    The exact sum (``"robust"``
+    :func:`server.polyhedra.hrep_conversion.minkowski_sum`): extreme points of the
+    sum pruned contact by contact with qhull, facets united with cdd's
+    Cayley-embedding rows, every row checked against the generators.
     Exact but combinatorial: ~0.1–0.3 s for two feet, seconds for three contacts, a
     minute for four, and thousands of faces. A reference, not for the control loop.
 ``method="fast"`` (what the controller uses)
@@ -24,11 +25,13 @@ redundant faces, in a **normalized wrench space** (below). Two routes:
     round-off. The gap is measured in ``benchmarks/bench_giwc.py``.
 
 Both routes convert with qhull and keep only rows verified against the exact
-generators (:mod:`server.polyhedra.hrep_conversion`): pycddlib's float double description
-alone silently lost facets on about half of random yawed stances.
+generators (:mod:`server.polyhedra.hrep_conversion`): pycddlib's float double
+description alone silently lost facets on about half of random yawed stances.
 
 **Normalization (frame invariance, beyond the paper).** H = Σ 1/d_i depends on the
-moment point and on the length unit (DESIGN.md). We use ``ŵ = (f, τ_r / L)``:
+moment point and on the length unit: expressing moments in N·cm instead of N·m moved
+the minimizer of H by 3.5 cm in an asymmetric stance (docs/design-notes.md, "GIWC
+normalization"). We use ``ŵ = (f, τ_r / L)``:
 
 * ``r`` — the **reference point**, the centroid of the contact positions;
 * ``L`` — the **characteristic length**, the RMS distance of the sole corners to
@@ -43,8 +46,9 @@ Rotating the stance about the vertical rotates (f, τ/L) orthogonally: H is also
 invariant under yaw. ``ŵ = N w_o`` with ``N = [[I, 0], [−[r]×/L, I/L]]`` for a wrench
 ``w_o`` at the world origin (:meth:`Giwc.normalize`).
 
-The balance potential H on the GIWC (eq. 9–16) is in :mod:`server.stability.balance_potential`,
-the exact LP feasibility test (no GIWC) in :mod:`server.stability.equilibrium_lp`.
+The balance potential H on the GIWC (eq. 9–16) is in
+:mod:`server.stability.balance_potential`, the exact LP feasibility test (no GIWC) in
+:mod:`server.stability.equilibrium_lp`.
 
 Public API: :func:`compute_giwc` → :class:`Giwc`; :func:`stance_normalization`,
 :func:`normalization_matrix`.
@@ -61,6 +65,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import ContactError, GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.hrep_conversion import hrep_from_vrep, minkowski_sum
@@ -75,15 +80,17 @@ from server.stability.contact_model import Contact, skew, wrench_contact_to_worl
 
 GiwcMethod = Literal["fast", "exact"]
 
-GRAVITY = 9.81
-"""g [m/s²]; gravity is g0 = (0, 0, −g) in the world (z up)."""
+GRAVITY = STANDARD_GRAVITY
+"""Deprecated alias of :data:`server.core.constants.STANDARD_GRAVITY`, kept only for
+server/view/overlays/giwc_slice.py until it reads ``BalancePotential.weight``."""
 FAST_MARGIN = 1e-2
 """[N] (normalized units) taken off every offset of the fast GIWC. Facets thinner
 than 1e-6 of the generators' size (near-degenerate stances) cannot be resolved in
 floating point and may be dropped, which enlarges the set by at most ~1e-6 |ŵ|:
 the margin keeps the fast GIWC inside the exact one for wrenches up to 10 kN."""
 PARALLEL_FACE_SCALE = 1e-3
-"""θ [rad] of the near-parallel face weights of H (module docstring)."""
+"""θ [rad] of the near-parallel face weights of H (see the docstring of
+:mod:`server.stability.balance_potential`)."""
 MAX_BOUNDED_PRODUCT = 200
 """Above this many point combinations, bounded summands are summed with pruning."""
 
@@ -194,8 +201,8 @@ class Giwc:
 
     @cached_property
     def potential_weights(self) -> FloatArray:
-        """(m,) weights w_i of the faces in H (module docstring), 1 for a face with
-        no near-parallel neighbour."""
+        """(m,) weights w_i of the faces in H, 1 for a face with no near-parallel
+        neighbour (:mod:`server.stability.balance_potential`)."""
         return parallel_face_weights(self.A)
 
     def generators(self) -> VRep:

@@ -329,9 +329,7 @@ class SceneView:
             frame = self.update_overlays()
             last["overlay"] = now
         if frame is not None and now - last["sample"] >= 1.0 / SAMPLE_HZ:
-            self.plots.sample(
-                frame, self.sim.snapshot.controller.get("candidate_potentials")
-            )
+            self.plots.sample(frame, self.sim.snapshot.controller.candidate_potentials)
             last["sample"] = now
         if now - last["push"] >= 1.0 / PUSH_HZ:
             self.plots.push()

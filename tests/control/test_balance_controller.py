@@ -36,7 +36,7 @@ def test_stands_30_seconds(models: RobotModels, mode: str) -> None:
         assert snap.status == "standing"
         assert tilt_deg(snap.base_quat_wxyz) < TILT_LIMIT_DEG
         assert np.linalg.norm(snap.com[:2] - com0[:2]) < COM_DRIFT_LIMIT
-        assert snap.controller["qp_status"] == "ok"
+        assert snap.controller.qp_status == "ok"
     assert snap.time == pytest.approx(30.2)
 
 
@@ -55,14 +55,15 @@ def test_steady_hand_force_shifts_com_by_statics(
     sim.step(6000)
     snap = sim.snapshot
     assert snap.status == "standing"
-    expected = -force_x * height / (sim.dynamics.mass * -sim.model.opt.gravity[2])
+    weight = sim.dynamics.mass * sim.dynamics.gravity_acceleration
+    expected = -force_x * height / weight
     shift = snap.com[0] - com0[0]
     print(
         f"F = {force_x:+.0f} N at h = {height:.3f} m: "
         f"CoM shift {shift:+.4f} m, statics {expected:+.4f} m"
     )
     assert shift == pytest.approx(expected, rel=SHIFT_TOLERANCE)
-    assert snap.controller["qp_status"] == "ok"
+    assert snap.controller.qp_status == "ok"
 
 
 @pytest.mark.parametrize("mode", ["giwc", "com_compliance"])
@@ -117,12 +118,10 @@ def test_infeasible_pull_reports_fallback_and_keeps_running(
     statuses = set()
     for _ in range(20):
         sim.step(50)
-        statuses.add(sim.snapshot.controller.get("qp_status"))
+        statuses.add(sim.snapshot.controller.qp_status)
     snap = sim.snapshot
     assert "relaxed" in statuses
-    assert (
-        snap.controller["slack_norm"] > 0 or snap.controller["qp_status"] == "relaxed"
-    )
+    assert snap.controller.slack_norm > 0 or snap.controller.qp_status == "relaxed"
     assert np.all(np.isfinite(snap.body_xpos))
     assert snap.time == pytest.approx(1.2)
 
@@ -134,6 +133,6 @@ def test_mode_switch_without_reset(models: RobotModels) -> None:
     sim.balance_controller.set_mode("com_compliance")
     sim.step(500)
     snap = sim.snapshot
-    assert snap.controller["mode"] == "com_compliance" and snap.time > t
-    assert snap.controller["com_desired"] is not None
+    assert snap.controller.mode == "com_compliance" and snap.time > t
+    assert snap.controller.com_desired is not None
     assert snap.status == "standing"

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from server.robot.config import load_robot_config
 from server.robot.model_loading import RobotModels
 from server.robot.state_mapping import StateMap
 
@@ -21,7 +22,7 @@ from server.robot.state_mapping import StateMap
 # left is round-off (~1e-13 seen), so 1e-9 relative is a strict but safe bound.
 RELATIVE_TOLERANCE = 1e-9
 N_STATES = 12
-END_EFFECTORS = ("left_foot", "right_foot", "left_hand", "right_hand")
+END_EFFECTORS = load_robot_config().end_effector_names()
 
 
 def random_states(
@@ -125,11 +126,10 @@ def test_model_structure(models: RobotModels) -> None:
         assert m.actuator_ctrlrange[a, 1] == pytest.approx(effort), joint
         assert m.actuator_gainprm[a, 0] == 1.0 and m.actuator_biastype[a] == 0
     sensors = {m.sensor(i).name for i in range(m.nsensor)}
+    feet = models.config.end_effector_names("foot")
+    assert len(feet) == 2
     assert {
-        "left_foot_force",
-        "left_foot_torque",
-        "right_foot_force",
-        "right_foot_torque",
+        f"{foot}_{kind}" for foot in feet for kind in ("force", "torque")
     } <= sensors
 
 
@@ -167,3 +167,30 @@ def test_variant_changes_only_named_limits(models: RobotModels) -> None:
         idx = pm.idx_vs[j]
         expected = overrides.get(name, stock[idx])
         assert raised[idx] == pytest.approx(expected), name
+
+
+def test_gravity_is_the_scenes_in_both_models(models: RobotModels) -> None:
+    """The scene sets gravity; Pinocchio's model takes it; the controller reads it."""
+    from server.robot.dynamics import RobotDynamics
+
+    assert np.array_equal(models.mj_model.opt.gravity, [0.0, 0.0, -9.81])
+    assert np.array_equal(models.pin_model.gravity.linear, models.mj_model.opt.gravity)
+    assert models.gravity_acceleration == 9.81
+    dyn = RobotDynamics(models.pin_model, END_EFFECTORS)
+    assert dyn.gravity_acceleration == models.gravity_acceleration
+
+
+def test_models_with_different_gravity_are_refused(models: RobotModels) -> None:
+    from dataclasses import replace
+
+    from server.core.errors import ModelError
+
+    other = pin.Model(models.pin_model)
+    other.gravity.linear = np.array([0.0, 0.0, -1.62])
+    with pytest.raises(ModelError, match="gravity"):
+        replace(models, pin_model=other)
+    other.gravity.linear = np.array([0.5, 0.0, -9.81])
+    with pytest.raises(ModelError, match="along −z"):
+        from server.robot.dynamics import RobotDynamics
+
+        RobotDynamics(other, END_EFFECTORS)

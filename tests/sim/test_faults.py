@@ -173,12 +173,12 @@ def test_failure_inside_the_balance_controller_says_so(
 
     ctrl._compute = broken  # type: ignore[method-assign]
     try:
-        assert wait_for(lambda: sim.snapshot.controller.get("qp_status") == "error")
+        assert wait_for(lambda: sim.snapshot.controller.qp_status == "error")
         t0 = sim.snapshot.time
         assert wait_for(lambda: sim.snapshot.time > t0 + 0.1) and sim.running
     finally:
         del ctrl._compute
-    assert wait_for(lambda: sim.snapshot.controller.get("qp_status") == "ok")
+    assert wait_for(lambda: sim.snapshot.controller.qp_status == "ok")
 
 
 def test_any_loop_exception_is_survived(running_sim: Simulation) -> None:

@@ -67,7 +67,7 @@ def test_the_hands_take_the_box_without_a_jump_and_carry_its_weight(sim) -> None
     assert sim.attachments.state["box"] == ("left_hand", "right_hand")
     sim.step(9000)  # the hand compliances settle (slowly: time constant ~3 s)
     assert sim.snapshot.status == "standing"
-    wrenches = sim.snapshot.controller["interaction_wrenches"]
+    wrenches = sim.snapshot.controller.interaction_wrenches
     lift = -(wrenches["left_hand"][2] + wrenches["right_hand"][2])
     assert lift == pytest.approx(6.0 * 9.81, rel=0.1)
 

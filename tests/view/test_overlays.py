@@ -78,11 +78,11 @@ def test_frame_agrees_with_the_controller(standing: Simulation) -> None:
         ctrl.potential.interaction_wrench_at_origin,
         atol=TOL["model_wrench"],
     )
-    assert frame.potential == pytest.approx(snap.controller["potential"], rel=1e-6)
-    assert frame.margin == pytest.approx(snap.controller["margin"], rel=1e-6)
+    assert frame.potential == pytest.approx(snap.controller.potential, rel=1e-6)
+    assert frame.margin == pytest.approx(snap.controller.margin, rel=1e-6)
     # the commanded ZMP by hand from the QP's two foot wrenches
     pairs = [
-        (c.position, np.asarray(snap.controller["contact_wrenches"][c.name]))
+        (c.position, np.asarray(snap.controller.contact_wrenches[c.name]))
         for c in ctrl.contacts
     ]
     total = sum(wrench_at_origin(p, w) for p, w in pairs)

@@ -130,7 +130,7 @@ def derive_frame(
     com = np.asarray(snap.com, dtype=float)
     # interaction wrenches (commanded F_int on the robot), at the hand frames
     hand_pts, hand_f, by_name, pairs = [], [], {}, []
-    for name, wrench in (ctrl.get("interaction_wrenches") or {}).items():
+    for name, wrench in (ctrl.interaction_wrenches or {}).items():
         p = sites.site_position(snap, name)
         if p is None:
             continue
@@ -143,7 +143,7 @@ def derive_frame(
     # commanded contact wrenches (QP), at the contact points
     cmd_pts, cmd_f, ground = [], [], []
     contact_by_name = {c.name: c for c in stance.contacts} if stance else {}
-    for name, wrench in (ctrl.get("contact_wrenches") or {}).items():
+    for name, wrench in (ctrl.contact_wrenches or {}).items():
         contact = contact_by_name.get(name)
         if contact is None:
             continue

@@ -282,25 +282,22 @@ class ControlPanel:
             reason = f" — {html.escape(str(snap.controller_fault)[:120])}"
         target = snap.target_realtime_factor
         target_text = "max" if target == 0 else f"{target:g}"
-        margin = frame.margin if frame is not None else ctrl.get("margin")
+        margin = frame.margin if frame is not None else ctrl.margin
         ratio = frame.margin_ratio if frame is not None else 0.0
         if margin is None or not math.isfinite(float(margin)):
             margin_text = "outside the GIWC"
         else:
             margin_text = f"{float(margin):.0f} N ({100 * ratio:.0f} % of best)"
-        balancing = ", ".join(ctrl.get("balancing", [])) or "—"
-        interacting = ", ".join(ctrl.get("interacting", [])) or "—"
-        tick = ctrl.get("tick_us")
+        balancing = ", ".join(ctrl.balancing or ()) or "—"
+        interacting = ", ".join(ctrl.interacting or ()) or "—"
+        tick = ctrl.tick_us
         forces = ", ".join(
             f"{f['body']} {np.linalg.norm(f['force']):.0f} N" for f in snap.forces
         )
-        switch = ctrl.get("switch")
+        switch = ctrl.switch
         if switch:
-            goal = " + ".join(short_name(n) for n in switch.get("target", ()))
-            switch_text = (
-                f"{switch.get('phase', '?')} · α = {float(switch.get('alpha', 0)):.2f}"
-                f" → {goal}"
-            )
+            goal = " + ".join(short_name(n) for n in switch.target)
+            switch_text = f"{switch.phase} · α = {switch.alpha:.2f} → {goal}"
         else:
             switch_text = "—"
         scenario = self.scenarios.label_of(snap.scenario)
@@ -310,7 +307,7 @@ class ControlPanel:
             ("real-time factor", f"{snap.realtime_factor:.2f} (target {target_text})"),
             (
                 "controller",
-                f"{ctrl.get('mode', '?')} · QP {ctrl.get('qp_status', '?')}",
+                f"{ctrl.mode} · QP {ctrl.qp_status or '?'}",
             ),
             ("tick", f"{tick:.0f} µs" if isinstance(tick, float) else "—"),
             ("balancing on", balancing),
@@ -341,7 +338,7 @@ class ControlPanel:
             self.pause_button.icon = (
                 viser.Icon.PLAYER_PLAY if label == "Resume" else viser.Icon.PLAYER_PAUSE
             )
-        mode = ctrl.get("mode")
+        mode = ctrl.mode
         if mode in MODES and self.mode.value != mode:
             self.mode.value = mode
         if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
