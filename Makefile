@@ -16,12 +16,14 @@ demo: $(STAMP)
 	$(PY) -m server $(ARGS)
 
 test: $(TEST_STAMP) chromium
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest $(ARGS)
 
 bench: $(TEST_STAMP)
 	$(PY) -m benchmarks $(ARGS)
 
 lint: $(TEST_STAMP)
+	$(VENV)/bin/lint-imports
 	$(VENV)/bin/ruff check server tests benchmarks
 	$(VENV)/bin/ruff format --check server tests benchmarks
 
