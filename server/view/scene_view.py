@@ -150,6 +150,7 @@ class SceneView:
         # teacher's choice on the projector, gated like the controls
         self.overlays.allowed = self.panel.gate.allowed
         self.panel.gate.gate(*self.overlays.controls)
+        self.panel.gate.refresh()  # gated from the start when a token is set
         self._poses = PoseWriter()
         self._nodes: list[BodyNode] = []
         self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
@@ -165,6 +166,11 @@ class SceneView:
         self.busy_seconds = 0.0
         """CPU time the streaming thread has used so far [s] (benchmarks)."""
         server.on_client_connect(self._on_connect)
+
+    def set_token(self, token: str | None) -> None:
+        """Gate the controls with ``token`` from now on (None: open to all)."""
+        self.token = token
+        self.panel.gate.refresh()  # gate (or open) the controls right away
 
     def _build_plots(self, folder: viser.GuiFolderHandle) -> None:
         self.plots.set_container(folder)

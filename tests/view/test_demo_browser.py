@@ -499,31 +499,13 @@ def test_contact_switch_button_starts_the_switch(
 
 @contextmanager
 def lecture_token(lab: RunningLab, token: str) -> Iterator[None]:
-    """The lab runs with ``token`` for the block (as with ``--token``)."""
-    import dataclasses
-    from types import SimpleNamespace
-
-    real = lab.lab
-    view = real.view
-    if "token" in {f.name for f in dataclasses.fields(real.config)}:
-        old = real.config
-        real.config = dataclasses.replace(old, token=token)
-        view.attach_lab(real)
-        try:
-            yield
-        finally:
-            real.config = old
-    else:  # the lab's --token option is not there yet: give the view the token
-        view.attach_lab(
-            SimpleNamespace(
-                config=SimpleNamespace(token=token),
-                load_scenario=real.load_scenario,
-            )
-        )
-        try:
-            yield
-        finally:
-            view.attach_lab(real)
+    """The 3-D view is gated by ``token`` for the block (as with ``--token``)."""
+    view = lab.lab.view
+    view.set_token(token)
+    try:
+        yield
+    finally:
+        view.set_token(lab.lab.config.token)
 
 
 def test_lecture_token_gates_the_controls(running_lab: RunningLab, page: Any) -> None:
