@@ -42,91 +42,27 @@ from typing import Any
 import tomllib
 
 from server.control.config import MODES
-from server.core.errors import BalanceLabError
 from server.core.paths import SCENARIO_DIR
 from server.robot.config import SceneObject, load_robot_config
-
-NAME_PATTERN = re.compile(r"^[a-z0-9_]{1,64}$")
-MAX_COORDINATE = 50.0
-"""Largest accepted |coordinate| [m] in a scenario."""
-
-
-class ScenarioError(BalanceLabError):
-    """A scenario file or name is invalid (the message says what is allowed)."""
-
-
-@dataclass(frozen=True)
-class ForceAction:
-    """``force``: a force on a robot link (replaces this body's scenario force)."""
-
-    body: str
-    force: tuple[float, float, float]
-    point: tuple[float, float, float] | None = None
-    """[m] in the body frame; None = the body origin."""
-    duration: float | None = None
-    ramp: float = 0.0
-    """[s] to ramp up from zero."""
-
-
-@dataclass(frozen=True)
-class ClearForcesAction:
-    """``clear_forces``: remove every external force."""
-
-
-@dataclass(frozen=True)
-class MoveAction:
-    """``move``: an end-effector's compliance target along a line, to ``target``
-    (world) or by ``offset`` from its start pose [m]."""
-
-    end_effector: str
-    duration: float
-    target: tuple[float, float, float] | None = None
-    offset: tuple[float, float, float] | None = None
-
-
-@dataclass(frozen=True)
-class SwitchAction:
-    """``switch``: start Algorithm 1 towards ``configuration``."""
-
-    configuration: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class ModeAction:
-    """``mode``: the controller mode."""
-
-    mode: str
-
-
-@dataclass(frozen=True)
-class AttachAction:
-    """``attach`` (to the holders) or ``release`` (``to`` empty) an object."""
-
-    object: str
-    to: tuple[str, ...] = ()
-
-
-Action = (
-    ForceAction
-    | ClearForcesAction
-    | MoveAction
-    | SwitchAction
-    | ModeAction
-    | AttachAction
+from server.scenarios.actions import (
+    AttachAction,
+    ClearForcesAction,
+    Event,
+    ForceAction,
+    ModeAction,
+    MoveAction,
+    SwitchAction,
+)
+from server.scenarios.validation import (
+    ScenarioError,
+    flag,
+    holders,
+    keys,
+    number,
+    vector,
 )
 
-
-@dataclass(frozen=True)
-class Event:
-    """One timed action of a scenario."""
-
-    time: float
-    action: Action
-
-    @property
-    def name(self) -> str:
-        """The action's name in the scenario file (``force``, ``move``…)."""
-        return _ACTION_NAMES[type(self.action)]
+NAME_PATTERN = re.compile(r"^[a-z0-9_]{1,64}$")
 
 
 @dataclass(frozen=True)
@@ -169,8 +105,6 @@ _OBJECT_KEYS = {
     "attached_to",
     "robot_collision",
 }
-HOLDERS = ("world", "left_hand", "right_hand")
-"""Who can hold a movable object: a person (``world``) or the hands."""
 _ACTION_KEYS = {
     "force": ({"body", "force"}, {"point", "duration", "ramp"}),
     "clear_forces": (set(), set()),
@@ -214,64 +148,6 @@ def load_scenario(name: str) -> Scenario:
     return parse_scenario(name, raw)
 
 
-def _keys(
-    table: dict, allowed: set[str], where: str, required: set[str] = frozenset()
-) -> None:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{where} must be a table")
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise ScenarioError(
-            f"{where}: unknown key(s) {unknown}; allowed: {sorted(allowed)}"
-        )
-    missing = sorted(required - set(table))
-    if missing:
-        raise ScenarioError(f"{where}: missing key(s) {missing}")
-
-
-def _number(
-    value: Any, where: str, low: float = -math.inf, high: float = math.inf
-) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not math.isfinite(value)
-    ):
-        raise ScenarioError(f"{where} must be a finite number, got {value!r}")
-    if not low <= value <= high:
-        raise ScenarioError(f"{where} must be in [{low}, {high}], got {value}")
-    return float(value)
-
-
-def _holders(value: Any, where: str) -> tuple[str, ...]:
-    if (
-        not isinstance(value, list)
-        or any(v not in HOLDERS for v in value)
-        or len(set(value)) != len(value)
-    ):
-        raise ScenarioError(
-            f"{where} must be a list of distinct names from {list(HOLDERS)}, "
-            f"got {value!r}"
-        )
-    return tuple(value)
-
-
-def _flag(value: Any, where: str) -> bool:
-    if not isinstance(value, bool):
-        raise ScenarioError(f"{where} must be true or false, got {value!r}")
-    return value
-
-
-def _vector(
-    value: Any, where: str, size: int = 3, bound: float = MAX_COORDINATE
-) -> tuple[float, ...]:
-    if not isinstance(value, list) or len(value) != size:
-        raise ScenarioError(f"{where} must be a list of {size} numbers, got {value!r}")
-    return tuple(
-        _number(v, f"{where}[{i}]", -bound, bound) for i, v in enumerate(value)
-    )
-
-
 def _end_effectors() -> tuple[str, ...]:
     return tuple(ee.name for ee in load_robot_config().end_effectors)
 
@@ -293,14 +169,14 @@ def _names(value: Any, where: str) -> tuple[str, ...]:
 def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
     """Validate a parsed TOML table into a :class:`Scenario`."""
     where = f"scenario '{name}'"
-    _keys(raw, _TOP_KEYS, where, {"description", "duration"})
+    keys(raw, _TOP_KEYS, where, {"description", "duration"})
     variants = load_robot_config().variants
     variant = raw.get("variant", "talos")
     if variant not in variants:
         raise ScenarioError(
             f"{where}.variant '{variant}' unknown; valid: {', '.join(variants)}"
         )
-    duration = _number(raw["duration"], f"{where}.duration", 0.1, 3600.0)
+    duration = number(raw["duration"], f"{where}.duration", 0.1, 3600.0)
     mode, gains = _controller(raw.get("controller", {}), f"{where}.controller")
     balancing, interacting = _contacts(raw.get("contacts", {}), f"{where}.contacts")
     objects = _objects(raw.get("objects", []), f"{where}.objects")
@@ -326,22 +202,20 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
 
 
 def _controller(ctrl: Any, where: str) -> tuple[str, dict[str, float]]:
-    _keys(ctrl, {"mode", "gains"}, where)
+    keys(ctrl, {"mode", "gains"}, where)
     mode = ctrl.get("mode", "giwc")
     if mode not in MODES:
         raise ScenarioError(f"{where}.mode '{mode}' unknown; valid: {', '.join(MODES)}")
     gains_raw = ctrl.get("gains", {})
     if not isinstance(gains_raw, dict):
         raise ScenarioError(f"{where}.gains must be a table")
-    gains = {
-        k: _number(v, f"{where}.gains.{k}", 0.0, 1e5) for k, v in gains_raw.items()
-    }
+    gains = {k: number(v, f"{where}.gains.{k}", 0.0, 1e5) for k, v in gains_raw.items()}
     return mode, gains
 
 
 def _contacts(contacts: Any, where: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """(balancing, interacting); the defaults: the feet balance, the rest interact."""
-    _keys(contacts, {"balancing", "interacting"}, where)
+    keys(contacts, {"balancing", "interacting"}, where)
     config = load_robot_config()
     feet = [ee.name for ee in config.end_effectors if ee.kind == "foot"]
     balancing = _names(contacts.get("balancing", feet), f"{where}.balancing")
@@ -368,28 +242,28 @@ def _objects(raw: Any, where: str) -> tuple[SceneObject, ...]:
 
 
 def _object(obj: Any, w: str) -> SceneObject:
-    _keys(obj, _OBJECT_KEYS, w, {"name", "size", "position"})
+    keys(obj, _OBJECT_KEYS, w, {"name", "size", "position"})
     oname = obj["name"]
     if not isinstance(oname, str) or not NAME_PATTERN.match(oname):
         raise ScenarioError(f"{w}.name must be lowercase letters, digits and '_'")
-    size = _vector(obj["size"], f"{w}.size", bound=10.0)
+    size = vector(obj["size"], f"{w}.size", bound=10.0)
     if min(size) <= 0:
         raise ScenarioError(f"{w}.size must be positive, got {size}")
     return SceneObject(
         name=oname,
         size=size,  # type: ignore[arg-type]
-        position=_vector(obj["position"], f"{w}.position"),  # type: ignore[arg-type]
-        mass=_number(obj.get("mass", 1.0), f"{w}.mass", 1e-3, 1000.0),
-        friction=_number(obj.get("friction", 0.8), f"{w}.friction", 0.0, 5.0),
-        fixed=_flag(obj.get("fixed", False), f"{w}.fixed"),
-        attached_to=_holders(obj.get("attached_to", []), f"{w}.attached_to"),
-        robot_collision=_flag(obj.get("robot_collision", True), f"{w}.robot_collision"),
+        position=vector(obj["position"], f"{w}.position"),  # type: ignore[arg-type]
+        mass=number(obj.get("mass", 1.0), f"{w}.mass", 1e-3, 1000.0),
+        friction=number(obj.get("friction", 0.8), f"{w}.friction", 0.0, 5.0),
+        fixed=flag(obj.get("fixed", False), f"{w}.fixed"),
+        attached_to=holders(obj.get("attached_to", []), f"{w}.attached_to"),
+        robot_collision=flag(obj.get("robot_collision", True), f"{w}.robot_collision"),
         floor_friction=(
-            _number(obj["floor_friction"], f"{w}.floor_friction", 0.0, 5.0)
+            number(obj["floor_friction"], f"{w}.floor_friction", 0.0, 5.0)
             if "floor_friction" in obj
             else None
         ),
-        rgba=_vector(obj.get("rgba", [0.55, 0.42, 0.3, 1.0]), f"{w}.rgba", 4, 1.0),  # type: ignore[arg-type]
+        rgba=vector(obj.get("rgba", [0.55, 0.42, 0.3, 1.0]), f"{w}.rgba", 4, 1.0),  # type: ignore[arg-type]
     )
 
 
@@ -398,20 +272,20 @@ def _event(ev: Any, w: str, duration: float, movable: tuple[str, ...]) -> Event:
         raise ScenarioError(f"{w}.action must be one of {', '.join(_ACTION_KEYS)}")
     name = ev["action"]
     required, optional = _ACTION_KEYS[name]
-    _keys(ev, {"time", "action"} | required | optional, w, {"time"} | required)
-    t = _number(ev["time"], f"{w}.time", 0.0, duration)
+    keys(ev, {"time", "action"} | required | optional, w, {"time"} | required)
+    t = number(ev["time"], f"{w}.time", 0.0, duration)
     return Event(t, _ACTION_PARSERS[name](ev, w, movable))
 
 
 def _force_action(ev: dict, w: str, movable: tuple[str, ...]) -> ForceAction:
     return ForceAction(
         body=str(ev["body"]),
-        force=_vector(ev["force"], f"{w}.force", bound=2500.0),  # type: ignore[arg-type]
-        point=_vector(ev["point"], f"{w}.point", bound=1.0) if "point" in ev else None,  # type: ignore[arg-type]
-        duration=_number(ev["duration"], f"{w}.duration", 1e-3, 3600.0)
+        force=vector(ev["force"], f"{w}.force", bound=2500.0),  # type: ignore[arg-type]
+        point=vector(ev["point"], f"{w}.point", bound=1.0) if "point" in ev else None,  # type: ignore[arg-type]
+        duration=number(ev["duration"], f"{w}.duration", 1e-3, 3600.0)
         if "duration" in ev
         else None,
-        ramp=_number(ev.get("ramp", 0.0), f"{w}.ramp", 0.0, 60.0),
+        ramp=number(ev.get("ramp", 0.0), f"{w}.ramp", 0.0, 60.0),
     )
 
 
@@ -421,8 +295,8 @@ def _move_action(ev: dict, w: str, movable: tuple[str, ...]) -> MoveAction:
     key = "target" if "target" in ev else "offset"
     return MoveAction(
         end_effector=_names([ev["end_effector"]], f"{w}.end_effector")[0],
-        duration=_number(ev["duration"], f"{w}.duration", 1e-3, 600.0),
-        **{key: _vector(ev[key], f"{w}.{key}")},  # type: ignore[arg-type]
+        duration=number(ev["duration"], f"{w}.duration", 1e-3, 600.0),
+        **{key: vector(ev[key], f"{w}.{key}")},  # type: ignore[arg-type]
     )
 
 
@@ -439,7 +313,7 @@ def _attach_action(ev: dict, w: str, movable: tuple[str, ...]) -> AttachAction:
             f"{w}.object must be a movable object of this scenario: "
             f"{', '.join(movable) or 'none'}"
         )
-    to = _holders(ev["to"], f"{w}.to") if ev["action"] == "attach" else ()
+    to = holders(ev["to"], f"{w}.to") if ev["action"] == "attach" else ()
     return AttachAction(ev["object"], to)
 
 
@@ -458,19 +332,11 @@ _ACTION_PARSERS = {
     "attach": _attach_action,
     "release": _attach_action,
 }
-_ACTION_NAMES: dict[type, str] = {
-    ForceAction: "force",
-    ClearForcesAction: "clear_forces",
-    MoveAction: "move",
-    SwitchAction: "switch",
-    ModeAction: "mode",
-    AttachAction: "attach",
-}
 
 
 def _posture(raw: Any, where: str) -> dict[str, float]:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where} must be a table of joint angles")
     return {
-        str(k): _number(v, f"{where}.{k}", -math.pi, math.pi) for k, v in raw.items()
+        str(k): number(v, f"{where}.{k}", -math.pi, math.pi) for k, v in raw.items()
     }

@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import logging
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future
 from typing import Any, TypeVar
 
 import mujoco
@@ -32,6 +30,7 @@ from server.control.balance_controller import BalanceGains
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels, load_models
 from server.scenarios.loading import Scenario, load_scenario
+from server.sim.command_queue import CommandQueue
 from server.sim.commands import Command
 from server.sim.contacts import ContactTracker
 from server.sim.events import EndEffectorMoves, ScenarioScript
@@ -84,8 +83,7 @@ class Simulation:
         self.auto_reset = auto_reset
         """Reset this many simulated seconds after a fall; None = never."""
         self.faults = FaultLog()
-        self._commands: queue.SimpleQueue[tuple[Callable[[Simulation], Any], Future]]
-        self._commands = queue.SimpleQueue()
+        self._commands = CommandQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.pacer = Pacer(realtime_factor)
@@ -115,6 +113,9 @@ class Simulation:
             s.model, s.data, s.feet, s.robot_geom, s.foot_geom, s.map.root_qadr
         )
         self.forces = ForceSet(s.model, s.robot_bodies, s.body_aliases)
+        # parts of the scene that headless runs and tests read
+        self.dynamics, self.map, self.feet = s.dynamics, s.map, s.feet
+        self.attachments, self.effort_limits = s.attachments, s.effort_limits
         self._description = None
 
     # --- the handle (server/sim/handle.py) ---------------------------------------
@@ -167,9 +168,7 @@ class Simulation:
         """
         if not self.running:
             return command(self)
-        future: Future = Future()
-        self._commands.put((command, future))
-        return future.result(timeout)
+        return self._commands.call(command, timeout)
 
     # --- what commands do (run in the simulation thread) --------------------------
     def reset(self) -> None:
@@ -192,27 +191,6 @@ class Simulation:
         s.tau[:] = 0.0
         self._reanchor()
         self._publish()
-
-    # read-only views of the scene (headless runs and tests)
-    @property
-    def dynamics(self) -> Any:
-        return self.scene.dynamics
-
-    @property
-    def map(self) -> Any:
-        return self.scene.map
-
-    @property
-    def feet(self) -> tuple[str, ...]:
-        return self.scene.feet
-
-    @property
-    def attachments(self) -> Any:
-        return self.scene.attachments
-
-    @property
-    def effort_limits(self) -> Any:
-        return self.scene.effort_limits
 
     @property
     def target_rtf(self) -> float:
@@ -345,20 +323,8 @@ class Simulation:
         log.info("Simulation thread stopped at t = %.3f s", self.data.time)
 
     def _drain_commands(self) -> None:
-        while True:
-            try:
-                command, future = self._commands.get_nowait()
-            except queue.Empty:
-                return
-            if not future.set_running_or_notify_cancel():
-                continue
-            try:
-                result = command(self)
-            except Exception as exc:  # handed back to the caller, loop goes on
-                future.set_exception(exc)
-            else:
-                self._publish()  # the caller reads the state its command made
-                future.set_result(result)
+        # the caller reads the state its command made: publish before answering
+        self._commands.drain(self, self._publish)
 
     def _tick(self, publish: bool = True) -> None:
         s = self.scene
