@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from server.core.access_token import validate_token
 from server.core.errors import BalanceLabError
-from server.robot.model_loading import load_robot_config
+from server.robot.config import load_robot_config
 from server.scenarios.loading import DEFAULT_SCENARIO, scenario_names
 
 if TYPE_CHECKING:  # the simulation process imports this module again (spawn): the

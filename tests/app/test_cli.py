@@ -18,6 +18,15 @@ from tests.conftest import free_port
 from tests.sim_helpers import process_alive, wait_until
 
 
+HEAVY = {"libmujoco", "libpinocchio"}
+
+
+def loaded_libraries(pid: int) -> set[str]:
+    """Which of HEAVY the process ``pid`` has mapped (its shared libraries)."""
+    maps = Path(f"/proc/{pid}/maps").read_text()
+    return {name for name in HEAVY if name in maps}
+
+
 def port_is_free(port: int) -> bool:
     """Can a restarted server listen here? (Servers set SO_REUSEADDR, so sockets
     left in TIME_WAIT by closed connections do not count as occupying the port.)"""
@@ -71,6 +80,10 @@ def test_starts_serves_and_stops(sig: signal.Signals) -> None:
                 assert sock.connect_ex((host_ip, api)) != 0
         children = process_tree(proc.pid)[1:]
         assert simulation_children(children), "the simulation runs in a child"
+        # the view and the API get what they draw as data: no simulator or robot
+        # model library is loaded in the server's own process, only in the child
+        assert loaded_libraries(proc.pid) & HEAVY == set()
+        assert loaded_libraries(simulation_children(children)[0]) & HEAVY == HEAVY
         started = time.monotonic()
         # to the whole group, as Ctrl-C at a terminal or a service manager sends it:
         # the simulation process ignores it and the server stops it
