@@ -63,14 +63,22 @@ from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
-import numpy.typing as npt
 import piqp
-from scipy.spatial import ConvexHull, QhullError
 
 from server.control.qp_active_set import ActiveSetShortcut
+from server.control.wrench_qp_matrices import (
+    ContactRows,
+    GraspMaps,
+    NullSpaceProblem,
+    RelaxedProblem,
+    grasp_maps,
+    null_space_problem,
+    piqp_solver,
+    relaxed_problem,
+    stack_contact_rows,
+)
 from server.core.types import FloatArray
 
-IntArray = npt.NDArray[np.intp]
 QPStatus = Literal["ok", "relaxed", "failed", "no_contacts"]
 
 _SOLVED = piqp.PIQP_SOLVED
@@ -129,7 +137,8 @@ class WrenchDistributionQP:
     the null space of (5), solved every tick, and the relaxed one (L1 slack on
     eq. 5), solved only on the ticks where piqp reports the hard one infeasible or
     fails. A feasible tick costs one small QP (6ψ − 6 variables, no equality); an
-    infeasible one costs both.
+    infeasible one costs both. The matrices of a contact set are built by
+    server/control/wrench_qp_matrices.py.
     """
 
     def __init__(self, weights: QPWeights = QPWeights()) -> None:
@@ -137,10 +146,28 @@ class WrenchDistributionQP:
         self.contacts: tuple[ContactConstraint, ...] = ()
         self._hard: piqp.DenseSolver | None = None
         self._relaxed: piqp.DenseSolver | None = None
+        self._q_diag = np.zeros(0)
+        """Diagonal of Q (eq. 4) at full shares (6ψ,)."""
+        self._shares = np.ones(0)
+        """Share of its wrench set per contact (set_shares)."""
+        self._solvers_stale = False
+        """set_shares changed P (and h) since the solvers last got them."""
+        self._rows: ContactRows | None = None
+        self._maps: GraspMaps | None = None
+        self._null_space: NullSpaceProblem | None = None
+        self._relaxed_problem: RelaxedProblem | None = None
+        self._shortcut = ActiveSetShortcut()
 
     @property
     def num_contacts(self) -> int:
         return len(self.contacts)
+
+    @property
+    def weights_diagonal(self) -> FloatArray:
+        """(6ψ,) diagonal of Q in eq. (4) at full shares (a read-only view)."""
+        view = self._q_diag.view()
+        view.flags.writeable = False
+        return view
 
     def set_contacts(self, contacts: Sequence[ContactConstraint]) -> None:
         """New contact set: rebuild the problems and ``setup`` fresh solvers."""
@@ -150,127 +177,29 @@ class WrenchDistributionQP:
             self._hard = self._relaxed = None
             return
         w = self.weights
-        nf = 6 * psi
         q_diag = np.tile([w.force] * 3 + [w.moment] * 3, psi)
         self._q_diag = q_diag
-        rows = sum(c.a_world.shape[0] for c in self.contacts)
-        g_f = np.zeros((rows, nf))
-        h_u = np.zeros(rows)
-        r = 0
-        for k, contact in enumerate(self.contacts):
-            nr = contact.a_world.shape[0]
-            g_f[r : r + nr, 6 * k : 6 * k + 6] = contact.a_world
-            h_u[r : r + nr] = contact.b
-            r += nr
-        h_l = np.full(rows, -np.inf)
-        self._h_u_base = h_u.copy()
-        self._h_u = h_u
-        self._row_ranges = []
-        r = 0
-        for contact in self.contacts:
-            self._row_ranges.append((r, r + contact.a_world.shape[0]))
-            r += contact.a_world.shape[0]
         self._shares = np.ones(psi)
-        self._row_contact = np.repeat(
-            np.arange(psi), [c.a_world.shape[0] for c in self.contacts]
-        )
-        """(rows,) the contact of each contact-model row."""
         self._solvers_stale = False
-        """set_shares changed P (and h_u) since the solvers last got them."""
-        self._positions = np.array([c.position for c in self.contacts])
-        self._grasp = np.zeros((6, nf))
-        for k in range(psi):
-            self._grasp[:, 6 * k : 6 * k + 6] = np.eye(6)
-        self._force_selector = np.zeros((3, nf))
-        for k, position in enumerate(self._positions):
-            self._force_selector[:, 6 * k : 6 * k + 3] = np.eye(3)
-            px, py, pz = position
-            self._grasp[3:, 6 * k : 6 * k + 3] = [
-                [0, -pz, py],
-                [pz, 0, -px],
-                [-py, px, 0],
-            ]
-        self._moment_rows_at_origin = self._grasp[3:].copy()
-        self._moment_shift = np.zeros((3, nf))
-        self._skew_com = np.zeros((3, 3))
-        self._b = np.zeros(6)
-
-        # G(x_c) is affine in the CoM: vec(G(x_c)) = vec(G(0)) + S_c x_c, with vec in
-        # column-major order (the solver's), so a tick writes A with two numpy calls.
-        self._a_at_zero = self._column_major(self.grasp_matrix(np.zeros(3)))
-        self._a_slope = np.column_stack(
-            [
-                self._column_major(self.grasp_matrix(e)) - self._a_at_zero
-                for e in np.eye(3)
-            ]
-        )
-        self._a_shift = np.zeros(self._a_at_zero.shape)
-        self.grasp_matrix(np.zeros(3))
-        self._a_current = np.zeros((6, nf), order="F")  # G(x_c), the relaxed A
-        self._a_current_flat = self._a_current.T.reshape(-1)  # a view, column-major
-        assert np.shares_memory(self._a_current_flat, self._a_current)
-        # hard problem in the null space of (5): x = z, F = K w₀ + N z. A contact
-        # whose moment rows admit only τ = 0 (a point contact) adds τ_k = 0 to the
-        # equalities; its moment-only rows are then implied and dropped: no
-        # degenerate bundle of tight rows.
-        grasp_at_origin = self._moment_rows_at_origin  # (3, nf) moment rows of G₀
-        equalities = [self._force_selector, grasp_at_origin]
-        kept = np.ones(rows, dtype=bool)
-        for k, (r0, r1) in enumerate(self._row_ranges):
-            a, b = self.contacts[k].a_world, self.contacts[k].b
-            moment_only = (np.abs(a[:, :3]).max(axis=1) == 0.0) & (b == 0.0)
-            if _only_zero_moment(a[moment_only, 3:]):
-                zero_moment = np.zeros((3, nf))
-                zero_moment[:, 6 * k + 3 : 6 * k + 6] = np.eye(3)
-                equalities.append(zero_moment)
-                kept[r0:r1] &= ~moment_only
-        a_eq = np.vstack(equalities)
-        _, sv, vt = np.linalg.svd(a_eq)
-        assert sv[-1] > 1e-9, "the equalities are independent"
-        n_eq = a_eq.shape[0]
-        self._null = np.ascontiguousarray(vt[n_eq:].T)  # N (nf, nf − n_eq)
-        self._a_eq = a_eq
-        self._kept = np.flatnonzero(kept)
-        self._c_rows = np.ascontiguousarray(g_f[self._kept])
-        self._h_kept = h_u[self._kept]
-        self._c_null = np.asfortranarray(self._c_rows @ self._null)  # C N
-        self._w0_and_one = np.zeros(7)
-        """(w₀, 1): the tick map's argument."""
-        self._w0_and_one[6] = 1.0
-        self._w0 = self._w0_and_one[:6]
-        self._h_z = np.zeros(len(self._kept))
-        self._h_shift = np.zeros(len(self._kept))
-        self._forces = np.zeros(nf)
+        rows = self._rows = stack_contact_rows(self.contacts)
+        maps = self._maps = grasp_maps(np.array([c.position for c in self.contacts]))
+        null_space = self._null_space = null_space_problem(self.contacts, rows, maps)
         self._shortcut = ActiveSetShortcut()
-        nz = nf - n_eq
         self._reduce(q_diag)
-        self._hard = _solver(
-            self._p_null,
-            np.zeros(nz),
+        self._hard = piqp_solver(
+            null_space.p_null,  # type: ignore[arg-type]
+            np.zeros(null_space.null.shape[1]),
             None,
             None,
-            self._c_null,
-            np.full(len(self._kept), -np.inf),
-            self._h_kept,
+            null_space.c_null,
+            np.full(len(null_space.kept), -np.inf),
+            null_space.kept_bound,
             None,
         )
-        # relaxed problem: x = (F, s⁺, s⁻), G F + s⁺ − s⁻ = w_des, s ≥ 0
-        n = nf + 12
-        p = np.zeros((n, n))
-        p[:nf, :nf] = np.diag(q_diag)
-        c = np.zeros(n)
         slack_weights = np.array([w.slack_force_xy] * 2 + [w.slack] * 4)
-        c[nf:] = np.tile(slack_weights, 2)
-        self._a_relaxed = np.zeros((6, n), order="F")
-        self._a_relaxed[:, :nf] = self._grasp
-        self._a_relaxed[:, nf : nf + 6] = np.eye(6)
-        self._a_relaxed[:, nf + 6 :] = -np.eye(6)
-        g = np.zeros((rows, n))
-        g[:, :nf] = g_f
-        x_l = np.full(n, -np.inf)
-        x_l[nf:] = 0.0
-        self._relaxed = _solver(p, c, self._a_relaxed, self._b, g, h_l, h_u, x_l)
-        self._p_relaxed = np.asfortranarray(p)
+        self._relaxed_problem, self._relaxed = relaxed_problem(
+            q_diag, slack_weights, rows, maps
+        )
 
     def set_shares(
         self, shares: FloatArray, keep_min: FloatArray | None = None
@@ -284,16 +213,18 @@ class WrenchDistributionQP:
         shares = np.asarray(shares, dtype=float)
         if np.array_equal(shares, self._shares) or self._hard is None:
             return
+        rows, null_space = self._rows, self._null_space
+        relaxed = self._relaxed_problem
+        assert rows is not None and null_space is not None and relaxed is not None
         # keep_min[k]: contact k is joining: it keeps its wrench set (and so its
         # minimum normal force: a hand keeps pressing) and only its weight changes
         self._shares = shares.copy()
-        # a joining contact keeps its set; only its weight grows
         scale = shares if keep_min is None else np.where(keep_min, 1.0, shares)
-        np.multiply(self._h_u_base, scale[self._row_contact], out=self._h_u)
-        self._h_kept[:] = self._h_u[self._kept]
+        np.multiply(rows.base_bound, scale[rows.contact], out=rows.bound)
+        null_space.kept_bound[:] = rows.bound[null_space.kept]
         diag = self._q_diag / np.repeat(shares, 6) ** 2
         nf = 6 * self.num_contacts
-        self._p_relaxed[np.arange(nf), np.arange(nf)] = diag
+        relaxed.p[np.arange(nf), np.arange(nf)] = diag
         self._reduce(diag)  # new Q: the shortcut refactors its guess
         # the solvers get the new P (and h_u) only before they next solve: while
         # contacts switch the shares change every tick, piqp runs on few of them
@@ -301,17 +232,11 @@ class WrenchDistributionQP:
 
     def _reduce(self, q_diag: FloatArray) -> None:
         """The null-space problem's matrices for the weights Q = diag(q_diag)."""
-        a_eq, null = self._a_eq, self._null
-        q_inv_at = a_eq.T / q_diag[:, None]
-        # the Q-weighted minimum-norm solution of (5) and τ_k = 0: only the w₀
-        # columns matter (the zero moments have a zero right-hand side)
-        self._k_min_norm = np.ascontiguousarray(
-            (q_inv_at @ np.linalg.inv(a_eq @ q_inv_at))[:, :6]
-        )  # K (nf, 6)
-        self._c_k = np.ascontiguousarray(self._c_rows @ self._k_min_norm)  # C K
-        self._p_null = np.asfortranarray(null.T @ (q_diag[:, None] * null))
+        ns = self._null_space
+        assert ns is not None
+        ns.reduce(q_diag)
         self._shortcut.set_problem(
-            self._p_null, self._c_null, self._c_k, self._h_kept, self._k_min_norm, null
+            ns.p_null, ns.c_null, ns.c_k, ns.kept_bound, ns.k_min_norm, ns.null
         )
 
     def grasp_matrix(self, com: FloatArray) -> FloatArray:
@@ -319,20 +244,10 @@ class WrenchDistributionQP:
 
         The moment rows are [p_k − x_c]× = [p_k]× − [x_c]× on each force block, so
         G(x_c) = G(0) − [x_c]× S with S (3, 6ψ) selecting the force components.
+        A workspace, overwritten by the next call.
         """
-        x, y, z = com
-        skew = self._skew_com
-        skew[0, 1], skew[0, 2], skew[1, 0] = -z, y, z
-        skew[1, 2], skew[2, 0], skew[2, 1] = -x, -y, x
-        np.dot(skew, self._force_selector, out=self._moment_shift)
-        np.subtract(
-            self._moment_rows_at_origin, self._moment_shift, out=self._grasp[3:]
-        )
-        return self._grasp
-
-    @staticmethod
-    def _column_major(matrix: FloatArray) -> FloatArray:
-        return np.asfortranarray(matrix).T.reshape(-1).copy()
+        assert self._maps is not None, "set_contacts first"
+        return self._maps.at(com)
 
     def default_distribution(
         self, grasp: FloatArray, wrench_at_com: FloatArray
@@ -342,8 +257,11 @@ class WrenchDistributionQP:
         return q_inv_gt @ np.linalg.solve(grasp @ q_inv_gt, wrench_at_com)
 
     def solve(self, com: FloatArray, wrench_at_com: FloatArray) -> QPResult:
-        """Balancing wrenches for CoM x_c (3,) [m], w_des (6,) [N, N·m] at the CoM."""
-        psi = self.num_contacts
+        """Balancing wrenches for CoM x_c (3,) [m], w_des (6,) [N, N·m] at the CoM.
+
+        The last active set first (no solver), then the hard problem, then the
+        relaxed one (module docstring).
+        """
         if self._hard is None or self._relaxed is None:
             return QPResult(
                 np.zeros((0, 6)),
@@ -352,14 +270,14 @@ class WrenchDistributionQP:
                 0.0,
                 0,
             )
-        nf = 6 * psi
         start = time.perf_counter()
+        null_space = self._null_space
+        assert null_space is not None
         # w₀ = T(x_c)⁻¹ w_des: the same wrench with its moment at the world origin,
         # move_moment_point written out in floats (0.3 µs; the call costs 2 µs)
         cx, cy, cz = com.tolist()
         fx, fy, fz, mx, my, mz = wrench_at_com.tolist()
-        w0 = self._w0
-        w0[:] = (
+        null_space.w0[:] = (
             fx,
             fy,
             fz,
@@ -367,40 +285,67 @@ class WrenchDistributionQP:
             my + cz * fx - cx * fz,
             mz + cx * fy - cy * fx,
         )
-        known = self._shortcut.solution(self._w0_and_one)
+        known = self._shortcut.solution(null_space.w0_and_one)
         if known is not None:  # the last tick's active set is still optimal
             elapsed = (time.perf_counter() - start) * 1e6
             return QPResult(known.copy(), "ok", 0.0, elapsed, 0)
-        h_z = self._h_z
-        np.dot(self._c_k, w0, out=self._h_shift)
-        np.subtract(self._h_kept, self._h_shift, out=h_z)  # h − C K w₀
-        hard = self._hard
-        relaxed = self._relaxed
+        result, iterations = self._solve_hard(null_space, start)
+        if result is not None:
+            return result
+        return self._solve_relaxed(com, wrench_at_com, start, iterations)
+
+    def _solve_hard(
+        self, null_space: NullSpaceProblem, start: float
+    ) -> tuple[QPResult | None, int]:
+        """piqp on the null-space problem: the result (None if piqp found it
+        infeasible or failed) and piqp's iterations."""
+        hard, relaxed = self._hard, self._relaxed
+        assert hard is not None and relaxed is not None
+        h_z = null_space.h_z
+        np.dot(null_space.c_k, null_space.w0, out=null_space.h_shift)
+        np.subtract(null_space.kept_bound, null_space.h_shift, out=h_z)  # h − C K w₀
         if self._solvers_stale:  # new shares since the last solve
-            hard.update(P=self._p_null)
-            relaxed.update(P=self._p_relaxed, h_u=self._h_u)
+            assert self._rows is not None and self._relaxed_problem is not None
+            hard.update(P=null_space.p_null)
+            relaxed.update(P=self._relaxed_problem.p, h_u=self._rows.bound)
             self._solvers_stale = False
         hard.update(h_u=h_z)
         status = hard.solve()
         result = hard.result
         z = result.x
         iterations = int(result.info.iter)
-        if status == _SOLVED and math.isfinite(float(z.sum())):
-            slack = h_z - self._c_null @ z
-            self._shortcut.take(np.flatnonzero(slack < ACTIVE_TOLERANCE))
-            forces = self._forces
-            np.dot(self._k_min_norm, w0, out=forces)
-            forces += self._null @ z  # F = K w₀ + N z
-            elapsed = (time.perf_counter() - start) * 1e6
-            return QPResult(
-                forces.reshape(psi, 6).copy(), "ok", 0.0, elapsed, iterations
-            )
-        np.dot(self._a_slope, com, out=self._a_shift)
-        np.add(self._a_at_zero, self._a_shift, out=self._a_current_flat)  # G(x_c)
-        grasp = self._a_current
-        self._b[:] = wrench_at_com
-        self._a_relaxed[:, :nf] = grasp
-        relaxed.update(A=self._a_relaxed, b=self._b)
+        if status != _SOLVED or not math.isfinite(float(z.sum())):
+            return None, iterations
+        slack = h_z - null_space.c_null @ z
+        self._shortcut.take(np.flatnonzero(slack < ACTIVE_TOLERANCE))
+        forces = null_space.forces
+        np.dot(null_space.k_min_norm, null_space.w0, out=forces)
+        forces += null_space.null @ z  # F = K w₀ + N z
+        elapsed = (time.perf_counter() - start) * 1e6
+        psi = self.num_contacts
+        return (
+            QPResult(forces.reshape(psi, 6).copy(), "ok", 0.0, elapsed, iterations),
+            iterations,
+        )
+
+    def _solve_relaxed(
+        self,
+        com: FloatArray,
+        wrench_at_com: FloatArray,
+        start: float,
+        iterations: int,
+    ) -> QPResult:
+        """piqp on the relaxed problem; F_def if even that fails."""
+        maps, problem, relaxed = self._maps, self._relaxed_problem, self._relaxed
+        assert maps is not None and problem is not None and relaxed is not None
+        psi = self.num_contacts
+        nf = 6 * psi
+        np.dot(maps.slope, com, out=maps.shift)
+        np.add(maps.at_zero, maps.shift, out=maps.current_flat)  # G(x_c)
+        grasp = maps.current
+        problem.b[:] = wrench_at_com
+        problem.a[:, :nf] = grasp
+        relaxed.update(A=problem.a, b=problem.b)
         status = relaxed.solve()
         result = relaxed.result
         x = result.x
@@ -418,47 +363,3 @@ class WrenchDistributionQP:
         return QPResult(
             x[:nf].reshape(psi, 6).copy(), status_text, slack_norm, elapsed, iterations
         )
-
-
-def _only_zero_moment(rows: FloatArray) -> bool:
-    """Do homogeneous rows (k, 3) on a moment admit only τ = 0 ({τ: Aτ ≤ 0} = {0})?
-
-    True iff the rows positively span R³: the origin strictly inside their hull.
-    """
-    if len(rows) < 4:
-        return False
-    try:
-        hull = ConvexHull(rows)
-    except QhullError:  # flat or degenerate: they do not span
-        return False
-    return bool(np.all(hull.equations[:, -1] < -1e-9))
-
-
-def _solver(
-    p: FloatArray,
-    c: FloatArray,
-    a: FloatArray | None,
-    b: FloatArray | None,
-    g: FloatArray,
-    h_l: FloatArray,
-    h_u: FloatArray,
-    x_l: FloatArray | None,
-) -> piqp.DenseSolver:
-    solver = piqp.DenseSolver()
-    solver.settings.verbose = False
-    solver.settings.preconditioner_reuse_on_update = True
-    solver.settings.max_iter = 60
-    # The duality-gap test adds ~3 interior-point iterations for a 1e-5 N gain.
-    solver.settings.check_duality_gap = False
-    solver.setup(
-        np.asfortranarray(p),
-        c,
-        None if a is None else np.asfortranarray(a),
-        b,
-        np.asfortranarray(g),
-        h_l,
-        h_u,
-        x_l,
-        None,
-    )
-    return solver

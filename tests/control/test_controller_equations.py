@@ -118,7 +118,7 @@ def test_tick_matches_the_equations(sim: Simulation) -> None:
 def full_space_qp(qp: WrenchDistributionQP, com, w_des, shares) -> np.ndarray:
     """Eq. (4)-(6) as written: x = F, the equality (5) at the CoM, c = −Q F_def."""
     grasp = qp.grasp_matrix(com).copy()
-    q_diag = qp._q_diag / np.repeat(shares, 6) ** 2
+    q_diag = qp.weights_diagonal / np.repeat(shares, 6) ** 2
     rows = [
         np.kron(np.eye(len(shares))[k], c.a_world) for k, c in enumerate(qp.contacts)
     ]

@@ -78,12 +78,9 @@ def test_one_field_per_key_and_the_same_dict(ctrl: BalanceController) -> None:
 
 
 def test_a_failed_tick_is_reported(ctrl: BalanceController) -> None:
-    def broken(q, v):
-        raise RuntimeError("boom")
-
-    ctrl._compute = broken  # type: ignore[method-assign]
-    with pytest.raises(RuntimeError, match="boom"):
-        tick(ctrl)
+    tick(ctrl)
+    with pytest.raises(ValueError):  # a configuration of the wrong size
+        ctrl.compute(np.zeros(3), np.zeros(ctrl.dyn.nv))
     assert ctrl.info() == {"mode": "giwc", "qp_status": "error"}
     assert not ctrl.diagnostics().ticked
 

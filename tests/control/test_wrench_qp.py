@@ -60,7 +60,7 @@ def check_solution(qp: WrenchDistributionQP, contacts, com, w_des, forces) -> No
 def hard_cost_slsqp(qp: WrenchDistributionQP, contacts, com, w_des) -> float:
     grasp = qp.grasp_matrix(com).copy()
     f_def = qp.default_distribution(grasp, w_des)
-    q = qp._q_diag
+    q = qp.weights_diagonal
     a = np.zeros((0, grasp.shape[1]))
     rows = []
     for k, c in enumerate(contacts):
@@ -93,7 +93,7 @@ def hard_cost_slsqp(qp: WrenchDistributionQP, contacts, com, w_des) -> float:
 
 
 def cost(qp, f, f_def) -> float:
-    return float(0.5 * np.sum(qp._q_diag * (f.ravel() - f_def) ** 2))
+    return float(0.5 * np.sum(qp.weights_diagonal * (f.ravel() - f_def) ** 2))
 
 
 CASES = {
