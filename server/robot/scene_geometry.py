@@ -120,13 +120,7 @@ def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
         for b in range(1, model.nbody)
         if model.body_jntnum[b] > 0 or model.body_parentid[b] == 0
     ]
-    anchor = {}  # body -> (moving ancestor, (4, 4) pose in it)
-    for b in range(1, model.nbody):
-        if b in moving:
-            anchor[b] = (b, np.eye(4))
-        else:
-            parent_anchor, to_parent = anchor[model.body_parentid[b]]
-            anchor[b] = (parent_anchor, to_parent @ _local_transform(model, b))
+    anchor = _anchors(model, moving)
     geometry: dict[int, tuple[list[trimesh.Trimesh], list[FloatArray]]] = {
         b: ([], []) for b in moving
     }
@@ -145,16 +139,7 @@ def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
         in_robot = _is_descendant(model, b, robot_root)
         prefix = names[parent] or ("/robot" if in_robot else "/objects")
         names[b] = f"{prefix}/b{b}"
-        meshes, colors = geometry[b]
-        vertices = faces = None
-        rgb = np.full(3, 0.5)
-        if meshes:
-            merged = trimesh.util.concatenate(meshes)
-            vertices = np.asarray(merged.vertices, dtype=np.float32)
-            faces = np.asarray(merged.faces, dtype=np.int32)
-            rgb = np.clip(np.mean(colors, axis=0), 0.0, 1.0)
-            if in_robot and np.all(rgb > 0.45):  # keep TALOS's contrast readable
-                rgb = 0.85 * rgb
+        vertices, faces, rgb = _merged(*geometry[b], in_robot)
         out.append(
             BodyNode(
                 b,
@@ -168,6 +153,35 @@ def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
             )
         )
     return out
+
+
+def _anchors(
+    model: mujoco.MjModel, moving: list[int]
+) -> dict[int, tuple[int, FloatArray]]:
+    """Body -> (its moving ancestor, its constant (4, 4) pose in that body)."""
+    anchor: dict[int, tuple[int, FloatArray]] = {}
+    for b in range(1, model.nbody):
+        if b in moving:
+            anchor[b] = (b, np.eye(4))
+        else:
+            parent_anchor, to_parent = anchor[model.body_parentid[b]]
+            anchor[b] = (parent_anchor, to_parent @ _local_transform(model, b))
+    return anchor
+
+
+def _merged(
+    meshes: list[trimesh.Trimesh], colors: list[FloatArray], in_robot: bool
+) -> tuple[npt.NDArray[np.float32] | None, npt.NDArray[np.int32] | None, FloatArray]:
+    """One body's meshes as one (vertices, faces) and their mean colour (RGB 0–1)."""
+    if not meshes:
+        return None, None, np.full(3, 0.5)
+    merged = trimesh.util.concatenate(meshes)
+    vertices = np.asarray(merged.vertices, dtype=np.float32)
+    faces = np.asarray(merged.faces, dtype=np.int32)
+    rgb = np.clip(np.mean(colors, axis=0), 0.0, 1.0)
+    if in_robot and np.all(rgb > 0.45):  # keep TALOS's contrast readable
+        rgb = 0.85 * rgb
+    return vertices, faces, rgb
 
 
 def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:

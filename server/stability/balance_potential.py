@@ -265,6 +265,39 @@ class BalancePotential:
 
     # -- eq. (16) --
 
+    def _argmin_start(self, initial_com_xy: npt.ArrayLike | None) -> FloatArray | None:
+        """``initial_com_xy`` if strictly feasible, else the Chebyshev centre of the
+        feasible CoM region; None when that region is empty (or too thin)."""
+        if initial_com_xy is not None:
+            c0 = np.asarray(initial_com_xy, dtype=float)
+            if c0.shape == (2,) and np.all(np.isfinite(c0)) and self.margin(c0) > 0:
+                return c0
+        length = self.giwc.characteristic_length
+        start, radius = chebyshev_center(
+            -self._G, self._offsets(), radius_cap=1e3 * length
+        )
+        if not radius > 1e-12 * length or self.margin(start) <= 0.0:
+            return None
+        return start
+
+    def _damped_step(
+        self, c: FloatArray, step: FloatArray, val: float, decrement: float
+    ) -> FloatArray | None:
+        """c + α step: α ≤ 1 keeps every d_i > 0 (99 % of the way to the nearest
+        face), halved until H decreases enough (Armijo); None when α underflows."""
+        slope = self._G @ step
+        d = self.face_distances(c)
+        shrinking = slope < 0.0
+        alpha = 1.0
+        if np.any(shrinking):
+            alpha = min(1.0, 0.99 * float(np.min(-d[shrinking] / slope[shrinking])))
+        while alpha > 1e-16:
+            trial = c + alpha * step
+            if self.evaluate(trial).value <= val - 0.25 * alpha * decrement:
+                return trial
+            alpha *= 0.5
+        return None
+
     def argmin(
         self,
         initial_com_xy: npt.ArrayLike | None = None,
@@ -278,19 +311,11 @@ class BalancePotential:
         decrement λ²/2 ≤ tolerance·H. ``converged`` is False if the iteration limit
         is hit or H keeps decreasing without bound (unbounded region).
         """
-        start = None
-        if initial_com_xy is not None:
-            c0 = np.asarray(initial_com_xy, dtype=float)
-            if c0.shape == (2,) and np.all(np.isfinite(c0)) and self.margin(c0) > 0:
-                start = c0
+        start = self._argmin_start(initial_com_xy)
+        if start is None:
+            return ArgminResult(False, False, None, math.inf, -math.inf, None, 0)
         length = self.giwc.characteristic_length
         ref_xy = self.giwc.reference_point[:2]
-        if start is None:
-            start, radius = chebyshev_center(
-                -self._G, self._offsets(), radius_cap=1e3 * length
-            )
-            if not radius > 1e-12 * length or self.margin(start) <= 0.0:
-                return ArgminResult(False, False, None, math.inf, -math.inf, None, 0)
         c = start.copy()
         converged = False
         it = 0
@@ -303,19 +328,8 @@ class BalancePotential:
             if decrement <= 2.0 * tolerance * val:
                 converged = True
                 break
-            slope = self._G @ step
-            d = self.face_distances(c)
-            shrinking = slope < 0.0
-            alpha = 1.0
-            if np.any(shrinking):
-                alpha = min(1.0, 0.99 * float(np.min(-d[shrinking] / slope[shrinking])))
-            while alpha > 1e-16:
-                trial = c + alpha * step
-                new_val = self.evaluate(trial).value
-                if new_val <= val - 0.25 * alpha * decrement:
-                    break
-                alpha *= 0.5
-            else:
+            trial = self._damped_step(c, step, val, decrement)
+            if trial is None:
                 converged = True  # no more progress at machine precision
                 break
             c = trial

@@ -283,6 +283,37 @@ def compute_giwc(
         ContactError: no contacts, a non-Contact, or duplicate names.
         GeometryError: L = 0, or the polyhedron computation failed.
     """
+    contacts = _checked_contacts(contacts)
+    if method not in ("fast", "exact"):
+        raise GeometryError(f"method must be 'fast' or 'exact', got {method!r}")
+    ref, length = _normalization_of(contacts, reference_point, characteristic_length)
+    maps = [_contact_to_normalized(c, ref, length) for c in contacts]
+    summands = tuple(
+        c.generators_local.transformed(m) for c, m in zip(contacts, maps, strict=True)
+    )
+    generators: VRep | None
+    if method == "exact":
+        hrep, generators = minkowski_sum(summands, method="robust")
+    else:
+        hrep, generators = _fast_hrep(contacts, maps)
+    if len(hrep) == 0:
+        raise GeometryError("the GIWC has no faces: contacts can exert any wrench?")
+    for arr in (hrep.A, hrep.b):
+        arr.flags.writeable = False
+    return Giwc(
+        A=hrep.A,
+        b=hrep.b,
+        reference_point=ref,
+        characteristic_length=length,
+        method=method,
+        contact_names=tuple(c.name for c in contacts),
+        summands=summands,
+        vrep=generators,
+    )
+
+
+def _checked_contacts(contacts: Sequence[Contact]) -> list[Contact]:
+    """At least one Contact, all with distinct names, else ContactError."""
     contacts = list(contacts)
     if not contacts:
         raise ContactError("contacts must hold at least one Contact, got none")
@@ -295,8 +326,15 @@ def compute_giwc(
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ContactError(f"contact names must be distinct; repeated: {dup}")
-    if method not in ("fast", "exact"):
-        raise GeometryError(f"method must be 'fast' or 'exact', got {method!r}")
+    return contacts
+
+
+def _normalization_of(
+    contacts: Sequence[Contact],
+    reference_point: npt.ArrayLike | None,
+    characteristic_length: float | None,
+) -> tuple[FloatArray, float]:
+    """(r, L): those given, else the stance's (:func:`stance_normalization`)."""
     ref_default, length_default = (
         stance_normalization(contacts)
         if reference_point is None or characteristic_length is None
@@ -316,34 +354,21 @@ def compute_giwc(
         raise GeometryError(f"reference_point must be a finite (3,) array, got {ref}")
     if not (math.isfinite(length) and length > 0.0):
         raise GeometryError(f"characteristic_length must be > 0 m, got {length}")
-    maps = [_contact_to_normalized(c, ref, length) for c in contacts]
-    summands = tuple(
-        c.generators_local.transformed(m) for c, m in zip(contacts, maps, strict=True)
-    )
-    generators: VRep | None
-    if method == "exact":
-        hrep, generators = minkowski_sum(summands, method="robust")
+    return ref, length
+
+
+def _fast_hrep(
+    contacts: Sequence[Contact], maps: Sequence[FloatArray]
+) -> tuple[HRep, VRep]:
+    """The fast route (module docstring): the inner approximation's H-rep, every
+    offset lowered by :data:`FAST_MARGIN`, and its generators."""
+    cone, bounded = _fast_summands(contacts, maps)
+    count = math.prod(len(v.points) for v in bounded) if bounded else 1
+    if count <= MAX_BOUNDED_PRODUCT:
+        generators = minkowski_sum_vrep([cone, *bounded])
+        hrep = hrep_from_vrep(generators, method="qhull")
     else:
-        cone, bounded = _fast_summands(contacts, maps)
-        count = math.prod(len(v.points) for v in bounded) if bounded else 1
-        if count <= MAX_BOUNDED_PRODUCT:
-            generators = minkowski_sum_vrep([cone, *bounded])
-            hrep = hrep_from_vrep(generators, method="qhull")
-        else:
-            hrep, generators = minkowski_sum([cone, *bounded], method="robust")
+        hrep, generators = minkowski_sum([cone, *bounded], method="robust")
     if len(hrep) == 0:
-        raise GeometryError("the GIWC has no faces: contacts can exert any wrench?")
-    if method == "fast":
-        hrep = HRep(hrep.A, hrep.b - FAST_MARGIN)
-    for arr in (hrep.A, hrep.b):
-        arr.flags.writeable = False
-    return Giwc(
-        A=hrep.A,
-        b=hrep.b,
-        reference_point=ref,
-        characteristic_length=length,
-        method=method,
-        contact_names=tuple(names),
-        summands=summands,
-        vrep=generators,
-    )
+        return hrep, generators
+    return HRep(hrep.A, hrep.b - FAST_MARGIN), generators
