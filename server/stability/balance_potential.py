@@ -116,7 +116,8 @@ class BalancePotential:
     """H(x_c, y_c) of eq. (13) for one GIWC, mass and set of interaction wrenches.
 
     Rebuild it when the contact set changes (with a new :class:`Giwc`); call
-    :meth:`update_interaction` every tick (a few µs).
+    :meth:`update_interaction` every tick (~5 µs per wrench; the controller passes
+    the total, :meth:`update_interaction_wrench_at_origin`, under 1 µs).
     """
 
     def __init__(

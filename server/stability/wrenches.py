@@ -21,7 +21,7 @@ Public API: :func:`skew`, :func:`wrench_contact_to_world`,
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -91,6 +91,34 @@ def move_moment_point(
     ~3 µs a call where ``np.cross`` alone takes ~28 µs (numpy 2.4, this VM).
     """
     fx, fy, fz, tx, ty, tz = np.asarray(wrench, dtype=float).tolist()
+    return _moved((fx, fy, fz), (tx, ty, tz), from_point, to_point)
+
+
+def wrench_of_force_at_point(
+    point: npt.ArrayLike,
+    force: npt.ArrayLike,
+    torque: npt.ArrayLike | None = None,
+    reference_point: npt.ArrayLike | None = None,
+) -> FloatArray:
+    """(6,) wrench of a force [N] (plus a pure torque [N·m]) applied at ``point`` [m].
+
+    The moment is taken at ``reference_point`` (default: world origin).
+    """
+    f = np.asarray(force, dtype=float).tolist()
+    pure = [0.0, 0.0, 0.0] if torque is None else np.asarray(torque, float).tolist()
+    to = (0.0, 0.0, 0.0) if reference_point is None else reference_point
+    return _moved(f, pure, point, to)
+
+
+def _moved(
+    force: Sequence[float],
+    moment: Sequence[float],
+    from_point: npt.ArrayLike,
+    to_point: npt.ArrayLike,
+) -> FloatArray:
+    """(f, τ + (from − to) × f) (6,), in floats."""
+    fx, fy, fz = force
+    tx, ty, tz = moment
     ax, ay, az = np.asarray(from_point, dtype=float).tolist()
     bx, by, bz = np.asarray(to_point, dtype=float).tolist()
     lx, ly, lz = ax - bx, ay - by, az - bz
@@ -104,22 +132,6 @@ def move_moment_point(
             tz + (lx * fy - ly * fx),
         ]
     )
-
-
-def wrench_of_force_at_point(
-    point: npt.ArrayLike,
-    force: npt.ArrayLike,
-    torque: npt.ArrayLike | None = None,
-    reference_point: npt.ArrayLike | None = None,
-) -> FloatArray:
-    """(6,) wrench of a force [N] (plus a pure torque [N·m]) applied at ``point`` [m].
-
-    The moment is taken at ``reference_point`` (default: world origin).
-    """
-    f = np.asarray(force, dtype=float)
-    pure = np.zeros(3) if torque is None else np.asarray(torque, dtype=float)
-    to = np.zeros(3) if reference_point is None else reference_point
-    return move_moment_point(np.concatenate([f, pure]), point, to)
 
 
 def zmp_numerator_rows(plane_height: float) -> FloatArray:
