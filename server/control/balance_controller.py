@@ -174,17 +174,17 @@ class BalanceController(ContactConfiguration):
         # move_moment_point written out in floats (0.3 µs; the call costs 2 µs)
         pot.update_interaction_wrench_at_origin(
             (
-                *(sfx, sfy, sfz),
+                sfx,
+                sfy,
+                sfz,
                 smx + cy * sfz - cz * sfy,
                 smy + cz * sfx - cx * sfz,
                 smz + cx * sfy - cy * sfx,
             )
         )
         h, grad, feasible = pot.evaluate((cx, cy))
-        fcx, fcy = saturate_xy(
-            *self._com_force_xy(pot, grad, feasible, cx, cy, vx, vy),
-            g.max_com_force_xy,
-        )
+        fx, fy = self._com_force_xy(pot, grad, feasible, cx, cy, vx, vy)
+        fcx, fcy = saturate_xy(fx, fy, g.max_com_force_xy)
         rot_hip = dyn.base_rotation()
         fcz, mcx, mcy, mcz = upright_wrench(
             g, self.com_desired[2], cz, vz, self.rot_desired, rot_hip, v[3:6]
@@ -199,8 +199,12 @@ class BalanceController(ContactConfiguration):
         sfx, sfy, sfz, smx, smy, smz = f_int
         w_des = self._w_des
         w_des[:] = (
-            *(fcx - sfx, fcy - sfy, fcz - sfz + self.weight),
-            *(mcx - smx, mcy - smy, mcz - smz),
+            fcx - sfx,
+            fcy - sfy,
+            fcz - sfz + self.weight,
+            mcx - smx,
+            mcy - smy,
+            mcz - smz,
         )
         result = self.qp.solve(self.dyn.com, w_des)
         switch = self.switch
@@ -217,13 +221,15 @@ class BalanceController(ContactConfiguration):
         pot: BalancePotential,
         grad: FloatArray,
         feasible: bool,
-        *state: float,
+        cx: float,
+        cy: float,
+        vx: float,
+        vy: float,
     ) -> tuple[float, float]:
         """Step 3's horizontal CoM force [N] before saturation, at the CoM state
         (x_c, y_c, ẋ_c, ẏ_c): Algorithm 1 while switching (eq. 17–18, and the QP
         shares), else eq. (15) or the ``com_compliance`` spring."""
         g = self.gains
-        cx, cy, vx, vy = state
         switch = self.switch
         if switch is not None:
             fcx, fcy = switch.com_force(
