@@ -45,7 +45,6 @@ from server.control.config import BalanceGains, EndEffector, Mode
 from server.control.contact_configuration import ContactConfiguration
 from server.control.diagnostics import ControllerDiagnostics
 from server.control.torque_mapping import TorqueMapping
-from server.control.wrench_qp import QPResult
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
 from server.stability.balance_potential import BalancePotential
@@ -132,10 +131,28 @@ class BalanceController(ContactConfiguration):
         t1 = time.perf_counter()
         h, feasible, f_c, f_int = self._com_wrench(v)  # steps 2 and 3
         t2 = time.perf_counter()
-        result = self._distribute(f_c, f_int)  # step 4
+        # 4. QP (eq. 4–6): Σ Ad_balᵀ F_bal = F_c − m g0 − Σ Ad_intᵀ F_int
+        fcx, fcy, fcz, mcx, mcy, mcz = f_c
+        sfx, sfy, sfz, smx, smy, smz = f_int
+        w_des = self._w_des
+        w_des[:] = (
+            fcx - sfx,
+            fcy - sfy,
+            fcz - sfz + self.weight,
+            mcx - smx,
+            mcy - smy,
+            mcz - smz,
+        )
+        result = self.qp.solve(dyn.com, w_des)
+        switch = self.switch
+        if switch is not None:
+            switch.leaving_load = sum(
+                float(result.forces[i, 2])
+                for i, name in enumerate(self._switch_union)
+                if name not in switch.target
+            )
         t3 = time.perf_counter()
         # 5. torques, eq. (7), + null-space posture + joint damping
-        switch = self.switch
         qp_contacts = self._switch_union if switch is not None else self.balancing
         self.torque_map.compute(
             dyn,
@@ -183,7 +200,12 @@ class BalanceController(ContactConfiguration):
             )
         )
         h, grad, feasible = pot.evaluate((cx, cy))
-        fx, fy = self._com_force_xy(pot, grad, feasible, cx, cy, vx, vy)
+        if feasible and self.switch is None and self.mode == "giwc":  # eq. (15)
+            # inline, the common tick (a method call costs ~0.5 µs of ~40)
+            self._fallback_target = None
+            fx, fy = giwc_force_xy(grad, vx, vy, self.k_b, g.com_damping_xy)
+        else:
+            fx, fy = self._other_com_force_xy(pot, grad, feasible, cx, cy, vx, vy)
         fcx, fcy = saturate_xy(fx, fy, g.max_com_force_xy)
         rot_hip = dyn.base_rotation()
         fcz, mcx, mcy, mcz = upright_wrench(
@@ -193,30 +215,7 @@ class BalanceController(ContactConfiguration):
         self._f_c[:] = f_c
         return h, feasible, f_c, f_int
 
-    def _distribute(self, f_c: Floats6, f_int: Floats6) -> QPResult:
-        """Step 4, the QP (eq. 4–6): Σ Ad_balᵀ F_bal = F_c − m g0 − Σ Ad_intᵀ F_int."""
-        fcx, fcy, fcz, mcx, mcy, mcz = f_c
-        sfx, sfy, sfz, smx, smy, smz = f_int
-        w_des = self._w_des
-        w_des[:] = (
-            fcx - sfx,
-            fcy - sfy,
-            fcz - sfz + self.weight,
-            mcx - smx,
-            mcy - smy,
-            mcz - smz,
-        )
-        result = self.qp.solve(self.dyn.com, w_des)
-        switch = self.switch
-        if switch is not None:
-            switch.leaving_load = sum(
-                float(result.forces[i, 2])
-                for i, name in enumerate(self._switch_union)
-                if name not in switch.target
-            )
-        return result
-
-    def _com_force_xy(
+    def _other_com_force_xy(
         self,
         pot: BalancePotential,
         grad: FloatArray,
@@ -227,8 +226,9 @@ class BalanceController(ContactConfiguration):
         vy: float,
     ) -> tuple[float, float]:
         """Step 3's horizontal CoM force [N] before saturation, at the CoM state
-        (x_c, y_c, ẋ_c, ẏ_c): Algorithm 1 while switching (eq. 17–18, and the QP
-        shares), else eq. (15) or the ``com_compliance`` spring."""
+        (x_c, y_c, ẋ_c, ẏ_c), in the other cases: Algorithm 1 while switching
+        (eq. 17–18, and the QP shares), the ``com_compliance`` spring, or outside
+        the GIWC a spring to a target."""
         g = self.gains
         switch = self.switch
         if switch is not None:
@@ -247,10 +247,7 @@ class BalanceController(ContactConfiguration):
             return spring_force_xy(
                 self.com_desired, cx, cy, vx, vy, g.com_stiffness_xy, g.com_damping_xy
             )
-        if feasible:
-            self._fallback_target = None
-            return giwc_force_xy(grad, vx, vy, self.k_b, g.com_damping_xy)
-        # outside the GIWC: a spring to a target kept until back inside
+        # giwc mode, outside the GIWC: a spring to a target kept until back inside
         if self._fallback_target is None:
             self._fallback_target = outside_giwc_target(pot, self.dyn.com[:2], grad)
         return spring_force_xy(
