@@ -69,17 +69,16 @@ def measure(sim: Simulation, ticks: int) -> dict[str, np.ndarray | float]:
     samples = {k: np.empty(ticks) for k in KEYS}
     cpu = np.empty(ticks)
     step = np.empty(ticks)
-    m, d = sim.model, sim.data
+    m, d, scene = sim.model, sim.data, sim.scene
     for i in range(ticks):
-        sim.map.q_pin(d.qpos, sim._q)
-        sim.map.v_pin(d.qpos, d.qvel, sim._v)
+        scene.read_state()
         c0 = time.thread_time_ns()
-        sim._tau[:] = ctrl.compute(sim._q, sim._v)
+        scene.tau[:] = ctrl.compute(scene.q, scene.v)
         cpu[i] = (time.thread_time_ns() - c0) / 1e3
-        sim.map.ctrl_from_tau(sim._tau, d.ctrl)
-        info = ctrl.info()
+        scene.write_torques()
+        diagnostics = ctrl.diagnostics()
         for k in KEYS:
-            samples[k][i] = info[k]
+            samples[k][i] = getattr(diagnostics, k)
         start = time.perf_counter()
         mujoco.mj_step(m, d)
         step[i] = (time.perf_counter() - start) * 1e6

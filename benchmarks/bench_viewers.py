@@ -45,8 +45,8 @@ def _free_port() -> int:
 
 
 def _measure(count: int) -> dict[str, float]:
+    from server.app.lab import BalanceLab, LabConfig
     from server.sim.commands import AddForce
-from server.app.lab import BalanceLab, LabConfig
 
     config = replace(LabConfig(), api_port=_free_port(), viser_port=_free_port())
     lab = BalanceLab(config)
