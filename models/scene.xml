@@ -5,7 +5,7 @@
      with the floor and each other. -->
 <mujoco model="balance_lab">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.001" integrator="implicitfast" cone="pyramidal" noslip_iterations="3" gravity="0 0 -9.81"/>
+  <option timestep="0.001" integrator="implicitfast" cone="pyramidal" noslip_iterations="20" gravity="0 0 -9.81"/>
   <visual>
     <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
     <global azimuth="150" elevation="-20" offwidth="1280" offheight="720"/>

@@ -8,7 +8,7 @@ from typing import Any
 
 from server.sim.commands import GetContactState
 from server.sim.handle import SimulationHandle
-from server.sim.values import StateSnapshot
+from server.sim.values import BalanceHealth, StateSnapshot
 
 CONTACTS_MAX_AGE = 0.1
 """GET /api/contacts answers are reused for this long in simulated time [s]."""
@@ -43,7 +43,30 @@ def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
         "controller": jsonable(snap.controller.as_json()),
         "com_desired": jsonable(snap.controller.com_desired),
         "forces": list(snap.forces),
+        "health": health_json(snap.health),
     }
+
+
+def health_json(health: BalanceHealth) -> dict[str, Any]:
+    """What is about to give way, for scripts (see server/sim/balance_health.py)."""
+    return jsonable(
+        {
+            "margin": health.margin,
+            "margin_commanded": health.margin_commanded,
+            "margin_measured": health.margin_measured,
+            "unknown_force": health.unknown_force,
+            "saturated_joints": list(health.saturated),
+            "alerts": [
+                {
+                    "kind": a.kind,
+                    "severity": a.severity,
+                    "since": a.since,
+                    "message": a.message,
+                }
+                for a in health.alerts
+            ],
+        }
+    )
 
 
 def jsonable(value: Any) -> Any:

@@ -267,6 +267,20 @@ class BalanceController(ContactConfiguration):
         balancing contacts must exert at the CoM [N, N·m] (a read-only view)."""
         return _read_only(self._w_des)
 
+    @property
+    def last_qp_status(self) -> str | None:
+        """The wrench QP's status in the last tick (``ok``, ``relaxed``…), or None
+        before the first tick or after one that failed."""
+        return self._last[0].status if self._last is not None else None
+
+    def last_contact_wrenches(self) -> dict[str, FloatArray]:
+        """The QP's wrench of each contact in the last tick, at its contact point
+        (world axes, on the robot) [N, N·m]."""
+        if self._last is None:
+            return {}
+        forces = self._last[0].forces
+        return {n: forces[k] for k, n in enumerate(self._last_contacts)}
+
     def _candidate_values(self, com_xy: FloatArray) -> dict[str, float]:
         """H of every candidate configuration at the current CoM (Fig. 8)."""
         if self.potential is None:

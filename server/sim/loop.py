@@ -25,11 +25,13 @@ from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import mujoco
+import numpy as np
 
 from server.control.balance_controller import BalanceGains
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels, load_models
 from server.scenarios.loading import Scenario, load_scenario
+from server.sim.balance_health import BalanceWatch
 from server.sim.command_queue import CommandQueue
 from server.sim.commands import Command
 from server.sim.contacts import ContactTracker
@@ -113,6 +115,7 @@ class Simulation:
             s.model, s.data, s.feet, s.robot_geom, s.foot_geom, s.map.root_qadr
         )
         self.forces = ForceSet(s.model, s.robot_bodies, s.body_aliases)
+        self.watch = BalanceWatch(s.map.joint_names, s.effort_limits)
         # parts of the scene that headless runs and tests read
         self.dynamics, self.map, self.feet = s.dynamics, s.map, s.feet
         self.attachments, self.effort_limits = s.attachments, s.effort_limits
@@ -187,6 +190,7 @@ class Simulation:
         self.script.reset()
         self.monitor.reset(start_height=float(s.q0[2]))
         self.guard.reset()
+        self.watch.reset()
         self.step_count = 0
         s.tau[:] = 0.0
         self._reanchor()
@@ -342,8 +346,10 @@ class Simulation:
             self._fault("physics", fault)
             self._reset_after_fault()
             return
-        if self.step_count % FALL_CHECK_PERIOD == 0 and self._check_fall():
-            return
+        if self.step_count % FALL_CHECK_PERIOD == 0:
+            if self._check_fall():
+                return
+            self._check_health()
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
 
@@ -366,6 +372,30 @@ class Simulation:
             self.reset()
             return True
         return False
+
+    def _check_health(self) -> None:
+        """What is about to give way (server/sim/balance_health.py)."""
+        s, ctrl = self.scene, self.balance_controller
+        pot = ctrl.potential
+        self.watch.check(
+            float(self.data.time),
+            s.tau,
+            ctrl.last_qp_status,
+            pot.margin(s.dynamics.com[:2]) if pot is not None else None,
+            ctrl.contacts,
+            pot.giwc if pot is not None else None,
+            ctrl.last_contact_wrenches(),
+            self.monitor.foot_wrenches(),
+            self.monitor.sole_poses(),
+            {
+                name: float(
+                    np.linalg.norm(
+                        s.dynamics.frame_position(name) - ctrl.ee[name].target_position
+                    )
+                )
+                for name in ctrl.interacting
+            },
+        )
 
     def _fault(
         self, kind: FaultKind, message: str, exc: BaseException | None = None

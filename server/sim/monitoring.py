@@ -101,6 +101,14 @@ class RobotMonitor:
             return f"base tilt {tilt:.0f} deg > {FALL_TILT_DEG:.0f} deg"
         return None
 
+    def sole_poses(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        """Each foot's sole site now: (position (3,), rotation (3, 3)), world."""
+        d = self.data
+        return {
+            foot: (d.site_xpos[site].copy(), d.site_xmat[site].reshape(3, 3).copy())
+            for foot, (site, _, _, _) in self._feet.items()
+        }
+
     def foot_wrenches(self) -> dict[str, FloatArray]:
         """Ground wrench on each foot at its sole frame, world axes, from F/T data.
 

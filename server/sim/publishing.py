@@ -68,5 +68,6 @@ def build_snapshot(sim: Simulation) -> StateSnapshot:
         foot_wrenches=sim.monitor.foot_wrenches(),
         controller=sim.balance_controller.diagnostics(),
         forces=sim.forces.as_json(d.time),
+        health=sim.watch.health,
         wall_time=time.monotonic(),
     )

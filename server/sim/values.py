@@ -31,6 +31,49 @@ def frozen_copy(array: npt.ArrayLike) -> FloatArray:
     return out
 
 
+Severity = Literal["warning", "danger"]
+
+
+@dataclass(frozen=True)
+class Alert:
+    """One thing about to give way, for the status panel and ``GET /api/state``."""
+
+    kind: Literal["joint_limit", "qp_relaxed", "unknown_force", "foot_slip", "hand_lag"]
+    message: str
+    """In words a student understands, with the figures."""
+    since: float
+    """Simulated time when it started [s]."""
+    severity: Severity
+
+
+@dataclass(frozen=True)
+class BalanceHealth:
+    """The checks' result at one instant (a value: it crosses processes)."""
+
+    margin_commanded: float | None
+    """min d_i [N] of the balancing wrench the controller commands (its own view)."""
+    margin_measured: float | None
+    """min d_i [N] of the contact wrench the sensors measure; None when it cannot
+    be measured (no GIWC)."""
+    unknown_force: float
+    """|measured − commanded| total foot force [N]."""
+    saturated: tuple[str, ...]
+    """Joints at their effort limits now."""
+    alerts: tuple[Alert, ...]
+
+    @property
+    def margin(self) -> float | None:
+        """The margin to show: the smaller of the commanded and measured ones."""
+        values = [
+            m for m in (self.margin_commanded, self.margin_measured) if m is not None
+        ]
+        return min(values) if values else None
+
+
+HEALTHY = BalanceHealth(None, None, 0.0, (), ())
+"""Nothing checked yet."""
+
+
 @dataclass(frozen=True)
 class StateSnapshot:
     """Everything a reader may know about the simulation at one instant."""
@@ -84,6 +127,8 @@ class StateSnapshot:
     """The controller's mode and its last tick's values."""
     forces: tuple[dict[str, Any], ...] = ()
     """Active external forces (JSON-ready)."""
+    health: BalanceHealth = HEALTHY
+    """What is about to give way (server/sim/balance_health.py)."""
     wall_time: float = 0.0
     """time.monotonic() at publication [s]."""
 

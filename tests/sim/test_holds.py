@@ -1,0 +1,120 @@
+"""Balance that lasts: the loads the lessons and the GUI suggest, held for a minute
+of simulated time (unpaced, real MuJoCo, Pinocchio, piqp), or, where TALOS's
+joints cannot, the state says what gives way before the robot falls.
+
+The falls these guard against came after 15–60 s, never in the first 10 s: the
+feet crept in yaw under a steady yaw moment (MuJoCo's soft friction) until the
+controller's contact model no longer matched the soles (README, "Balance that
+lasts").
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from server.robot.model_loading import load_models
+from server.scenarios.loading import load_scenario
+from server.sim.loop import Simulation
+
+HOLD = 60.0
+"""Simulated seconds every case must stand [s]."""
+
+
+def scenario_sim(name: str) -> Simulation:
+    spec = load_scenario(name)
+    return Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
+
+
+def run_until(sim: Simulation, t_end: float) -> list[tuple[float, str, tuple]]:
+    """Step to ``t_end`` [s]; (time, status, alerts) once per simulated second."""
+    log = []
+    while sim.data.time < t_end - 1e-9:
+        sim.step(1000)
+        snap = sim.snapshot
+        log.append((snap.time, snap.status, snap.health.alerts))
+        if snap.status == "fallen":
+            break
+    return log
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("body", "force", "point"),
+    [
+        ("right_hand", (-60.0, 0.0, 0.0), None),  # the standing lesson's range
+        ("torso", (0.0, 37.0, 0.0), (0.2, 0.0, 0.0)),  # a shift-drag off the origin
+        ("torso", (-30.0, 0.0, 0.0), None),
+    ],
+    ids=["hand -60 N", "torso 37 N off-centre", "torso -30 N"],
+)
+def test_a_steady_push_is_held_for_a_minute(
+    body: str, force: tuple, point: tuple | None
+) -> None:
+    sim = scenario_sim("standing")
+    sim.step(300)
+    sim.add_force(body, force, point, source="test")
+    log = run_until(sim, HOLD)
+    assert log[-1][1] == "standing", log[-1]
+    assert sim.data.time >= HOLD - 1e-6
+
+
+@pytest.mark.slow
+def test_table_push_left_running_stands() -> None:
+    """The scripted push (16 s), then 44 s with nothing to do: no fall."""
+    sim = scenario_sim("table_push")
+    log = run_until(sim, HOLD)
+    assert log[-1][1] == "standing", log[-1]
+
+
+@pytest.mark.slow
+def test_one_foot_then_the_hand_onto_the_wall_stands() -> None:
+    """contact_switching's script, then *Switch to left foot*, then the GUI's
+    *Right hand onto the wall* (the scenario's own move target)."""
+    sim = scenario_sim("contact_switching")
+    run_until(sim, 30.0)
+    assert sim.snapshot.status == "standing"
+    sim.start_contact_switch(["left_foot"])
+    log = run_until(sim, 40.0)
+    assert log[-1][1] == "standing" and sim.balance_controller.balancing == (
+        "left_foot",
+    )
+    sim.move_end_effector("right_hand", (0.13, -0.625, 0.80), 2.0)
+    log = run_until(sim, 40.0 + HOLD / 2)
+    assert log[-1][1] == "standing", log[-1]
+
+
+@pytest.mark.slow
+def test_beyond_the_arm_the_state_says_so_before_any_fall() -> None:
+    """−100 N backward on one hand is more than TALOS's right arm can hold against
+    (elbow, wrist): whether or not it falls, the saturated arm is reported, in
+    words, seconds before the end."""
+    sim = scenario_sim("standing")
+    sim.step(300)
+    sim.add_force("right_hand", (-100.0, 0.0, 0.0), source="test")
+    log = run_until(sim, HOLD)
+    reported = [
+        t for t, _, alerts in log if any(a.kind == "joint_limit" for a in alerts)
+    ]
+    assert reported, "the saturated arm was never reported"
+    end = log[-1][0]
+    assert reported[0] <= min(end, HOLD) - 2.0
+    arm = [a for a in log[len(reported) and -1][2] if a.kind == "joint_limit"]
+    if log[-1][1] == "fallen":
+        assert any("right arm" in a.message for _, _, al in log for a in al)
+    else:
+        assert any("right arm" in a.message for a in arm)
+
+
+@pytest.mark.slow
+def test_a_load_the_torso_cannot_hold_is_reported_not_green() -> None:
+    """The 25 kg box preset on the stock robot: the torso pitch saturates and the
+    torso folds; the state names the joint instead of a plain margin."""
+    sim = scenario_sim("standing")
+    sim.step(300)
+    for hand in ("left_hand", "right_hand"):
+        sim.add_force(hand, (0.0, 0.0, -122.5), source="preset", replaces=())
+    run_until(sim, 8.0)
+    alerts = sim.snapshot.health.alerts
+    assert any(
+        a.kind == "joint_limit" and "torso_2_joint" in a.message for a in alerts
+    ), alerts
