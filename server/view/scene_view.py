@@ -2,8 +2,9 @@
 
 :class:`SceneView` owns the scene and one streaming thread. It composes the
 robot meshes (nodes from server/sim/scene_geometry.py, poses written by
-server/view/pose_streaming.py), the control panel (server/view/panel/control_panel.py), the overlays
-(server/view/overlays/toggles.py), drag-to-push (server/view/drag_push.py) and the live plots
+server/view/pose_streaming.py), the control panel
+(server/view/panel/control_panel.py), the overlays (server/view/overlays/toggles.py),
+drag-to-push (server/view/drag_push.py) and the live plots
 (server/view/live_plots.py).
 
 Performance rules (viser's): scene nodes are created once — one mesh handle per

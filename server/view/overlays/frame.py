@@ -5,9 +5,9 @@ body poses, the QP's contact wrenches, the hands' interaction wrenches, the F/T
 foot wrenches, the external forces) and the :class:`Stance` — what depends only on
 the contact configuration: the controller's contacts and GIWC (immutable, replaced
 as a whole on a switch) with the view's **own**
-:class:`~server.stability.balance_potential.BalancePotential`, fed the interaction wrench from
-the snapshot, so nothing here touches the controller's working state. The overlays,
-the plots and the status panel all draw from the same frame.
+:class:`~server.stability.balance_potential.BalancePotential`, fed the interaction
+wrench from the snapshot, so nothing here touches the controller's working state.
+The overlays, the plots and the status panel all draw from the same frame.
 """
 
 from __future__ import annotations

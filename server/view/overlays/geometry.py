@@ -118,7 +118,8 @@ def zmp(
     With (f, τ) the total wrench at the world origin, the ZMP is the point of the
     plane where the moment has no horizontal part: p × f = τ in x and y gives
     p_x = (h f_x − τ_y) / f_z and p_y = (h f_y + τ_x) / f_z
-    (:func:`server.stability.support_areas.zmp_of_wrench`). None when f_z < ``min_normal_force``.
+    (:func:`server.stability.support_areas.zmp_of_wrench`). None when
+    f_z < ``min_normal_force``.
     """
     total = total_wrench_at_origin(wrenches)
     if not total[2] >= min_normal_force:

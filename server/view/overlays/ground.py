@@ -3,8 +3,8 @@ region, the level sets of H and the −k_b∇H arrow (each with its floor-map co
 
 Overlay keys: ``com``, ``zmp``, ``support_polygon``, ``com_region``,
 ``potential``. Markers move every frame; the CoM region and the level sets are
-rebuilt (a few ms) only when the interaction wrench changed (server/view/overlays/toggles.py
-throttles that).
+rebuilt (a few ms) only when the interaction wrench changed
+(server/view/overlays/toggles.py throttles that).
 """
 
 from __future__ import annotations

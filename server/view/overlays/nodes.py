@@ -3,7 +3,8 @@
 Every overlay node is created once (viser's rule: never in the hot loop) through a
 :class:`NodeRegistry`, which remembers which overlay (GUI toggle) a node belongs
 to, which nodes are the floor map's copies and which have nothing to show right
-now; :class:`~server.view.overlays.toggles.Overlays` derives each node's visibility from that.
+now; :class:`~server.view.overlays.toggles.Overlays` derives each node's visibility
+from that.
 A floor drawing and its magnified copy on the floor map are a :class:`Twin`.
 """
 

@@ -6,8 +6,8 @@ created once by the parts, each in its own module:
 * server/view/overlays/ground.py — CoM and its shadow, ZMPs, support polygon, CoM
   region, level sets of H and −k_b∇H;
 * server/view/overlays/giwc_slice.py — the GIWC force slice;
-* server/view/overlays/force_arrows.py — contact, hand and external force arrows, friction
-  pyramids;
+* server/view/overlays/force_arrows.py — contact, hand and external force arrows,
+  friction pyramids;
 * server/view/overlays/floor_map.py — the magnified top view of the floor drawings;
 
 drawn from pure geometry (server/view/overlays/geometry.py) and one

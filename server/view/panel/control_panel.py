@@ -20,8 +20,8 @@ Layout: a status block on top, then tabs — *Controls* (one folder per concern;
 :meth:`ControlPanel.add_folder` adds more), *Overlays*, *Plots*, *Lessons*.
 
 With a lecture token (``--token``) the state-changing controls are gated per
-viewer (server/view/panel/access.py): every action goes through :meth:`ControlPanel.run`,
-which refuses viewers that have not typed the token.
+viewer (server/view/panel/access.py): every action goes through
+:meth:`ControlPanel.run`, which refuses viewers that have not typed the token.
 
 GUI state is shared by all viewers (one simulation, one panel); only the camera is
 per viewer. Callbacks act only on user events (``event.client`` set), so the panel
