@@ -38,6 +38,24 @@ class ForceControls:
 
     def build(self) -> None:
         """The folder's widgets, in the current GUI container."""
+        self._build_widgets()
+        self.panel.gate.gate(
+            self.force_body,
+            *self.force_sliders,
+            self.force_duration,
+            self.force_live,
+            self.apply_button,
+            self.clear_button,
+            self.box_button,
+            self.table_button,
+            self.push_button,
+            self.drag_stiffness,
+        )
+        self._bind_sliders()
+        self._bind_buttons()
+
+    def _build_widgets(self) -> None:
+        """The body dropdown, force sliders, duration, buttons and drag spring."""
         gui = self.panel.server.gui
         aliases = tuple(self.panel.sim.scene_description.body_aliases)
         with gui.add_folder("External forces"):
@@ -67,12 +85,16 @@ class ForceControls:
                 "Apply while sliding", True, hint="Off: only the Apply button applies."
             )
             # separate buttons, not a button group: viser cannot disable groups
-            apply = gui.add_button("Apply force", icon=viser.Icon.CHECK)
-            clear = gui.add_button("Clear all forces", icon=viser.Icon.X)
+            self.apply_button = gui.add_button("Apply force", icon=viser.Icon.CHECK)
+            self.clear_button = gui.add_button("Clear all forces", icon=viser.Icon.X)
             gui.add_markdown("**Presets**")
-            box = gui.add_button("25 kg box in the hands", icon=viser.Icon.BOX)
-            table = gui.add_button("80 N table push", icon=viser.Icon.TABLE)
-            push = gui.add_button("Push from behind", icon=viser.Icon.HAND_STOP)
+            self.box_button = gui.add_button(
+                "25 kg box in the hands", icon=viser.Icon.BOX
+            )
+            self.table_button = gui.add_button("80 N table push", icon=viser.Icon.TABLE)
+            self.push_button = gui.add_button(
+                "Push from behind", icon=viser.Icon.HAND_STOP
+            )
             self.drag_stiffness = gui.add_slider(
                 "Shift-drag spring [N/m]",
                 50.0,
@@ -80,18 +102,9 @@ class ForceControls:
                 50.0,
                 float(self.panel.drag_settings.stiffness),
             )
-        self.panel.gate.gate(
-            self.force_body,
-            *self.force_sliders,
-            self.force_duration,
-            self.force_live,
-            apply,
-            clear,
-            box,
-            table,
-            push,
-            self.drag_stiffness,
-        )
+
+    def _bind_sliders(self) -> None:
+        """Live sliders, the body dropdown (zeroes them) and the drag spring."""
 
         def on_slider(event: viser.GuiEvent) -> None:
             if event.client is not None and self.force_live.value:
@@ -107,27 +120,36 @@ class ForceControls:
             for slider in self.force_sliders:  # programmatic: no callback action
                 slider.value = 0.0
 
-        @apply.on_click
+        @self.drag_stiffness.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if not self.panel.gate.allowed(event.client_id):
+                return
+            self.panel.drag_settings.stiffness = float(event.target.value)
+
+    def _bind_buttons(self) -> None:
+        """Apply, clear and the three presets."""
+
+        @self.apply_button.on_click
         def _(event: viser.GuiEvent) -> None:
             self.apply_slider_force(event)
 
-        @clear.on_click
+        @self.clear_button.on_click
         def _(event: viser.GuiEvent) -> None:
             self.panel.run(event, "Clear all", ClearForces())
             for slider in self.force_sliders:
                 slider.value = 0.0
 
-        @box.on_click
+        @self.box_button.on_click
         def _(event: viser.GuiEvent) -> None:
             half = (0.0, 0.0, BOX_FORCE / 2)
             self.panel.run(event, "Box preset", self._hands_preset(half))
 
-        @table.on_click
+        @self.table_button.on_click
         def _(event: viser.GuiEvent) -> None:
             half = (TABLE_FORCE / 2, 0.0, 0.0)
             self.panel.run(event, "Table preset", self._hands_preset(half))
 
-        @push.on_click
+        @self.push_button.on_click
         def _(event: viser.GuiEvent) -> None:
             self.panel.run(
                 event,
@@ -140,12 +162,6 @@ class ForceControls:
                     replaces=("preset:push",),
                 ),
             )
-
-        @self.drag_stiffness.on_update
-        def _(event: viser.GuiEvent) -> None:
-            if not self.panel.gate.allowed(event.client_id):
-                return
-            self.panel.drag_settings.stiffness = float(event.target.value)
 
     def _hands_preset(self, half: tuple[float, float, float]) -> AddForces:
         """Every hand gets ``half`` [N], replacing any earlier hand preset."""
