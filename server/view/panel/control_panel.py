@@ -40,6 +40,7 @@ import numpy as np
 import viser
 
 from server.control.config import MODES
+from server.control.diagnostics import SwitchDiagnostics
 from server.core.errors import BalanceLabError
 from server.scenarios.lessons import all_lessons, exercise_for
 from server.sim.commands import (
@@ -275,34 +276,26 @@ class ControlPanel:
 
     def update_status(self, snap: StateSnapshot, frame: Frame | None) -> None:
         """Status block and widgets that mirror the simulation (4 Hz)."""
+        self.status_html.content = self._status_html(
+            snap, self._status_rows(snap, frame)
+        )
+        self._mirror_widgets(snap)
+
+    def _status_rows(
+        self, snap: StateSnapshot, frame: Frame | None
+    ) -> list[tuple[str, str]]:
+        """The status table's (label, HTML value) rows."""
         ctrl = snap.controller
-        reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
-        if snap.status == "fault" and snap.controller_fault:
-            # the controller raised: safe torques are applied until it recovers
-            reason = f" — {html.escape(str(snap.controller_fault)[:120])}"
         target = snap.target_realtime_factor
         target_text = "max" if target == 0 else f"{target:g}"
         margin = frame.margin if frame is not None else ctrl.margin
         ratio = frame.margin_ratio if frame is not None else 0.0
-        if margin is None or not math.isfinite(float(margin)):
-            margin_text = "outside the GIWC"
-        else:
-            margin_text = f"{float(margin):.0f} N ({100 * ratio:.0f} % of best)"
-        balancing = ", ".join(ctrl.balancing or ()) or "—"
-        interacting = ", ".join(ctrl.interacting or ()) or "—"
         tick = ctrl.tick_us
         forces = ", ".join(
             f"{f['body']} {np.linalg.norm(f['force']):.0f} N" for f in snap.forces
         )
-        switch = ctrl.switch
-        if switch:
-            goal = " + ".join(short_name(n) for n in switch.target)
-            switch_text = f"{switch.phase} · α = {switch.alpha:.2f} → {goal}"
-        else:
-            switch_text = "—"
-        scenario = self.scenarios.label_of(snap.scenario)
-        rows = [
-            ("scenario", scenario),
+        return [
+            ("scenario", self.scenarios.label_of(snap.scenario)),
             ("sim time", f"{snap.time:.2f} s"),
             ("real-time factor", f"{snap.realtime_factor:.2f} (target {target_text})"),
             (
@@ -310,37 +303,47 @@ class ControlPanel:
                 f"{ctrl.mode} · QP {ctrl.qp_status or '?'}",
             ),
             ("tick", f"{tick:.0f} µs" if isinstance(tick, float) else "—"),
-            ("balancing on", balancing),
-            ("interacting", interacting),
-            ("contact switch", switch_text),
+            ("balancing on", ", ".join(ctrl.balancing or ()) or "—"),
+            ("interacting", ", ".join(ctrl.interacting or ()) or "—"),
+            ("contact switch", _switch_text(ctrl.switch)),
             (
                 "margin",
                 f"<span style='color:{hex_colour(margin_colour(ratio))}'>●</span> "
-                + margin_text,
+                + _margin_text(margin, ratio),
             ),
             ("forces", forces or "none"),
         ]
+
+    def _status_html(self, snap: StateSnapshot, rows: list[tuple[str, str]]) -> str:
+        """The status block: the status word, its reason, the lock note, the rows."""
+        reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
+        if snap.status == "fault" and snap.controller_fault:
+            # the controller raised: safe torques are applied until it recovers
+            reason = f" — {html.escape(str(snap.controller_fault)[:120])}"
         table = "".join(
             f"<tr><td style='padding-right:0.8em;color:#57606a;white-space:nowrap'>"
             f"{k}</td><td><code>{v}</code></td></tr>"
             for k, v in rows
         )
         colour = STATUS_COLOURS.get(snap.status, "#57606a")
-        self.status_html.content = (
+        return (
             f"<div style='font-size:0.85em'>"
             f"<b style='color:{colour};font-size:1.15em'>● {snap.status.upper()}</b>"
             f"{reason}{self._lock_note()}<table>{table}</table></div>"
         )
-        # mirror API-made changes (programmatic sets do not trigger our actions)
+
+    def _mirror_widgets(self, snap: StateSnapshot) -> None:
+        """Mirror API-made changes (programmatic sets do not trigger our actions)."""
         label = "Resume" if snap.status == "paused" else "Pause"
         if self.pause_button.label != label:
             self.pause_button.label = label
             self.pause_button.icon = (
                 viser.Icon.PLAYER_PLAY if label == "Resume" else viser.Icon.PLAYER_PAUSE
             )
-        mode = ctrl.mode
+        mode = snap.controller.mode
         if mode in MODES and self.mode.value != mode:
             self.mode.value = mode
+        target = snap.target_realtime_factor
         if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
             self.speed.value = target
         gains = self.sim.controller_view().gains
@@ -365,3 +368,18 @@ class ControlPanel:
         if lesson is not None:
             self.lesson_pick.value = lesson.title
             self.lesson_text.content = lesson.text
+
+
+def _margin_text(margin: float | None, ratio: float) -> str:
+    """The GIWC margin [N] and its share of the best, or that the CoM is outside."""
+    if margin is None or not math.isfinite(float(margin)):
+        return "outside the GIWC"
+    return f"{float(margin):.0f} N ({100 * ratio:.0f} % of best)"
+
+
+def _switch_text(switch: SwitchDiagnostics | None) -> str:
+    """The contact switch's phase, α and goal configuration, or a dash."""
+    if not switch:
+        return "—"
+    goal = " + ".join(short_name(n) for n in switch.target)
+    return f"{switch.phase} · α = {switch.alpha:.2f} → {goal}"
