@@ -2,10 +2,10 @@
 
 :class:`SceneView` owns the scene and one streaming thread. It composes the
 robot meshes (nodes from server/sim/scene_geometry.py, poses written by
-server/view/pose_streaming.py), the control panel
-(server/view/panel/control_panel.py), the overlays (server/view/overlays/toggles.py),
-drag-to-push (server/view/drag_push.py) and the live plots
-(server/view/live_plots.py).
+server/view/pose_streaming.py) in a static world (server/view/world.py), the
+control panel (server/view/panel/control_panel.py), the overlays
+(server/view/overlays/toggles.py), drag-to-push (server/view/drag_push.py) and the
+live plots (server/view/live_plots.py).
 
 Performance rules (viser's): scene nodes are created once — one mesh handle per
 MuJoCo body, all the body's visual geoms merged — and only their poses change,
@@ -43,6 +43,7 @@ from server.view.pose_streaming import (
     relative_poses,
     resend_label_positions,
 )
+from server.view.world import build_world
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +77,6 @@ its relative quaternion changed by more than 4e-4 (≈ 0.05°; a chain of 7 join
 then errs by < 0.4°, 4 mm at the hand): a still robot costs no bandwidth."""
 REFRESH_PERIOD = 1.0
 """Every this many seconds [s] all nodes are brought exactly up to date."""
-SKY_LIGHT = 2.0
-"""Hemisphere light intensity (with viser's default directional lights)."""
 OBJECT_OPACITY = 0.55
 """Scene objects (tables, walls, boxes) are see-through: from the default camera
 the wall of contact_switching hides the hand on it, the table of table_push the
@@ -106,31 +105,27 @@ class SceneView:
         """The lecture token (None: every viewer may change the simulation)."""
         self._lock = threading.RLock()
         """Held while a frame is pushed and while rebinding (never across frames)."""
-        server.scene.set_up_direction("+z")
-        # Image-based lighting (viser's default environment map) makes a frame ~10x
-        # slower in software WebGL and on weak GPUs; plain lights look as clear.
-        server.scene.configure_environment_map(None)
-        server.scene.add_light_hemisphere(
-            "/lights/sky",
-            sky_color=(255, 255, 255),
-            ground_color=(150, 150, 160),
-            intensity=SKY_LIGHT,
-        )
-        server.scene.add_box(
-            "/floor/plane",
-            dimensions=(8.0, 8.0, 0.01),
-            color=(236, 239, 243),
-            position=(0, 0, -0.0051),
-            cast_shadow=False,  # a floor shadowing itself turns grey in patches
-        )
-        server.scene.add_grid(
-            "/floor/grid",
-            width=8.0,
-            height=8.0,
-            cell_size=0.25,
-            section_size=1.0,
-            position=(0, 0, 0.0),
-        )
+        build_world(server.scene)
+        self._build_components()
+        self._poses = PoseWriter()
+        self._nodes: list[BodyNode] = []
+        self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
+        self._static: list[viser.SceneNodeHandle] = []
+        self._scene_version = -1
+        self._build_bodies()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames_sent = 0
+        self.last_frame: Frame | None = None
+        self.frame_seconds = 0.0
+        """Wall time of the last full iteration of the stream loop [s]."""
+        self.busy_seconds = 0.0
+        """CPU time the streaming thread has used so far [s] (benchmarks)."""
+        server.on_client_connect(self._on_connect)
+
+    def _build_components(self) -> None:
+        """The overlays, live plots, drag-to-push and control panel, wired up."""
+        server = self.server
         self.overlays = Overlays(server)
         self.robot_opacity = DEFAULT_ROBOT_OPACITY
         self.overlays.on_robot_opacity = self.set_robot_opacity
@@ -152,21 +147,6 @@ class SceneView:
         self.overlays.allowed = self.panel.gate.allowed
         self.panel.gate.gate(*self.overlays.controls)
         self.panel.gate.refresh()  # gated from the start when a token is set
-        self._poses = PoseWriter()
-        self._nodes: list[BodyNode] = []
-        self._handles: list[tuple[int, viser.SceneNodeHandle]] = []
-        self._static: list[viser.SceneNodeHandle] = []
-        self._scene_version = -1
-        self._build_bodies()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.frames_sent = 0
-        self.last_frame: Frame | None = None
-        self.frame_seconds = 0.0
-        """Wall time of the last full iteration of the stream loop [s]."""
-        self.busy_seconds = 0.0
-        """CPU time the streaming thread has used so far [s] (benchmarks)."""
-        server.on_client_connect(self._on_connect)
 
     def set_token(self, token: str | None) -> None:
         """Gate the controls with ``token`` from now on (None: open to all)."""
