@@ -126,11 +126,40 @@ def derive_frame(
     snap: StateSnapshot, sites: SiteTable, stance: Stance | None, k_b: float
 ) -> Frame:
     """The overlay quantities of one snapshot (cheap: a few hundred µs)."""
-    ctrl = snap.controller
     com = np.asarray(snap.com, dtype=float)
-    # interaction wrenches (commanded F_int on the robot), at the hand frames
+    hand_pts, hand_f, by_name, w_int = _interaction_wrenches(snap, sites)
+    cmd_pts, cmd_f, ground = _commanded_contact_wrenches(snap, stance)
+    plane = float(np.mean([p[2] for p, _ in ground])) if ground else 0.0
+    meas_pts, meas_f, meas_pairs = _measured_foot_wrenches(snap, sites)
+    h, margin, ratio, grad_force = _potential_at_com(stance, com, w_int, k_b)
+    return Frame(
+        time=snap.time,
+        com=com,
+        w_int_at_origin=w_int,
+        margin=margin,
+        margin_ratio=ratio,
+        potential=h,
+        com_force_xy=grad_force,
+        zmp_commanded=zmp(ground, plane) if ground else None,
+        zmp_measured=zmp(meas_pairs, plane) if meas_pairs else None,
+        commanded_points=cmd_pts,
+        commanded_forces=cmd_f,
+        measured_points=meas_pts,
+        measured_forces=meas_f,
+        hand_points=hand_pts,
+        hand_forces=hand_f,
+        hand_force_by_name=by_name,
+        external=_external_forces(snap, sites),
+    )
+
+
+def _interaction_wrenches(
+    snap: StateSnapshot, sites: SiteTable
+) -> tuple[FloatArray, FloatArray, dict[str, FloatArray], FloatArray]:
+    """The interaction wrenches (commanded F_int on the robot) at the hand frames:
+    points, forces, force by end-effector and their total at the origin."""
     hand_pts, hand_f, by_name, pairs = [], [], {}, []
-    for name, wrench in (ctrl.interaction_wrenches or {}).items():
+    for name, wrench in (snap.controller.interaction_wrenches or {}).items():
         p = sites.site_position(snap, name)
         if p is None:
             continue
@@ -140,10 +169,18 @@ def derive_frame(
         by_name[name] = w[:3]
         pairs.append((p, w))
     w_int = total_wrench_at_origin(pairs)
-    # commanded contact wrenches (QP), at the contact points
+    return _as_array(hand_pts, 3), _as_array(hand_f, 3), by_name, w_int
+
+
+def _commanded_contact_wrenches(
+    snap: StateSnapshot, stance: Stance | None
+) -> tuple[FloatArray, FloatArray, list[tuple[FloatArray, FloatArray]]]:
+    """The commanded contact wrenches (QP) at the contact points: points, forces
+    and the (point, wrench) pairs of the ground contacts (normal within 15° of
+    vertical), which give the commanded ZMP."""
     cmd_pts, cmd_f, ground = [], [], []
     contact_by_name = {c.name: c for c in stance.contacts} if stance else {}
-    for name, wrench in (ctrl.contact_wrenches or {}).items():
+    for name, wrench in (snap.controller.contact_wrenches or {}).items():
         contact = contact_by_name.get(name)
         if contact is None:
             continue
@@ -152,9 +189,14 @@ def derive_frame(
         cmd_f.append(w[:3])
         if contact.normal[2] > math.cos(math.radians(15.0)):
             ground.append((contact.position, w))
-    plane = float(np.mean([p[2] for p, _ in ground])) if ground else 0.0
-    zmp_cmd = zmp(ground, plane) if ground else None
-    # measured foot wrenches (F/T sensors), at the sole sites
+    return _as_array(cmd_pts, 3), _as_array(cmd_f, 3), ground
+
+
+def _measured_foot_wrenches(
+    snap: StateSnapshot, sites: SiteTable
+) -> tuple[FloatArray, FloatArray, list[tuple[FloatArray, FloatArray]]]:
+    """The measured foot wrenches (F/T sensors) at the sole sites: points, forces
+    and the (point, wrench) pairs loaded enough for the measured ZMP."""
     meas_pts, meas_f, meas_pairs = [], [], []
     for name, wrench in snap.foot_wrenches.items():
         p = sites.site_position(snap, name)
@@ -165,8 +207,13 @@ def derive_frame(
         meas_f.append(w[:3])
         if w[2] > MIN_ZMP_NORMAL_FORCE:
             meas_pairs.append((p, w))
-    zmp_meas = zmp(meas_pairs, plane) if meas_pairs else None
-    # external forces at their application points
+    return _as_array(meas_pts, 3), _as_array(meas_f, 3), meas_pairs
+
+
+def _external_forces(
+    snap: StateSnapshot, sites: SiteTable
+) -> list[tuple[FloatArray, FloatArray, str]]:
+    """(world point, force, source) of each external force on a known body."""
     external = []
     for force in snap.forces:
         body = sites.bodies.get(str(force.get("body")))
@@ -178,7 +225,14 @@ def derive_frame(
         external.append(
             (point, np.asarray(force["force"], dtype=float), str(force.get("source")))
         )
-    # potential at the CoM under the current interaction
+    return external
+
+
+def _potential_at_com(
+    stance: Stance | None, com: FloatArray, w_int: FloatArray, k_b: float
+) -> tuple[float, float, float, FloatArray]:
+    """H, the margin, its ratio to the best and −k_b ∇H at the CoM under the
+    current interaction (inf, −inf, 0, 0 without a stance)."""
     h, margin, ratio, grad_force = math.inf, -math.inf, 0.0, np.zeros(2)
     if stance is not None:
         stance.potential.update_interaction_wrench_at_origin(w_int)
@@ -188,22 +242,4 @@ def derive_frame(
         h = value
         if feasible:
             grad_force = -k_b * grad
-    return Frame(
-        time=snap.time,
-        com=com,
-        w_int_at_origin=w_int,
-        margin=margin,
-        margin_ratio=ratio,
-        potential=h,
-        com_force_xy=grad_force,
-        zmp_commanded=zmp_cmd,
-        zmp_measured=zmp_meas,
-        commanded_points=_as_array(cmd_pts, 3),
-        commanded_forces=_as_array(cmd_f, 3),
-        measured_points=_as_array(meas_pts, 3),
-        measured_forces=_as_array(meas_f, 3),
-        hand_points=_as_array(hand_pts, 3),
-        hand_forces=_as_array(hand_f, 3),
-        hand_force_by_name=by_name,
-        external=external,
-    )
+    return h, margin, ratio, grad_force
