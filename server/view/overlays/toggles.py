@@ -209,8 +209,14 @@ class Overlays:
 
     def build_gui(self) -> None:
         """Robot opacity, checkboxes with legends, arrow scale (current container)."""
-        gui = self.server.gui
-        opacity = gui.add_slider(
+        opacity = self._add_opacity_slider()
+        self._add_checkboxes()
+        contact_scale, push_scale = self._add_scale_sliders()
+        self.controls = [opacity, *self.checkboxes.values(), contact_scale, push_scale]
+
+    def _add_opacity_slider(self) -> viser.GuiInputHandle:
+        """The robot opacity slider (drives :attr:`on_robot_opacity`)."""
+        opacity = self.server.gui.add_slider(
             "Robot opacity",
             min=0.1,
             max=1.0,
@@ -224,6 +230,11 @@ class Overlays:
             if self.on_robot_opacity is not None and self.allowed(event.client_id):
                 self.on_robot_opacity(float(event.target.value))
 
+        return opacity
+
+    def _add_checkboxes(self) -> None:
+        """One checkbox per overlay of :data:`SPECS`, its legend below it."""
+        gui = self.server.gui
         for spec in SPECS:
             box = gui.add_checkbox(spec.label, initial_value=spec.visible)
             gui.add_html(
@@ -238,6 +249,12 @@ class Overlays:
                 self.set_visible(key, bool(event.target.value))
 
             box.on_update(on_toggle)
+
+    def _add_scale_sliders(
+        self,
+    ) -> tuple[viser.GuiInputHandle, viser.GuiInputHandle]:
+        """The contact and push arrow scales [N/m]."""
+        gui = self.server.gui
         contact_scale = gui.add_slider(
             "Contact arrows [N/m]",
             min=100.0,
@@ -255,8 +272,6 @@ class Overlays:
             hint="Pushes, loads, shift-drag and −k_b∇H: newtons per metre of arrow.",
         )
 
-        self.controls = [opacity, *self.checkboxes.values(), contact_scale, push_scale]
-
         @contact_scale.on_update
         def _(event: viser.GuiEvent) -> None:
             if not self.allowed(event.client_id):
@@ -268,6 +283,8 @@ class Overlays:
             if not self.allowed(event.client_id):
                 return
             self.push_newtons_per_metre = float(event.target.value)
+
+        return contact_scale, push_scale
 
     def set_visible(self, key: str, visible: bool) -> None:
         """Show or hide one overlay (its nodes follow on the next frame)."""
