@@ -57,7 +57,8 @@ from server.view.overlays.frame import Frame
 from server.view.overlays.geometry import hex_colour, margin_colour
 from server.view.panel.access import AccessGate
 from server.view.panel.forces import ForceControls
-from server.view.panel.scenarios import ScenarioControls, short_name
+from server.view.panel.scenario_text import short_name
+from server.view.panel.scenarios import ScenarioControls
 
 log = logging.getLogger(__name__)
 

@@ -42,6 +42,13 @@ from server.sim.commands import (
     SwitchContacts,
 )
 from server.view.panel.context import PanelContext
+from server.view.panel.scenario_text import (
+    configuration_label,
+    contacts_html,
+    scenario_label,
+    scenario_text,
+    short_name,
+)
 
 log = logging.getLogger(__name__)
 
@@ -50,37 +57,6 @@ POLL_HZ = 1.0
 the simulation thread ≈ 15 ms (the candidates' optimal CoMs), so 1.5 % of it."""
 MOVE_DURATION = 2.0
 """Time the "hand onto the wall" move takes [s] (as in contact_switching.toml)."""
-REAL_ROBOT = "talos"
-
-
-def short_name(end_effector: str) -> str:
-    """How the panel writes an end-effector: ``left_foot`` -> "left foot"."""
-    return end_effector.replace("_", " ")
-
-
-def configuration_label(configuration: Sequence[str]) -> str:
-    """Button text of a configuration, e.g. "Switch to left foot + right hand"."""
-    return "Switch to " + " + ".join(short_name(n) for n in configuration)
-
-
-def scenario_label(name: str, spec: Scenario | None) -> str:
-    """Dropdown text: the name, flagged when the robot is not the stock TALOS."""
-    if spec is not None and spec.variant != REAL_ROBOT:
-        return f"{name} (NOT the real robot)"
-    return name
-
-
-def scenario_text(spec: Scenario | None, error: str | None = None) -> str:
-    """Markdown under the picker: the description and, for variants, a warning."""
-    if spec is None:
-        return f"⚠ cannot be loaded: {error}"
-    text = spec.description
-    if spec.variant != REAL_ROBOT:
-        text = (
-            f"⚠ **NOT the real robot**: model variant `{spec.variant}` (arm and "
-            "torso torque limits raised beyond stock TALOS).\n\n" + text
-        )
-    return text
 
 
 def hand_target(spec: Scenario | None) -> tuple[str, np.ndarray, str] | None:
@@ -350,54 +326,3 @@ def _feet_subsets(feet: Sequence[str]) -> list[tuple[str, ...]]:
         tuple(f for k, f in enumerate(feet) if mask >> k & 1)
         for mask in range(1, 2 ** len(feet))
     ]
-
-
-def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
-    """The contact summary: active stance, touching end-effectors, each candidate's
-    reachability (the reasons the disabled buttons have)."""
-
-    def names(items: Sequence[str]) -> str:
-        return ", ".join(short_name(n) for n in items) or "—"
-
-    rows = [
-        ("balancing on", names(state["active"])),
-        ("in contact", names(state["in_contact"])),
-    ]
-    switch = state.get("switch")
-    if switch:
-        rows.append(
-            (
-                "switch",
-                f"{switch['phase']} · α = {float(switch['alpha']):.2f} → "
-                f"{names(switch['target'])}",
-            )
-        )
-    table = "".join(
-        f"<tr><td style='padding-right:0.8em;color:#57606a'>{k}</td><td>{v}</td></tr>"
-        for k, v in rows
-    )
-    items = "".join(
-        "<li>"
-        + (
-            f"<span style='color:#1a7f37'>✔</span> {names(e['configuration'])}"
-            if e["reachable"]
-            else f"<span style='color:#cf222e'>✘</span> {names(e['configuration'])}"
-            f": <i>{e['reason']}</i>"
-        )
-        + "</li>"
-        for e in entries
-    )
-    reasons = {e["reason"] for e in entries}
-    if len(entries) > 1 and len(reasons) == 1 and None not in reasons:
-        # one shared reason (a switch in progress): one line, not one per button
-        items = (
-            f"<li><span style='color:#cf222e'>✘</span> all: <i>{reasons.pop()}</i></li>"
-        )
-    if not entries:
-        items = "<li><i>no other configuration: only the feet touch anything</i></li>"
-    return (
-        "<div style='font-size:0.85em'>"
-        f"<table>{table}</table>"
-        "<div style='margin-top:0.3em'><b>Contact switch (Algorithm 1)</b></div>"
-        f"<ul style='margin:0.2em 0 0 1.2em;padding:0'>{items}</ul></div>"
-    )

@@ -1,0 +1,96 @@
+"""The texts of the "Scenario & contacts" folder (pure: no GUI, no simulation).
+
+Button and dropdown labels, the description under the scenario picker and the
+contact summary HTML, used by server/view/panel/scenarios.py (and
+:func:`short_name` by the status block of server/view/panel/control_panel.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from server.scenarios.loading import Scenario
+
+REAL_ROBOT = "talos"
+
+
+def short_name(end_effector: str) -> str:
+    """How the panel writes an end-effector: ``left_foot`` -> "left foot"."""
+    return end_effector.replace("_", " ")
+
+
+def configuration_label(configuration: Sequence[str]) -> str:
+    """Button text of a configuration, e.g. "Switch to left foot + right hand"."""
+    return "Switch to " + " + ".join(short_name(n) for n in configuration)
+
+
+def scenario_label(name: str, spec: Scenario | None) -> str:
+    """Dropdown text: the name, flagged when the robot is not the stock TALOS."""
+    if spec is not None and spec.variant != REAL_ROBOT:
+        return f"{name} (NOT the real robot)"
+    return name
+
+
+def scenario_text(spec: Scenario | None, error: str | None = None) -> str:
+    """Markdown under the picker: the description and, for variants, a warning."""
+    if spec is None:
+        return f"⚠ cannot be loaded: {error}"
+    text = spec.description
+    if spec.variant != REAL_ROBOT:
+        text = (
+            f"⚠ **NOT the real robot**: model variant `{spec.variant}` (arm and "
+            "torso torque limits raised beyond stock TALOS).\n\n" + text
+        )
+    return text
+
+
+def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
+    """The contact summary: active stance, touching end-effectors, each candidate's
+    reachability (the reasons the disabled buttons have)."""
+
+    def names(items: Sequence[str]) -> str:
+        return ", ".join(short_name(n) for n in items) or "—"
+
+    rows = [
+        ("balancing on", names(state["active"])),
+        ("in contact", names(state["in_contact"])),
+    ]
+    switch = state.get("switch")
+    if switch:
+        rows.append(
+            (
+                "switch",
+                f"{switch['phase']} · α = {float(switch['alpha']):.2f} → "
+                f"{names(switch['target'])}",
+            )
+        )
+    table = "".join(
+        f"<tr><td style='padding-right:0.8em;color:#57606a'>{k}</td><td>{v}</td></tr>"
+        for k, v in rows
+    )
+    items = "".join(
+        "<li>"
+        + (
+            f"<span style='color:#1a7f37'>✔</span> {names(e['configuration'])}"
+            if e["reachable"]
+            else f"<span style='color:#cf222e'>✘</span> {names(e['configuration'])}"
+            f": <i>{e['reason']}</i>"
+        )
+        + "</li>"
+        for e in entries
+    )
+    reasons = {e["reason"] for e in entries}
+    if len(entries) > 1 and len(reasons) == 1 and None not in reasons:
+        # one shared reason (a switch in progress): one line, not one per button
+        items = (
+            f"<li><span style='color:#cf222e'>✘</span> all: <i>{reasons.pop()}</i></li>"
+        )
+    if not entries:
+        items = "<li><i>no other configuration: only the feet touch anything</i></li>"
+    return (
+        "<div style='font-size:0.85em'>"
+        f"<table>{table}</table>"
+        "<div style='margin-top:0.3em'><b>Contact switch (Algorithm 1)</b></div>"
+        f"<ul style='margin:0.2em 0 0 1.2em;padding:0'>{items}</ul></div>"
+    )
