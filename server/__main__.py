@@ -20,11 +20,41 @@ if TYPE_CHECKING:  # the simulation process imports this module again (spawn): t
 
 
 def parse_args(argv: list[str] | None = None) -> LabConfig:
-    variants = list(load_robot_config().variants)
+    """The lab's configuration from the command line (exits on invalid flags)."""
     parser = argparse.ArgumentParser(
         prog="balance-lab",
         description="Browser-based humanoid balance lab (TALOS, GIWC balancing).",
     )
+    # one flat option list (no argparse groups): --help reads as it always did
+    _add_server_arguments(parser)
+    _add_simulation_arguments(parser)
+    _add_classroom_arguments(parser)
+    _add_process_arguments(parser)
+    args = parser.parse_args(argv)
+    from server.app.lab import LabConfig
+
+    _validate(parser, args)
+    logging.basicConfig(
+        level=args.log_level.upper(),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    return LabConfig(
+        host=args.host,
+        api_port=args.api_port,
+        viser_port=args.viser_port,
+        realtime_factor=args.realtime_factor,
+        scenario=args.scenario,
+        variant=args.variant,
+        auto_reset=args.auto_reset,
+        token=args.token,
+        root_path=args.root_path.rstrip("/"),
+        view_url=args.view_url,
+        sim_process=not args.in_process,
+    )
+
+
+def _add_server_arguments(parser: argparse.ArgumentParser) -> None:
+    """Where the servers listen: --host, --api-port, --viser-port."""
     parser.add_argument(
         "--host",
         default="127.0.0.1",
@@ -42,6 +72,10 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         default=8080,
         help="viser 3-D view port (default 8080)",
     )
+
+
+def _add_simulation_arguments(parser: argparse.ArgumentParser) -> None:
+    """What is simulated: --realtime-factor, --scenario, --variant, --auto-reset."""
     parser.add_argument(
         "--realtime-factor",
         type=float,
@@ -57,7 +91,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
     parser.add_argument(
         "--variant",
         default="talos",
-        choices=variants,
+        choices=list(load_robot_config().variants),
         help="robot model variant (default talos, the stock robot)",
     )
     parser.add_argument(
@@ -67,6 +101,10 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         metavar="SECONDS",
         help="reset this many simulated seconds after a fall (default: never)",
     )
+
+
+def _add_classroom_arguments(parser: argparse.ArgumentParser) -> None:
+    """A lecture behind a reverse proxy: --token, --root-path, --view-url."""
     parser.add_argument(
         "--token",
         default=os.environ.get("LAB_TOKEN") or None,
@@ -91,6 +129,10 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
             "proxy (default: this host at --viser-port)"
         ),
     )
+
+
+def _add_process_arguments(parser: argparse.ArgumentParser) -> None:
+    """Debugging: --in-process, --log-level."""
     parser.add_argument(
         "--in-process",
         action="store_true",
@@ -102,9 +144,10 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
     parser.add_argument(
         "--log-level", default="info", choices=["debug", "info", "warning", "error"]
     )
-    args = parser.parse_args(argv)
-    from server.app.lab import LabConfig
 
+
+def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Range checks argparse cannot express; ``parser.error`` exits with status 2."""
     if not (args.realtime_factor >= 0 and args.realtime_factor <= 100):
         parser.error("--realtime-factor must be in [0, 100]")
     if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
@@ -114,23 +157,6 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
             validate_token(args.token)
         except BalanceLabError as exc:
             parser.error(f"--token: {exc}")
-    logging.basicConfig(
-        level=args.log_level.upper(),
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-    )
-    return LabConfig(
-        host=args.host,
-        api_port=args.api_port,
-        viser_port=args.viser_port,
-        realtime_factor=args.realtime_factor,
-        scenario=args.scenario,
-        variant=args.variant,
-        auto_reset=args.auto_reset,
-        token=args.token,
-        root_path=args.root_path.rstrip("/"),
-        view_url=args.view_url,
-        sim_process=not args.in_process,
-    )
 
 
 class _Terminated(Exception):
