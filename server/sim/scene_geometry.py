@@ -95,24 +95,8 @@ def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
         for b in range(1, model.nbody)
         if model.body_jntnum[b] > 0 or model.body_parentid[b] == 0
     ]
-    anchor = {}  # body -> (moving ancestor, (4, 4) pose in it)
-    for b in range(1, model.nbody):
-        if b in moving:
-            anchor[b] = (b, np.eye(4))
-        else:
-            parent_anchor, to_parent = anchor[model.body_parentid[b]]
-            anchor[b] = (parent_anchor, to_parent @ _local_transform(model, b))
-    geometry: dict[int, tuple[list[trimesh.Trimesh], list[FloatArray]]] = {
-        b: ([], []) for b in moving
-    }
-    for b in range(1, model.nbody):
-        in_robot = _is_descendant(model, b, robot_root)
-        meshes, colors = _body_geometry(model, b, in_robot)
-        target, transform = anchor[b]
-        for mesh in meshes:
-            mesh.apply_transform(transform)
-        geometry[target][0].extend(meshes)
-        geometry[target][1].extend(colors)
+    anchor = _anchors(model, moving)
+    geometry = _merged_geometry(model, moving, anchor, robot_root)
     names: dict[int, str] = {0: ""}
     out = []
     for b in moving:  # body ids grow from parents to children in MuJoCo
@@ -120,16 +104,7 @@ def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
         in_robot = _is_descendant(model, b, robot_root)
         prefix = names[parent] or ("/robot" if in_robot else "/objects")
         names[b] = f"{prefix}/b{b}"
-        meshes, colors = geometry[b]
-        vertices = faces = None
-        rgb = np.full(3, 0.5)
-        if meshes:
-            merged = trimesh.util.concatenate(meshes)
-            vertices = np.asarray(merged.vertices, dtype=np.float32)
-            faces = np.asarray(merged.faces, dtype=np.int32)
-            rgb = np.clip(np.mean(colors, axis=0), 0.0, 1.0)
-            if in_robot and np.all(rgb > 0.45):  # keep TALOS's contrast readable
-                rgb = 0.85 * rgb
+        vertices, faces, rgb = _merged_mesh(*geometry[b], in_robot)
         out.append(
             BodyNode(
                 b,
@@ -143,6 +118,57 @@ def scene_tree(model: mujoco.MjModel, robot_root: int) -> list[BodyNode]:
             )
         )
     return out
+
+
+def _anchors(
+    model: mujoco.MjModel, moving: list[int]
+) -> dict[int, tuple[int, FloatArray]]:
+    """Body -> (its moving ancestor, (4, 4) its constant pose in it)."""
+    anchor = {}
+    for b in range(1, model.nbody):
+        if b in moving:
+            anchor[b] = (b, np.eye(4))
+        else:
+            parent_anchor, to_parent = anchor[model.body_parentid[b]]
+            anchor[b] = (parent_anchor, to_parent @ _local_transform(model, b))
+    return anchor
+
+
+def _merged_geometry(
+    model: mujoco.MjModel,
+    moving: list[int],
+    anchor: dict[int, tuple[int, FloatArray]],
+    robot_root: int,
+) -> dict[int, tuple[list[trimesh.Trimesh], list[FloatArray]]]:
+    """Moving body -> the meshes (in its frame) and colours of it and its welds."""
+    geometry: dict[int, tuple[list[trimesh.Trimesh], list[FloatArray]]] = {
+        b: ([], []) for b in moving
+    }
+    for b in range(1, model.nbody):
+        in_robot = _is_descendant(model, b, robot_root)
+        meshes, colors = _body_geometry(model, b, in_robot)
+        target, transform = anchor[b]
+        for mesh in meshes:
+            mesh.apply_transform(transform)
+        geometry[target][0].extend(meshes)
+        geometry[target][1].extend(colors)
+    return geometry
+
+
+def _merged_mesh(
+    meshes: list[trimesh.Trimesh], colors: list[FloatArray], in_robot: bool
+) -> tuple[np.ndarray | None, np.ndarray | None, FloatArray]:
+    """One node's (vertices, faces, RGB in [0, 1]); no mesh: (None, None, grey)."""
+    vertices = faces = None
+    rgb = np.full(3, 0.5)
+    if meshes:
+        merged = trimesh.util.concatenate(meshes)
+        vertices = np.asarray(merged.vertices, dtype=np.float32)
+        faces = np.asarray(merged.faces, dtype=np.int32)
+        rgb = np.clip(np.mean(colors, axis=0), 0.0, 1.0)
+        if in_robot and np.all(rgb > 0.45):  # keep TALOS's contrast readable
+            rgb = 0.85 * rgb
+    return vertices, faces, rgb
 
 
 def _is_descendant(model: mujoco.MjModel, body: int, root: int) -> bool:
