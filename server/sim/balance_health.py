@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +32,9 @@ from server.core.types import FloatArray
 from server.sim.values import HEALTHY, Alert, BalanceHealth
 from server.stability.contact_model import Contact
 from server.stability.wrenches import move_moment_point
+
+if TYPE_CHECKING:
+    from server.sim.loop import Simulation
 
 CHECK_PERIOD = 10
 """Ticks between checks (10 ms at 1 kHz)."""
@@ -281,3 +285,28 @@ def joint_number(joint: str) -> str:
     """``arm_right_4_joint`` -> "4 (arm_right_4_joint)"."""
     digits = [part for part in joint.split("_") if part.isdigit()]
     return f"{digits[-1]} ({joint})" if digits else joint
+
+
+def observe(watch: BalanceWatch, sim: Simulation) -> BalanceHealth:
+    """One check of the running loop ``sim`` (in its thread)."""
+    s, ctrl = sim.scene, sim.balance_controller
+    pot = ctrl.potential
+    return watch.check(
+        float(sim.data.time),
+        s.tau,
+        ctrl.last_qp_status,
+        pot.margin(s.dynamics.com[:2]) if pot is not None else None,
+        ctrl.contacts,
+        pot.giwc if pot is not None else None,
+        ctrl.last_contact_wrenches(),
+        sim.monitor.foot_wrenches(),
+        sim.monitor.sole_poses(),
+        {
+            name: float(
+                np.linalg.norm(
+                    s.dynamics.frame_position(name) - ctrl.ee[name].target_position
+                )
+            )
+            for name in ctrl.interacting
+        },
+    )

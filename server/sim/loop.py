@@ -25,13 +25,12 @@ from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import mujoco
-import numpy as np
 
 from server.control.balance_controller import BalanceGains
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels, load_models
 from server.scenarios.loading import Scenario, load_scenario
-from server.sim.balance_health import BalanceWatch
+from server.sim.balance_health import BalanceWatch, observe
 from server.sim.command_queue import CommandQueue
 from server.sim.commands import Command
 from server.sim.contacts import ContactTracker
@@ -375,27 +374,7 @@ class Simulation:
 
     def _check_health(self) -> None:
         """What is about to give way (server/sim/balance_health.py)."""
-        s, ctrl = self.scene, self.balance_controller
-        pot = ctrl.potential
-        self.watch.check(
-            float(self.data.time),
-            s.tau,
-            ctrl.last_qp_status,
-            pot.margin(s.dynamics.com[:2]) if pot is not None else None,
-            ctrl.contacts,
-            pot.giwc if pot is not None else None,
-            ctrl.last_contact_wrenches(),
-            self.monitor.foot_wrenches(),
-            self.monitor.sole_poses(),
-            {
-                name: float(
-                    np.linalg.norm(
-                        s.dynamics.frame_position(name) - ctrl.ee[name].target_position
-                    )
-                )
-                for name in ctrl.interacting
-            },
-        )
+        observe(self.watch, self)
 
     def _fault(
         self, kind: FaultKind, message: str, exc: BaseException | None = None

@@ -17,7 +17,6 @@ from benchmarks.lab_process import process_tree
 from tests.conftest import free_port
 from tests.sim_helpers import process_alive, wait_until
 
-
 HEAVY = {"libmujoco", "libpinocchio"}
 
 

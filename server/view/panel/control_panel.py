@@ -40,7 +40,6 @@ import numpy as np
 import viser
 
 from server.control.config import MODES
-from server.control.diagnostics import SwitchDiagnostics
 from server.core.errors import BalanceLabError
 from server.scenarios.lessons import all_lessons, exercise_for
 from server.sim.commands import (
@@ -57,8 +56,13 @@ from server.view.overlays.frame import Frame
 from server.view.overlays.geometry import hex_colour, margin_colour
 from server.view.panel.access import AccessGate
 from server.view.panel.forces import ForceControls
-from server.view.panel.scenario_text import short_name
 from server.view.panel.scenarios import ScenarioControls
+from server.view.panel.status_text import (
+    alerts_html,
+    margin_text,
+    measured_text,
+    switch_text,
+)
 
 log = logging.getLogger(__name__)
 
@@ -291,6 +295,15 @@ class ControlPanel:
         target_text = "max" if target == 0 else f"{target:g}"
         margin = frame.margin if frame is not None else ctrl.margin
         ratio = frame.margin_ratio if frame is not None else 0.0
+        health = snap.health
+        if health.margin_measured is not None and margin is not None:
+            # the smaller of the commanded and the measured margins: forces the
+            # controller does not know (a saturated arm, a push) show in the second
+            if math.isfinite(float(margin)) and margin > 0:
+                ratio *= min(1.0, max(health.margin_measured, 0.0) / float(margin))
+            margin = min(float(margin), health.margin_measured)
+        if any(a.severity == "danger" for a in health.alerts):
+            ratio = min(ratio, 0.0)
         tick = ctrl.tick_us
         forces = ", ".join(
             f"{f['body']} {np.linalg.norm(f['force']):.0f} N" for f in snap.forces
@@ -306,11 +319,12 @@ class ControlPanel:
             ("tick", f"{tick:.0f} µs" if isinstance(tick, float) else "—"),
             ("balancing on", ", ".join(ctrl.balancing or ()) or "—"),
             ("interacting", ", ".join(ctrl.interacting or ()) or "—"),
-            ("contact switch", _switch_text(ctrl.switch)),
+            ("contact switch", switch_text(ctrl.switch)),
             (
                 "margin",
                 f"<span style='color:{hex_colour(margin_colour(ratio))}'>●</span> "
-                + _margin_text(margin, ratio),
+                + margin_text(margin, ratio)
+                + measured_text(health),
             ),
             ("forces", forces or "none"),
         ]
@@ -330,7 +344,8 @@ class ControlPanel:
         return (
             f"<div style='font-size:0.85em'>"
             f"<b style='color:{colour};font-size:1.15em'>● {snap.status.upper()}</b>"
-            f"{reason}{self._lock_note()}<table>{table}</table></div>"
+            f"{reason}{self._lock_note()}<table>{table}</table>"
+            f"{alerts_html(snap.health.alerts)}</div>"
         )
 
     def _mirror_widgets(self, snap: StateSnapshot) -> None:
@@ -369,18 +384,3 @@ class ControlPanel:
         if lesson is not None:
             self.lesson_pick.value = lesson.title
             self.lesson_text.content = lesson.text
-
-
-def _margin_text(margin: float | None, ratio: float) -> str:
-    """The GIWC margin [N] and its share of the best, or that the CoM is outside."""
-    if margin is None or not math.isfinite(float(margin)):
-        return "outside the GIWC"
-    return f"{float(margin):.0f} N ({100 * ratio:.0f} % of best)"
-
-
-def _switch_text(switch: SwitchDiagnostics | None) -> str:
-    """The contact switch's phase, α and goal configuration, or a dash."""
-    if not switch:
-        return "—"
-    goal = " + ".join(short_name(n) for n in switch.target)
-    return f"{switch.phase} · α = {switch.alpha:.2f} → {goal}"
