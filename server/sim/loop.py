@@ -348,7 +348,8 @@ class Simulation:
         if self.step_count % FALL_CHECK_PERIOD == 0:
             if self._check_fall():
                 return
-            self._check_health()
+            if self.monitor.fall_reason is None:  # after a fall: what gave way stays
+                self._check_health()
         if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
             self._publish()
 

@@ -322,7 +322,9 @@ class ControlPanel:
             ("contact switch", switch_text(ctrl.switch)),
             (
                 "margin",
-                f"<span style='color:{hex_colour(margin_colour(ratio))}'>●</span> "
+                "— (fallen)"
+                if snap.status == "fallen"
+                else f"<span style='color:{hex_colour(margin_colour(ratio))}'>●</span> "
                 + margin_text(margin, ratio)
                 + measured_text(health),
             ),
@@ -345,7 +347,7 @@ class ControlPanel:
             f"<div style='font-size:0.85em'>"
             f"<b style='color:{colour};font-size:1.15em'>● {snap.status.upper()}</b>"
             f"{reason}{self._lock_note()}<table>{table}</table>"
-            f"{alerts_html(snap.health.alerts)}</div>"
+            f"{alerts_html(snap.health.alerts, snap.status == 'fallen')}</div>"
         )
 
     def _mirror_widgets(self, snap: StateSnapshot) -> None:

@@ -32,8 +32,9 @@ MAX_ALERTS = 4
 """Alerts shown at once (the most severe first); GET /api/state has them all."""
 
 
-def alerts_html(alerts: tuple[Alert, ...]) -> str:
-    """What is about to give way, in words (server/sim/balance_health.py)."""
+def alerts_html(alerts: tuple[Alert, ...], fallen: bool = False) -> str:
+    """What is about to give way (what gave way, after a fall), in words
+    (server/sim/balance_health.py)."""
     if not alerts:
         return ""
     ordered = sorted(alerts, key=lambda a: (a.severity != "danger", a.since))
@@ -42,10 +43,11 @@ def alerts_html(alerts: tuple[Alert, ...]) -> str:
         f"{html.escape(a.message)}</li>"
         for a in ordered[:MAX_ALERTS]
     )
+    title = "What gave way" if fallen else "About to give way"
     more = len(alerts) - MAX_ALERTS
     tail = f"<li>… and {more} more</li>" if more > 0 else ""
     return (
-        "<div style='margin-top:0.3em'><b>About to give way</b></div>"
+        f"<div style='margin-top:0.3em'><b>{title}</b></div>"
         f"<ul style='margin:0.1em 0 0 1.2em;padding:0'>{items}{tail}</ul>"
     )
 
