@@ -52,10 +52,10 @@ from above (x forward, y to the robot's left).""",
         """The blue area is where the CoM can be in **static equilibrium** with
 the forces the hands feel right now. Without hand forces it is the support polygon.
 
-Push a table with 80 N at hand height h ≈ 1 m: the table pushes the hands back with
-80 N. That force tips the robot backwards with a moment of 80 N × 1 m = 80 N·m about
-the feet. Gravity can cancel it only if the CoM moves forward by
-F h / (m g) = 80 / 886 ≈ 9 cm. So the whole blue area slides forward, and the CoM
+Push a table with 80 N with the hands h ≈ 0.74 m above the soles: the table pushes
+the hands back with 80 N. That force tips the robot backwards with a moment of
+80 N × 0.74 m ≈ 59 N·m about the feet. Gravity can cancel it only if the CoM moves
+forward by F h / (m g) = 59 / 886 ≈ 6.7 cm (measured in the lab: 6.1 cm). So the whole blue area slides forward, and the CoM
 may leave the support polygon while the ZMP stays inside. The same reasoning
 explains why you lean into a heavy door, and lean back carrying a box.""",
     ),
@@ -128,12 +128,15 @@ EXERCISES: tuple[Lesson, ...] = (
         """1. Switch on *Support polygon*, *CoM region* and *Level sets of H*.
 2. In *External forces*, pick ``right_hand`` and move **Fx** to −80 N (the hand
    is pulled backwards): the blue CoM region and the level sets slide forward, and
-   the CoM follows them. Beyond about −120 N the arm gives way and the robot falls.
+   the CoM follows them (about 5 cm); TALOS holds it for minutes. Around −100 N the
+   right elbow and wrist sit at their torque limits, the pull twists the feet on
+   the floor, and the robot falls within about 10 s. The status block lists
+   what gives way (*About to give way*) seconds before the fall.
 3. Shift-drag the torso gently sideways (40–60 N). The controller does not know
    this push (it only knows the forces its hand compliances feel), so the CoM
    region stays put while the CoM is pushed towards its edge: the margin shrinks and
-   the CoM sphere turns yellow. Release: it turns green again. Near 100 N the robot
-   falls.
+   the CoM sphere turns yellow. Release: it turns green again. A steady 60 N
+   sideways at the torso is held; near 100 N the robot falls within 2 s.
 4. Press **Push from behind** (300 N for 0.1 s) in both controller modes.""",
     ),
     Lesson(
@@ -156,19 +159,23 @@ the hands); at 19.5 s they take it back. The controller is not told.
         "box_carry_25kg",
         "Exercise — the paper's 25 kg box",
         """The paper's robot carried 25 kg (245 N). Stock TALOS's arms are much
-weaker (their torque limits, not balance, bound the load; DESIGN.md).
+weaker: their torque limits, not balance, bound the load. On the stock robot the
+torso pitch joint (``torso_2_joint``, 78 N·m) is the first to saturate above about
+10 kg.
 
 1. This scenario runs on ``talos_strong_arms``, a variant with raised arm and
    torso limits — *not the real robot*. At 6.5 s the 25 kg box is handed over: the
    CoM moves back by about 4 cm and the margin stays large.
-2. Load ``box_carry`` (stock TALOS) and press **25 kg box in the hands**: now the
-   elbows give way — balance is not the limit, the arms are.""",
+2. Load ``box_carry`` (stock TALOS) and press **25 kg box in the hands**: the
+   torso pitch sits at its 78 N·m limit and the torso folds forward about 45°,
+   while the feet still balance — the status names the saturated joint: balance is
+   not the limit, the actuators are.""",
     ),
     Lesson(
         "table_push",
         "Exercise — pushing a table",
         """1. Press **80 N table push**: the hands now feel 80 N backwards.
-2. Watch the CoM region and the CoM move forward by about 9 cm (lesson *Why the
+2. Watch the CoM region and the CoM move forward by about 6 cm (lesson *Why the
    CoM leaves the polygon*), while the measured ZMP stays well inside the feet.
 3. Switch the controller mode to ``com_compliance`` and repeat: the CoM stays put
    and the ZMP has to move towards the heels instead — less margin for the same
