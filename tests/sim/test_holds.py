@@ -41,11 +41,11 @@ def run_until(sim: Simulation, t_end: float) -> list[tuple[float, str, tuple]]:
 @pytest.mark.parametrize(
     ("body", "force", "point"),
     [
-        ("right_hand", (-60.0, 0.0, 0.0), None),  # the standing lesson's range
+        ("right_hand", (-80.0, 0.0, 0.0), None),  # the standing lesson's −80 N
+        ("torso", (0.0, 60.0, 0.0), None),  # the lesson's steady sideways push
         ("torso", (0.0, 37.0, 0.0), (0.2, 0.0, 0.0)),  # a shift-drag off the origin
-        ("torso", (-30.0, 0.0, 0.0), None),
     ],
-    ids=["hand -60 N", "torso 37 N off-centre", "torso -30 N"],
+    ids=["hand -80 N", "torso 60 N sideways", "torso 37 N off-centre"],
 )
 def test_a_steady_push_is_held_for_a_minute(
     body: str, force: tuple, point: tuple | None
@@ -93,16 +93,13 @@ def test_beyond_the_arm_the_state_says_so_before_any_fall() -> None:
     sim.add_force("right_hand", (-100.0, 0.0, 0.0), source="test")
     log = run_until(sim, HOLD)
     reported = [
-        t for t, _, alerts in log if any(a.kind == "joint_limit" for a in alerts)
+        t
+        for t, _, alerts in log
+        if any(a.kind == "joint_limit" and "right arm" in a.message for a in alerts)
     ]
-    assert reported, "the saturated arm was never reported"
-    end = log[-1][0]
-    assert reported[0] <= min(end, HOLD) - 2.0
-    arm = [a for a in log[len(reported) and -1][2] if a.kind == "joint_limit"]
-    if log[-1][1] == "fallen":
-        assert any("right arm" in a.message for _, _, al in log for a in al)
-    else:
-        assert any("right arm" in a.message for a in arm)
+    assert reported, "the saturated right arm was never reported"
+    end = log[-1][0]  # the fall, or the end of the minute
+    assert reported[0] <= end - 2.0, (reported[0], end)
 
 
 @pytest.mark.slow
