@@ -107,6 +107,12 @@ def create_app(
     async def _on_down(_: Request, exc: SimulationUnavailable) -> JSONResponse:
         return JSONResponse(status_code=503, content={"detail": str(exc)})
 
+    @app.exception_handler(Exception)
+    async def _on_bug(request: Request, exc: Exception) -> JSONResponse:
+        # a server bug: logged with its traceback, answered 500 (never a 422)
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return JSONResponse(status_code=500, content={"detail": "internal error"})
+
     @app.exception_handler(FutureTimeout)
     async def _on_timeout(_: Request, exc: FutureTimeout) -> JSONResponse:
         return JSONResponse(

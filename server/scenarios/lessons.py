@@ -55,8 +55,9 @@ the forces the hands feel right now. Without hand forces it is the support polyg
 Push a table with 80 N with the hands h ≈ 0.74 m above the soles: the table pushes
 the hands back with 80 N. That force tips the robot backwards with a moment of
 80 N × 0.74 m ≈ 59 N·m about the feet. Gravity can cancel it only if the CoM moves
-forward by F h / (m g) = 59 / 886 ≈ 6.7 cm (measured in the lab: 6.1 cm). So the whole blue area slides forward, and the CoM
-may leave the support polygon while the ZMP stays inside. The same reasoning
+forward by F h / (m g) = 59 / 886 ≈ 6.7 cm (measured in the lab: 6.1 cm). So the
+whole blue area slides forward, and the CoM may leave the support polygon while the
+ZMP stays inside. The same reasoning
 explains why you lean into a heavy door, and lean back carrying a box.""",
     ),
     Lesson(

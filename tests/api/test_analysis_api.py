@@ -319,3 +319,25 @@ def test_fuzzed_bodies_never_give_500(
         floats = [out["margin"], out["potential"], out["characteristic_length"]]
         assert all(v is None or math.isfinite(v) for v in floats)
         assert out["feasible"] == oracle_feasible(payload)
+
+
+def test_a_server_bug_is_a_500_and_a_refused_stance_a_422(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A client error (the stance is refused) answers 422; anything else is the
+    server's fault: 500 (the server logs its traceback), never dressed up as 422."""
+    import server.api.analysis as analysis
+
+    def broken(_: object) -> None:
+        raise ZeroDivisionError("injected server bug")
+
+    monkeypatch.setattr(analysis, "_analyse", broken)
+    r = client.post(URL, json=body())
+    assert r.status_code == 500
+
+    def refused(_: object) -> None:
+        raise analysis.ContactError("contacts[0]: friction must be > 0")
+
+    monkeypatch.setattr(analysis, "_analyse", refused)
+    r = client.post(URL, json=body())
+    assert r.status_code == 422 and "friction" in r.json()["detail"]
