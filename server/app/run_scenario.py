@@ -29,6 +29,7 @@ from server.scenarios.loading import load_scenario, scenario_names
 from server.sim.loop import Simulation
 from server.sim.values import StateSnapshot
 from server.stability.support_areas import static_com_polygon, support_polygon
+from server.stability.wrenches import zmp_of_wrenches
 
 if TYPE_CHECKING:  # matplotlib is imported only when a figure is drawn
     from matplotlib.axes import Axes
@@ -41,21 +42,14 @@ END_EFFECTORS = ("right_hand", "left_hand", "right_foot", "left_foot")
 def measured_zmp(
     snap: StateSnapshot, sole_positions: dict[str, np.ndarray]
 ) -> tuple[float, float]:
-    """ZMP on the ground from the feet's wrenches: p = Σ (p_k f_z,k − …) / Σ f_z.
-
-    For ground wrenches (f, τ) at sole points p_k (z = 0), the ZMP is where the
-    total moment has no horizontal part: x = Σ(p_x f_z − τ_y) / Σ f_z,
-    y = Σ(p_y f_z + τ_x) / Σ f_z.
-    """
-    fz = num_x = num_y = 0.0
-    for foot, p in sole_positions.items():
-        w = snap.foot_wrenches[foot]
-        fz += w[2]
-        num_x += p[0] * w[2] - w[4] - p[2] * w[0]
-        num_y += p[1] * w[2] + w[3] - p[2] * w[1]
-    if fz < 1.0:
-        return math.nan, math.nan
-    return num_x / fz, num_y / fz
+    """ZMP on the ground (z = 0) from the feet's wrenches at their soles (the one
+    ZMP of server/stability/wrenches.py); NaN when the feet carry < 1 N."""
+    zmp = zmp_of_wrenches(
+        ((p, snap.foot_wrenches[foot]) for foot, p in sole_positions.items()),
+        0.0,
+        min_normal_force=1.0,
+    )
+    return (math.nan, math.nan) if zmp is None else (float(zmp[0]), float(zmp[1]))
 
 
 def _or_nan(value: float | None) -> float:

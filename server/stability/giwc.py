@@ -65,7 +65,6 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from server.core.constants import STANDARD_GRAVITY
 from server.core.errors import ContactError, GeometryError
 from server.core.types import FloatArray
 from server.polyhedra.hrep_conversion import hrep_from_vrep, minkowski_sum
@@ -80,9 +79,6 @@ from server.stability.contact_model import Contact, skew, wrench_contact_to_worl
 
 GiwcMethod = Literal["fast", "exact"]
 
-GRAVITY = STANDARD_GRAVITY
-"""Deprecated alias of :data:`server.core.constants.STANDARD_GRAVITY`, kept only for
-server/view/overlays/giwc_slice.py until it reads ``BalancePotential.weight``."""
 FAST_MARGIN = 1e-2
 """[N] (normalized units) taken off every offset of the fast GIWC. Facets thinner
 than 1e-6 of the generators' size (near-degenerate stances) cannot be resolved in

@@ -18,9 +18,11 @@ from server.scenarios.lessons import CONCEPTS
 from server.stability.balance_potential import BalancePotential, InteractionWrench
 from server.stability.contact_model import Contact
 from server.stability.giwc import compute_giwc
+from server.stability.wrenches import zmp_of_wrenches
 from server.view.overlays.geometry import (
     COLOURS,
     LEVEL_RESOLUTION,
+    MIN_ZMP_NORMAL_FORCE,
     arrow_segments,
     clip_polygon_to_box,
     friction_pyramid_segments,
@@ -34,7 +36,6 @@ from server.view.overlays.geometry import (
     segments_in_box,
     slice_moment_at_com,
     wrench_at_origin,
-    zmp,
 )
 from server.view.overlays.giwc_slice import SLICE_CLIP, SLICE_NEWTONS_PER_METRE
 
@@ -48,6 +49,11 @@ TOL = {
 
 finite = st.floats(-2.0, 2.0, allow_nan=False)
 positive = st.floats(20.0, 800.0, allow_nan=False)
+
+
+def zmp(pairs: list, height: float) -> np.ndarray | None:
+    """The one ZMP (server/stability/wrenches.py) with the view's threshold."""
+    return zmp_of_wrenches(pairs, height, MIN_ZMP_NORMAL_FORCE)
 
 
 def foot(name: str, x: float, y: float) -> Contact:

@@ -24,11 +24,11 @@ from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 from server.stability.giwc import Giwc
 from server.stability.support_areas import support_polygon
+from server.stability.wrenches import zmp_of_wrenches
 from server.view.overlays.geometry import (
     MIN_ZMP_NORMAL_FORCE,
     point_in_world,
     total_wrench_at_origin,
-    zmp,
 )
 
 
@@ -140,8 +140,12 @@ def derive_frame(
         margin_ratio=ratio,
         potential=h,
         com_force_xy=grad_force,
-        zmp_commanded=zmp(ground, plane) if ground else None,
-        zmp_measured=zmp(meas_pairs, plane) if meas_pairs else None,
+        zmp_commanded=zmp_of_wrenches(ground, plane, MIN_ZMP_NORMAL_FORCE)
+        if ground
+        else None,
+        zmp_measured=zmp_of_wrenches(meas_pairs, plane, MIN_ZMP_NORMAL_FORCE)
+        if meas_pairs
+        else None,
         commanded_points=cmd_pts,
         commanded_forces=cmd_f,
         measured_points=meas_pts,

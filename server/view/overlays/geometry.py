@@ -17,7 +17,7 @@ import numpy.typing as npt
 from server.core.types import FloatArray
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact, move_moment_point
-from server.stability.support_areas import potential_grid, zmp_of_wrench
+from server.stability.support_areas import potential_grid
 
 Rgb = tuple[int, int, int]
 
@@ -106,25 +106,6 @@ def total_wrench_at_origin(
     for point, wrench in wrenches:
         total += wrench_at_origin(point, wrench)
     return total
-
-
-def zmp(
-    wrenches: Iterable[tuple[npt.ArrayLike, npt.ArrayLike]],
-    plane_height: float = 0.0,
-    min_normal_force: float = MIN_ZMP_NORMAL_FORCE,
-) -> FloatArray | None:
-    """(2,) ZMP [m] on the plane z = h of ground wrenches on the robot, or None.
-
-    With (f, τ) the total wrench at the world origin, the ZMP is the point of the
-    plane where the moment has no horizontal part: p × f = τ in x and y gives
-    p_x = (h f_x − τ_y) / f_z and p_y = (h f_y + τ_x) / f_z
-    (:func:`server.stability.support_areas.zmp_of_wrench`). None when
-    f_z < ``min_normal_force``.
-    """
-    total = total_wrench_at_origin(wrenches)
-    if not total[2] >= min_normal_force:
-        return None
-    return zmp_of_wrench(total, plane_height)
 
 
 def arrow_segments(
@@ -302,9 +283,7 @@ def slice_moment_at_com(
     The static balancing wrench is w_bal = (m g e_z, c × m g e_z) − w_int at the
     origin; gravity has no moment about the CoM, so τ_bal,c = −(τ_int,o − c × f_int).
     """
-    w = np.asarray(w_int_at_origin, dtype=float)
-    c = np.asarray(com, dtype=float)
-    return -(w[3:] - np.cross(c, w[:3]))
+    return -move_moment_point(w_int_at_origin, np.zeros(3), com)[3:]
 
 
 def mesh_feature_edges(

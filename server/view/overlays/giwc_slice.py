@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 from server.core.types import FloatArray
-from server.stability.giwc import GRAVITY
 from server.stability.support_areas import force_slice_mesh
 from server.view.overlays.frame import Frame, Stance
 from server.view.overlays.geometry import COLOURS, mesh_feature_edges
@@ -98,7 +97,7 @@ class GiwcSliceOverlay:
         self.mesh.vertices = vertices.astype(np.float32)
         self.mesh.faces = faces
         self.edges.points = mesh_feature_edges(vertices, faces).astype(np.float32)
-        weight = stance.potential.mass * GRAVITY
+        weight = stance.potential.weight
         required = np.array([0.0, 0.0, weight]) - frame.w_int_at_origin[:3]
         self.dot.position = rounded(anchor + required * scale)
         axis = 300.0 * scale
