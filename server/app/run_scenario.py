@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from server.robot.config import load_robot_config
 from server.robot.model_loading import load_models
 from server.scenarios.loading import load_scenario, scenario_names
 from server.sim.loop import Simulation
@@ -36,7 +37,7 @@ if TYPE_CHECKING:  # matplotlib is imported only when a figure is drawn
 
 SAMPLE_PERIOD = 0.01
 """Recording period [s]."""
-END_EFFECTORS = ("right_hand", "left_hand", "right_foot", "left_foot")
+END_EFFECTORS = tuple(ee.name for ee in load_robot_config().end_effectors)
 
 
 def measured_zmp(

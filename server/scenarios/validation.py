@@ -7,11 +7,12 @@ import math
 from typing import Any
 
 from server.core.errors import BalanceLabError
+from server.robot.config import load_robot_config
 
 MAX_COORDINATE = 50.0
 """Largest accepted |coordinate| [m] in a scenario."""
-HOLDERS = ("world", "left_hand", "right_hand")
-"""Who can hold a movable object: a person (``world``) or the hands."""
+HOLDERS = ("world",) + load_robot_config().end_effector_names("hand")
+"""Who can hold a movable object: a person (``world``) or the robot's hands."""
 
 
 class ScenarioError(BalanceLabError):

@@ -34,12 +34,13 @@ largest finite H in the window (the H plot has a log scale)."""
 REFRESH = 2.0
 """A plot is resent at least this often [s], changed or not: a plot that a
 browser mounts while the simulation is paused draws on its next update."""
-SHORT_NAMES = {
-    "left_foot": "LF",
-    "right_foot": "RF",
-    "left_hand": "LH",
-    "right_hand": "RH",
-}
+
+
+def short_label(end_effector: str) -> str:
+    """``left_foot`` -> "LF": the initials, for the H plot's legend."""
+    return "".join(part[:1].upper() for part in end_effector.split("_"))
+
+
 PALETTE = (
     "#1f6feb",
     "#cf222e",
@@ -51,7 +52,6 @@ PALETTE = (
     "#6e7781",
     "#9a6700",
 )
-HANDS = ("left_hand", "right_hand")
 
 
 @dataclass(frozen=True)
@@ -121,7 +121,7 @@ def _label(configuration: str) -> str:
     """Legend label of a candidate configuration: ``left_foot+right_hand`` -> ``H
     LF+RH``."""
     parts = configuration.split("+")
-    return "H " + "+".join(SHORT_NAMES.get(p, p) for p in parts)
+    return "H " + "+".join(short_label(p) for p in parts)
 
 
 def _as_float(value: object) -> float:
@@ -166,8 +166,10 @@ def _series(
 class LivePlots:
     """Rolling buffers and their uPlot handles."""
 
-    def __init__(self, server: viser.ViserServer) -> None:
+    def __init__(self, server: viser.ViserServer, hands: Sequence[str] = ()) -> None:
         self.server = server
+        self.hands = tuple(hands)
+        """The robot's hands (from its config): one force plot each."""
         self._folder: viser.GuiFolderHandle | None = None
         self._handles: dict[str, viser.GuiUplotHandle] = {}
         self._buffers: dict[str, RollingSeries] = {}
@@ -183,8 +185,10 @@ class LivePlots:
             PlotSpec("h", "Balance potential H [1/N], log scale", ("H",)),
             PlotSpec("com", "CoM position [m]", ("x", "y")),
             PlotSpec("zmp", "Measured ZMP [m]", ("x", "y")),
-            PlotSpec("right_hand", "Force on the right hand [N]", ("x", "y", "z")),
-            PlotSpec("left_hand", "Force on the left hand [N]", ("x", "y", "z")),
+            *(
+                PlotSpec(h, f"Force on the {h.replace('_', ' ')} [N]", ("x", "y", "z"))
+                for h in self.hands
+            ),
         )
         for spec in specs:
             self._add_plot(spec.key, spec.title, spec.labels)
@@ -237,7 +241,7 @@ class LivePlots:
         self._buffers["zmp"].append(
             t, {"x": zmp[0], "y": zmp[1]} if zmp is not None else {}
         )
-        for hand in HANDS:
+        for hand in self.hands:
             f = frame.hand_force_by_name.get(hand)
             self._buffers[hand].append(
                 t, {"x": f[0], "y": f[1], "z": f[2]} if f is not None else {}

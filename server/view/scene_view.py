@@ -129,7 +129,14 @@ class SceneView:
         self.overlays = Overlays(server)
         self.robot_opacity = DEFAULT_ROBOT_OPACITY
         self.overlays.on_robot_opacity = self.set_robot_opacity
-        self.plots = LivePlots(server)
+        self.plots = LivePlots(
+            server,
+            [
+                n
+                for n, kind in self.sim.scene_description.end_effectors
+                if kind == "hand"
+            ],
+        )
         self.drag = DragPush(
             server, lambda: self.sim, lambda: self.overlays.push_newtons_per_metre
         )
