@@ -120,6 +120,6 @@ class ContactsCache:
         key = self._current_key()
         now = self.sim.snapshot.time
         if key != self._key or now < self._time:
-            self._value = jsonable(self.sim.run(GetContactState()))
+            self._value = jsonable(self.sim.run(GetContactState()).as_json())
             self._key, self._time = key, now
         return self._value

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 if TYPE_CHECKING:  # the loop is the simulation's own; readers never import it
     from server.sim.loop import Simulation
+    from server.sim.values import ContactState
 
 T = TypeVar("T")
 
@@ -139,10 +140,10 @@ class SwitchContacts(Command[dict[str, Any]]):
 
 
 @dataclass(frozen=True)
-class GetContactState(Command[dict[str, Any]]):
+class GetContactState(Command["ContactState"]):
     """What ``GET /api/contacts`` reports (candidate configurations and H)."""
 
-    def apply(self, sim: Simulation) -> dict[str, Any]:
+    def apply(self, sim: Simulation) -> ContactState:
         return sim.contact_state()
 
 

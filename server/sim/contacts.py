@@ -18,6 +18,7 @@ import numpy as np
 from server.control.balance_controller import BalanceController
 from server.core.errors import BalanceLabError, CommandError
 from server.core.types import FloatArray
+from server.sim.values import Candidate, ContactState
 
 
 class ContactTracker:
@@ -94,7 +95,7 @@ class ContactTracker:
                     continue
         ctrl.candidates = candidates
 
-    def contact_state(self, step: int, com_xy: FloatArray) -> dict[str, Any]:
+    def contact_state(self, step: int, com_xy: FloatArray) -> ContactState:
         """What GET /api/contacts reports (run in the simulation thread)."""
         ctrl = self.ctrl
         in_contact = self.in_contact(step)
@@ -109,24 +110,23 @@ class ContactTracker:
             cand.update_interaction_wrench_at_origin(w_int)
             optimum = cand.argmin(com_xy)
             reason = self._unreachable(combo, in_contact, optimum.feasible)
+            best = optimum.com_xy
             entries.append(
-                {
-                    "configuration": list(combo),
-                    "reachable": reason is None,
-                    "reason": reason,
-                    "potential": cand.evaluate(com_xy).value,
-                    "optimal_com_xy": optimum.com_xy.tolist()
-                    if optimum.com_xy is not None
-                    else None,
-                }
+                Candidate(
+                    tuple(combo),
+                    reason is None,
+                    reason,
+                    float(cand.evaluate(com_xy).value),
+                    (float(best[0]), float(best[1])) if best is not None else None,
+                )
             )
-        return {
-            "in_contact": list(in_contact),
-            "active": list(ctrl.balancing),
-            "interacting": list(ctrl.interacting),
-            "switch": ctrl.switch.as_json() if ctrl.switch is not None else None,
-            "configurations": entries,
-        }
+        return ContactState(
+            tuple(in_contact),
+            tuple(ctrl.balancing),
+            tuple(ctrl.interacting),
+            ctrl.switch.diagnostics() if ctrl.switch is not None else None,
+            tuple(entries),
+        )
 
     def _unreachable(
         self, combo: tuple[str, ...], in_contact: Sequence[str], feasible: bool

@@ -42,6 +42,7 @@ from server.sim.pacing import Pacer
 from server.sim.publishing import build_snapshot, controller_view
 from server.sim.scene import Scene
 from server.sim.values import (
+    ContactState,
     ControllerView,
     SceneDescription,
     StateSnapshot,
@@ -269,7 +270,7 @@ class Simulation:
     def end_effectors_in_contact(self) -> tuple[str, ...]:
         return self.contacts.in_contact(self.step_count)
 
-    def contact_state(self) -> dict[str, Any]:
+    def contact_state(self) -> ContactState:
         """What GET /api/contacts reports."""
         com_xy = self.scene.dynamics.com[:2].copy()
         return self.contacts.contact_state(self.step_count, com_xy)

@@ -176,6 +176,56 @@ class ControllerView:
 
 
 @dataclass(frozen=True)
+class Candidate:
+    """A contact configuration the in-contact end-effectors allow (Fig. 8)."""
+
+    configuration: tuple[str, ...]
+    reachable: bool
+    """A switch to it (Algorithm 1) may start now."""
+    reason: str | None
+    """Why not, in words (None when reachable)."""
+    potential: float | None = None
+    """H at the current CoM [1/N] (inf outside its GIWC); None if not evaluated."""
+    optimal_com_xy: tuple[float, float] | None = None
+    """argmin H (eq. 16) under the current forces [m], if feasible."""
+
+
+@dataclass(frozen=True)
+class ContactState:
+    """What ``GET /api/contacts`` reports."""
+
+    in_contact: tuple[str, ...]
+    """End-effectors touching something that is not the robot."""
+    active: tuple[str, ...]
+    """The balancing configuration."""
+    interacting: tuple[str, ...]
+    switch: Any
+    """The running switch's :class:`~server.control.diagnostics.SwitchDiagnostics`,
+    or None."""
+    configurations: tuple[Candidate, ...]
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "in_contact": list(self.in_contact),
+            "active": list(self.active),
+            "interacting": list(self.interacting),
+            "switch": self.switch.as_json() if self.switch is not None else None,
+            "configurations": [
+                {
+                    "configuration": list(c.configuration),
+                    "reachable": c.reachable,
+                    "reason": c.reason,
+                    "potential": c.potential,
+                    "optimal_com_xy": list(c.optimal_com_xy)
+                    if c.optimal_com_xy is not None
+                    else None,
+                }
+                for c in self.configurations
+            ],
+        }
+
+
+@dataclass(frozen=True)
 class BodyNode:
     """One scene node of the kinematic tree: a moving MuJoCo body and its geometry.
 

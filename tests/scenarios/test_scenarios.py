@@ -166,12 +166,12 @@ def test_contact_state_and_refused_switch() -> None:
     sim = Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
     sim.step(300)
     state = sim.contact_state()
-    assert state["in_contact"] == ["left_foot", "right_foot"]
-    assert state["active"] == ["left_foot", "right_foot"]
-    by_config = {tuple(c["configuration"]): c for c in state["configurations"]}
+    assert state.in_contact == ("left_foot", "right_foot")
+    assert state.active == ("left_foot", "right_foot")
+    by_config = {c.configuration: c for c in state.configurations}
     # one foot: a feasible CoM exists over that foot, so the switch is reachable
-    assert by_config[("left_foot",)]["reachable"]
-    assert abs(by_config[("left_foot",)]["optimal_com_xy"][1] - 0.085) < 0.01
+    assert by_config[("left_foot",)].reachable
+    assert abs(by_config[("left_foot",)].optimal_com_xy[1] - 0.085) < 0.01
     from server.core.errors import CommandError
 
     with pytest.raises(CommandError, match="Not in contact"):

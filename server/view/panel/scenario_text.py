@@ -8,9 +8,9 @@ contact summary HTML, used by server/view/panel/scenarios.py (and
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 from server.scenarios.loading import Scenario
+from server.sim.values import Candidate, ContactState
 
 REAL_ROBOT = "talos"
 
@@ -45,7 +45,7 @@ def scenario_text(spec: Scenario | None, error: str | None = None) -> str:
     return text
 
 
-def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
+def contacts_html(state: ContactState, entries: list[Candidate]) -> str:
     """The contact summary: active stance, touching end-effectors, each candidate's
     reachability (the reasons the disabled buttons have)."""
 
@@ -53,16 +53,15 @@ def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
         return ", ".join(short_name(n) for n in items) or "—"
 
     rows = [
-        ("balancing on", names(state["active"])),
-        ("in contact", names(state["in_contact"])),
+        ("balancing on", names(state.active)),
+        ("in contact", names(state.in_contact)),
     ]
-    switch = state.get("switch")
+    switch = state.switch
     if switch:
         rows.append(
             (
                 "switch",
-                f"{switch['phase']} · α = {float(switch['alpha']):.2f} → "
-                f"{names(switch['target'])}",
+                f"{switch.phase} · α = {switch.alpha:.2f} → {names(switch.target)}",
             )
         )
     table = "".join(
@@ -72,15 +71,15 @@ def contacts_html(state: dict[str, Any], entries: list[dict[str, Any]]) -> str:
     items = "".join(
         "<li>"
         + (
-            f"<span style='color:#1a7f37'>✔</span> {names(e['configuration'])}"
-            if e["reachable"]
-            else f"<span style='color:#cf222e'>✘</span> {names(e['configuration'])}"
-            f": <i>{e['reason']}</i>"
+            f"<span style='color:#1a7f37'>✔</span> {names(e.configuration)}"
+            if e.reachable
+            else f"<span style='color:#cf222e'>✘</span> {names(e.configuration)}"
+            f": <i>{e.reason}</i>"
         )
         + "</li>"
         for e in entries
     )
-    reasons = {e["reason"] for e in entries}
+    reasons = {e.reason for e in entries}
     if len(entries) > 1 and len(reasons) == 1 and None not in reasons:
         # one shared reason (a switch in progress): one line, not one per button
         items = (

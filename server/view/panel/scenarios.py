@@ -41,6 +41,7 @@ from server.sim.commands import (
     MoveEndEffector,
     SwitchContacts,
 )
+from server.sim.values import Candidate, ContactState
 from server.view.panel.context import PanelContext
 from server.view.panel.scenario_text import (
     configuration_label,
@@ -251,12 +252,12 @@ class ScenarioControls:
                 log.exception("Updating the contact-switch buttons failed")
 
     def _untouched(
-        self, state: dict[str, Any], entries: list[dict[str, Any]]
-    ) -> list[dict[str, Any]]:
+        self, state: ContactState, entries: list[Candidate]
+    ) -> list[Candidate]:
         """Configurations with the scenario's hand while it is off its target:
         shown disabled, so the class sees what becomes possible once it touches
         (GET /api/contacts lists only end-effectors in contact)."""
-        if self._move is None or self._move[0] in state["in_contact"]:
+        if self._move is None or self._move[0] in state.in_contact:
             return []
         hand = self._move[0]
         feet = [
@@ -264,34 +265,32 @@ class ScenarioControls:
             for name, kind in self.panel.sim.scene_description.end_effectors
             if kind == "foot"
         ]
-        known = {frozenset(e["configuration"]) for e in entries}
-        known.add(frozenset(state["active"]))
+        known = {frozenset(e.configuration) for e in entries}
+        known.add(frozenset(state.active))
         out = []
         for subset in _feet_subsets(feet):
-            configuration = [*subset, hand]
+            configuration = (*subset, hand)
             if frozenset(configuration) in known:
                 continue
             out.append(
-                {
-                    "configuration": configuration,
-                    "reachable": False,
-                    "reason": f'not in contact: {hand} (press "{self._move_text}")',
-                }
+                Candidate(
+                    configuration,
+                    False,
+                    f'not in contact: {hand} (press "{self._move_text}")',
+                )
             )
         return out
 
-    def show_contacts(self, state: dict[str, Any]) -> None:
+    def show_contacts(self, state: ContactState) -> None:
         """Buttons and reasons for ``state`` (what GET /api/contacts reports)."""
         gui = self.panel.server.gui
         gate = self.panel.gate
         entries = [
-            e
-            for e in state["configurations"]
-            if set(e["configuration"]) != set(state["active"])
+            e for e in state.configurations if set(e.configuration) != set(state.active)
         ]
         entries += self._untouched(state, entries)
-        entries.sort(key=lambda e: (len(e["configuration"]), e["configuration"]))
-        wanted = {tuple(e["configuration"]): e for e in entries}
+        entries.sort(key=lambda e: (len(e.configuration), e.configuration))
+        wanted = {e.configuration: e for e in entries}
         with self._lock:
             self.last_contacts = state
             for key in [k for k in self.switch_buttons if k not in wanted]:
@@ -314,10 +313,10 @@ class ScenarioControls:
                     )
                     self.switch_buttons[key] = button
                     gate.gate(button)
-                hint = entry["reason"] or "reachable now: starts Algorithm 1"
+                hint = entry.reason or "reachable now: starts Algorithm 1"
                 if button.hint != hint:
                     button.hint = hint
-                gate.set_enabled(button, bool(entry["reachable"]))
+                gate.set_enabled(button, entry.reachable)
         self.contacts_html.content = contacts_html(state, entries)
 
 
