@@ -228,7 +228,7 @@ def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
     @router.get("/forces")
     def forces() -> dict[str, Any]:
         """Active external forces."""
-        return {"forces": list(sim.snapshot.forces)}
+        return {"forces": [f.as_json() for f in sim.snapshot.forces]}
 
     @router.post("/forces")
     def add_force(body: ForceRequest) -> dict[str, Any]:
@@ -241,7 +241,7 @@ def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
                 body.duration,
             )
         )
-        return {"forces": list(sim.snapshot.forces)}
+        return {"forces": [f.as_json() for f in sim.snapshot.forces]}
 
     @router.delete("/forces")
     def clear_forces() -> dict[str, Any]:

@@ -21,7 +21,9 @@ def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
         "step": snap.step,
         "status": snap.status,
         "fall_reason": snap.fall_reason,
-        "last_fault": jsonable(snap.last_fault),
+        "last_fault": jsonable(snap.last_fault.as_json())
+        if snap.last_fault is not None
+        else None,
         "faults": dict(snap.faults),
         "controller_fault": snap.controller_fault,
         "auto_reset": snap.auto_reset,
@@ -42,7 +44,7 @@ def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
         "foot_wrenches": {k: v.tolist() for k, v in snap.foot_wrenches.items()},
         "controller": jsonable(snap.controller.as_json()),
         "com_desired": jsonable(snap.controller.com_desired),
-        "forces": list(snap.forces),
+        "forces": [f.as_json() for f in snap.forces],
         "health": health_json(snap.health),
     }
 

@@ -16,6 +16,7 @@ import numpy as np
 
 from server.core.errors import CommandError
 from server.core.types import FloatArray
+from server.sim.values import ForceView
 
 MAX_FORCE = 2500.0
 """Largest accepted force magnitude [N] (about 2.8 times TALOS's weight)."""
@@ -53,15 +54,12 @@ class ExternalForce:
             s = min(s, (self.expires_at - now) / self.ramp)
         return max(0.0, min(1.0, s))
 
-    def as_json(self, now: float) -> dict[str, object]:
+    def view(self, now: float) -> ForceView:
+        """The force as a value for readers, at simulation time ``now``."""
         remaining = None if self.expires_at is None else max(0.0, self.expires_at - now)
-        return {
-            "body": self.name,
-            "force": self.force.tolist(),
-            "point": self.point.tolist(),
-            "remaining": remaining,
-            "source": self.source,
-        }
+        fx, fy, fz = (float(v) for v in self.force)
+        px, py, pz = (float(v) for v in self.point)
+        return ForceView(self.name, (fx, fy, fz), (px, py, pz), remaining, self.source)
 
 
 def robot_body_names(model: mujoco.MjModel, root_body: int) -> list[str]:
@@ -236,5 +234,5 @@ class ForceSet:
             data.xfrc_applied[:] = 0.0
         apply_forces(self.model, data, self.active, now)
 
-    def as_json(self, now: float) -> tuple[dict[str, object], ...]:
-        return tuple(f.as_json(now) for f in self.active)
+    def views(self, now: float) -> tuple[ForceView, ...]:
+        return tuple(f.view(now) for f in self.active)

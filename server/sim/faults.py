@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from server.core.types import FloatArray
+from server.sim.values import Fault
 
 log = logging.getLogger("server.sim")
 
@@ -47,8 +48,8 @@ class FaultLog:
     """Every fault since start: the newest one and a count per kind."""
 
     def __init__(self) -> None:
-        self.last_fault: dict[str, Any] | None = None
-        """The newest fault (kind, message, time); survives resets (JSON-ready)."""
+        self.last_fault: Fault | None = None
+        """The newest fault; survives resets."""
         self.counts: dict[str, int] = {}
         """Faults per kind; replaced, never mutated (snapshots share it)."""
         self._logged = 0.0
@@ -66,13 +67,7 @@ class FaultLog:
         counts = dict(self.counts)
         counts[kind] = counts.get(kind, 0) + 1
         self.counts = counts
-        self.last_fault = {
-            "kind": kind,
-            "message": message,
-            "time": t,
-            "wall_time": time.time(),
-            "count": counts[kind],
-        }
+        self.last_fault = Fault(kind, message, t, time.time(), counts[kind])
         if kind == "fall":
             return
         now = time.monotonic()

@@ -67,7 +67,7 @@ def build_snapshot(sim: Simulation) -> StateSnapshot:
         body_xquat=frozen_copy(d.xquat),
         foot_wrenches=sim.monitor.foot_wrenches(),
         controller=sim.balance_controller.diagnostics(),
-        forces=sim.forces.as_json(d.time),
+        forces=sim.forces.views(d.time),
         health=sim.watch.health,
         wall_time=time.monotonic(),
     )

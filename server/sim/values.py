@@ -84,7 +84,7 @@ class StateSnapshot:
     """Physics steps since the last reset."""
     status: Status
     fall_reason: str | None
-    last_fault: dict[str, Any] | None
+    last_fault: Fault | None
     """Newest fault: ``kind`` (controller / physics / loop / fall), ``message``,
     ``time`` [s] simulated, ``wall_time`` [s] Unix, ``count`` of that kind; it
     survives resets so a viewer sees why the robot was reset."""
@@ -125,8 +125,8 @@ class StateSnapshot:
         default_factory=lambda: ControllerDiagnostics(mode="giwc")
     )
     """The controller's mode and its last tick's values."""
-    forces: tuple[dict[str, Any], ...] = ()
-    """Active external forces (JSON-ready)."""
+    forces: tuple[ForceView, ...] = ()
+    """Active external forces."""
     health: BalanceHealth = HEALTHY
     """What is about to give way (server/sim/balance_health.py)."""
     wall_time: float = 0.0
@@ -173,6 +173,54 @@ class ControllerView:
             self.mass,
             self.active,
         )
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault of the simulation loop (README, "Faults")."""
+
+    kind: str
+    """``controller``, ``physics``, ``loop`` or ``fall``."""
+    message: str
+    time: float | None
+    """Simulated time [s] (None if it was not finite)."""
+    wall_time: float
+    """Unix time [s]."""
+    count: int
+    """Faults of this kind so far, this one included."""
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "message": self.message,
+            "time": self.time,
+            "wall_time": self.wall_time,
+            "count": self.count,
+        }
+
+
+@dataclass(frozen=True)
+class ForceView:
+    """An external force acting now (``GET /api/forces``)."""
+
+    body: str
+    """The body or alias it was applied to."""
+    force: tuple[float, float, float]
+    """[N] world axes (its full size; a ramp scales what acts)."""
+    point: tuple[float, float, float]
+    """[m] application point in the body frame."""
+    remaining: float | None
+    """[s] of simulated time until it stops; None = until cleared."""
+    source: str
+
+    def as_json(self) -> dict[str, Any]:
+        return {
+            "body": self.body,
+            "force": list(self.force),
+            "point": list(self.point),
+            "remaining": self.remaining,
+            "source": self.source,
+        }
 
 
 @dataclass(frozen=True)

@@ -52,14 +52,14 @@ def test_fall_is_reported_and_reset_stands_again(models: RobotModels) -> None:
     knock_over(sim)
     snap = sim.snapshot
     assert snap.status == "fallen" and snap.fall_reason
-    assert snap.last_fault is not None and snap.last_fault["kind"] == "fall"
+    assert snap.last_fault is not None and snap.last_fault.kind == "fall"
     assert snap.auto_reset is None
     sim.step(2000)  # no auto-reset by default: it stays fallen
     assert sim.snapshot.status == "fallen"
     sim.reset()
     snap = sim.snapshot
     assert snap.status == "standing" and snap.time == 0.0 and snap.fall_reason is None
-    assert snap.last_fault["kind"] == "fall"  # why it was reset stays visible
+    assert snap.last_fault.kind == "fall"  # why it was reset stays visible
 
 
 def test_auto_reset_after_the_configured_delay(models: RobotModels) -> None:
@@ -97,13 +97,13 @@ def test_nan_state_resets_instead_of_streaming_garbage(
     sim.submit(poison)
     assert wait_for(lambda: sim.snapshot.last_fault is not None)
     fault = sim.snapshot.last_fault
-    assert fault["kind"] == "physics"
-    assert ("BADQVEL" if field == "qvel" else "BADQPOS") in fault["message"]
+    assert fault.kind == "physics"
+    assert ("BADQVEL" if field == "qvel" else "BADQPOS") in fault.message
     # reset to the start pose (not MuJoCo's own reset to the model's zero pose)
     assert wait_for(lambda: sim.snapshot.time > 0.2)
     snap = sim.snapshot
     assert sim.running and snap.status == "standing"
-    assert snap.time < fault["time"] + 0.5
+    assert snap.time < fault.time + 0.5
     assert snap.base_position[2] > 0.9  # half-sitting pelvis height, not qpos0 = 0
     for array in (snap.body_xpos, snap.joint_angles, snap.joint_torques, snap.com):
         assert np.all(np.isfinite(array))
@@ -127,7 +127,7 @@ def test_controller_exception_keeps_the_loop_alive(running_sim: Simulation) -> N
         snap = sim.snapshot
         assert sim.running and calls["n"] > 100
         assert "injected controller failure" in snap.controller_fault
-        assert snap.last_fault["kind"] == "controller"
+        assert snap.last_fault.kind == "controller"
         assert snap.faults["controller"] == 1  # one fault, however many ticks
         limits = sim.effort_limits
         assert np.all(np.isfinite(snap.joint_torques))
@@ -190,8 +190,10 @@ def test_any_loop_exception_is_survived(running_sim: Simulation) -> None:
 
     sim.monitor.check_fall = broken  # type: ignore[method-assign]
     try:
-        assert wait_for(lambda: (sim.snapshot.last_fault or {}).get("kind") == "loop")
-        assert "injected loop failure" in sim.snapshot.last_fault["message"]
+        assert wait_for(
+            lambda: getattr(sim.snapshot.last_fault, "kind", None) == "loop"
+        )
+        assert "injected loop failure" in sim.snapshot.last_fault.message
     finally:
         del sim.monitor.check_fall
     assert sim.running

@@ -94,7 +94,7 @@ def test_a_command_returns_its_result_and_the_state_it_made(
 ) -> None:
     assert proc.run(AddForce("torso", (20.0, 0.0, 0.0))) is None
     # the reply follows the snapshot the command published: read-your-writes
-    assert [f["body"] for f in proc.snapshot.forces] == ["torso"]
+    assert [f.body for f in proc.snapshot.forces] == ["torso"]
     proc.run(ClearForces())
     assert proc.snapshot.forces == ()
 

@@ -220,15 +220,11 @@ def _external_forces(
     """(world point, force, source) of each external force on a known body."""
     external = []
     for force in snap.forces:
-        body = sites.bodies.get(str(force.get("body")))
+        body = sites.bodies.get(force.body)
         if body is None or body >= len(snap.body_xpos):
             continue
-        point = point_in_world(
-            snap.body_xpos[body], snap.body_xquat[body], force.get("point", (0, 0, 0))
-        )
-        external.append(
-            (point, np.asarray(force["force"], dtype=float), str(force.get("source")))
-        )
+        point = point_in_world(snap.body_xpos[body], snap.body_xquat[body], force.point)
+        external.append((point, np.asarray(force.force, dtype=float), force.source))
     return external
 
 

@@ -306,7 +306,7 @@ class ControlPanel:
             ratio = min(ratio, 0.0)
         tick = ctrl.tick_us
         forces = ", ".join(
-            f"{f['body']} {np.linalg.norm(f['force']):.0f} N" for f in snap.forces
+            f"{f.body} {np.linalg.norm(f.force):.0f} N" for f in snap.forces
         )
         return [
             ("scenario", self.scenarios.label_of(snap.scenario)),
