@@ -89,6 +89,23 @@ def create_app(
     app.state.viser_port = viser_port
     app.state.view_url = view_url
 
+    _add_error_handlers(app)
+    cache = ContactsCache(sim)
+    app.include_router(_simulation_router(sim, cache))
+    app.include_router(_controller_router(sim, cache))
+    app.include_router(_scenario_router(sim, cache))
+    app.include_router(analysis_router)
+    _mount_web(app)
+    # outermost first: the token is checked before any body is read
+    app.add_middleware(BodySizeLimit, limit=MAX_BODY_BYTES)
+    app.add_middleware(TokenMiddleware, get_token=lambda: token)
+    return app
+
+
+def _add_error_handlers(app: FastAPI) -> None:
+    """Refusals are 4xx with a message saying what is valid; a retry is a 503; a
+    server bug is a 500 with its traceback logged."""
+
     @app.exception_handler(RequestValidationError)
     async def _on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
         return JSONResponse(
@@ -118,17 +135,6 @@ def create_app(
         return JSONResponse(
             status_code=503, content={"detail": "simulation busy, retry"}
         )
-
-    cache = ContactsCache(sim)
-    app.include_router(_simulation_router(sim, cache))
-    app.include_router(_controller_router(sim, cache))
-    app.include_router(_scenario_router(sim, cache))
-    app.include_router(analysis_router)
-    _mount_web(app)
-    # outermost first: the token is checked before any body is read
-    app.add_middleware(BodySizeLimit, limit=MAX_BODY_BYTES)
-    app.add_middleware(TokenMiddleware, get_token=lambda: token)
-    return app
 
 
 def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
