@@ -155,6 +155,16 @@ class SceneView:
         self.panel.gate.gate(*self.overlays.controls)
         self.panel.gate.refresh()  # gated from the start when a token is set
 
+    @property
+    def streaming(self) -> bool:
+        """The streaming thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def body_nodes(self) -> tuple[BodyNode, ...]:
+        """The scene nodes shown now (one per moving body)."""
+        return tuple(self._nodes)
+
     def set_token(self, token: str | None) -> None:
         """Gate the controls with ``token`` from now on (None: open to all)."""
         self.token = token

@@ -171,13 +171,13 @@ def test_failure_inside_the_balance_controller_says_so(
     def broken(q: np.ndarray, v: np.ndarray) -> np.ndarray:
         raise np.linalg.LinAlgError("injected singular matrix")
 
-    ctrl._compute = broken  # type: ignore[method-assign]
+    ctrl.dyn.update = broken  # type: ignore[method-assign]  # its first step
     try:
         assert wait_for(lambda: sim.snapshot.controller.qp_status == "error")
         t0 = sim.snapshot.time
         assert wait_for(lambda: sim.snapshot.time > t0 + 0.1) and sim.running
     finally:
-        del ctrl._compute
+        del ctrl.dyn.update
     assert wait_for(lambda: sim.snapshot.controller.qp_status == "ok")
 
 
@@ -219,8 +219,8 @@ def test_overlay_exception_never_stops_the_simulation_or_the_stream() -> None:
         assert wait_for(lambda: calls["n"] >= 3)
         t0, frames0 = lab.sim.snapshot.time, lab.view.frames_sent
         assert wait_for(lambda: lab.sim.snapshot.time > t0 + 0.3)
-        assert lab.sim.running and lab.view._thread is not None
-        assert lab.view._thread.is_alive() and calls["n"] >= 5  # retried each frame
+        assert lab.sim.running and lab.view.streaming
+        assert calls["n"] >= 5  # retried each frame
         assert lab.sim.snapshot.status == "standing"
         del overlays.update
         assert wait_for(lambda: lab.view.frames_sent > frames0 + 3)

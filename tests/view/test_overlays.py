@@ -241,20 +241,20 @@ def test_rebind_rebuilds_the_bodies_and_keeps_the_gui(models: RobotModels) -> No
         first = Simulation(models)
         view = SceneView(server, first)
         panel = view.panel
-        robot_nodes = len(view._handles)
+        robot_nodes = len(view.body_nodes)
         view.push_frame()
         view.update_overlays()
         first.load_scenario("table_push")  # a new scene: the robot and a table
         view.rebind()
         assert view.sim is first and view.panel is panel
-        assert len(view._handles) == robot_nodes + 1  # the table
-        table = [n for n in view._nodes if n.link == "table"]
+        assert len(view.body_nodes) == robot_nodes + 1  # the table
+        table = [n for n in view.body_nodes if n.link == "table"]
         assert table and table[0].name.startswith("/objects/")
         view.push_frame()
         frame = view.update_overlays()
         assert frame is not None and view.overlays.stance is not None
         view.rebind()  # already shown: nothing to do
-        assert len(view._handles) == robot_nodes + 1
+        assert len(view.body_nodes) == robot_nodes + 1
     finally:
         server.stop()
 
