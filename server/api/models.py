@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from server.sim.pacing import MAX_FACTOR, MIN_FACTOR, check_factor
 
 
 class StrictModel(BaseModel):
@@ -89,5 +91,14 @@ class ScenarioRequest(StrictModel):
 
 class SimulationSettings(StrictModel):
     realtime_factor: float = Field(
-        ge=0.0, le=100.0, allow_inf_nan=False, description="0 = as fast as possible"
+        ge=0.0,
+        le=MAX_FACTOR,
+        allow_inf_nan=False,
+        description=f"0 = as fast as possible, else in [{MIN_FACTOR:g}, "
+        f"{MAX_FACTOR:g}] (simulated seconds per wall second)",
     )
+
+    @field_validator("realtime_factor")
+    @classmethod
+    def _not_glacial(cls, value: float) -> float:
+        return check_factor(value)

@@ -38,7 +38,7 @@ from server.sim.events import EndEffectorMoves, ScenarioScript
 from server.sim.external_forces import ExternalForce, ForceSet
 from server.sim.faults import FaultKind, FaultLog, GuardedController, physics_fault
 from server.sim.monitoring import RobotMonitor
-from server.sim.pacing import Pacer
+from server.sim.pacing import Pacer, check_factor
 from server.sim.publishing import build_snapshot, controller_view
 from server.sim.scene import Scene
 from server.sim.values import (
@@ -58,8 +58,6 @@ PUBLISH_PERIOD = 0.005
 30 Hz, API clients poll at most ~50 Hz). A snapshot costs ~60 µs, ~185 µs with the
 candidate potentials of a three-contact stance (measured): at every tick it was as
 much as the controller itself. Commands still publish the state they made at once."""
-MAX_REALTIME_FACTOR = 100.0
-"""Fastest pacing a command may ask for."""
 
 
 def _check_settings(realtime_factor: float, auto_reset: float | None) -> None:
@@ -218,16 +216,10 @@ class Simulation:
         self._publish()
 
     def set_realtime_factor(self, factor: float) -> None:
-        if not (
-            isinstance(factor, int | float)
-            and math.isfinite(factor)
-            and 0 <= factor <= MAX_REALTIME_FACTOR
-        ):
-            raise CommandError(
-                f"realtime_factor must be a number in [0, {MAX_REALTIME_FACTOR:g}] "
-                f"(0 = as fast as possible), got {factor}"
-            )
-        self.pacer.target = float(factor)
+        try:
+            self.pacer.target = check_factor(factor)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
         self._reanchor()
 
     def configure_controller(self, mode: str | None, gains: dict[str, float]) -> None:
@@ -312,19 +304,24 @@ class Simulation:
         )
         self._reanchor()
         while not self._stop.is_set():
-            self._drain_commands()
-            if self.paused:
-                self.pacer.measure(self.data.time)
-                time.sleep(0.005)
-                continue
             try:
-                self._tick()
+                self._iteration()
             except Exception as exc:  # nothing may kill the simulation thread
                 self._fault("loop", f"{type(exc).__name__}: {exc}", exc)
                 self._reset_after_fault()
-            self.pacer.pace(self.data.time)
+                time.sleep(0.001)  # a fault every iteration must not spin a core
         self._drain_commands()
         log.info("Simulation thread stopped at t = %.3f s", self.data.time)
+
+    def _iteration(self) -> None:
+        """Commands, then a tick (unless paused), then pacing."""
+        self._drain_commands()
+        if self.paused:
+            self.pacer.measure(self.data.time)
+            time.sleep(0.005)
+            return
+        self._tick()
+        self.pacer.pace(self.data.time)
 
     def _drain_commands(self) -> None:
         # the caller reads the state its command made: publish before answering

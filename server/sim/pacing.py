@@ -9,6 +9,7 @@ up.
 
 from __future__ import annotations
 
+import math
 import time
 
 MAX_SLEEP_AHEAD = 0.002
@@ -17,6 +18,29 @@ MAX_LATENESS = 0.1
 """Lateness above this is forgiven (re-anchor the pacing clock) [s]."""
 RTF_WINDOW = 0.5
 """Wall-clock window over which the real-time factor is measured [s]."""
+MAX_SLEEP = 0.05
+"""Longest single sleep [s]: the loop wakes at least this often to run commands
+(and a factor a request set cannot make it sleep for an age)."""
+MIN_FACTOR = 0.01
+"""Slowest pacing accepted besides 0 (as fast as possible)."""
+MAX_FACTOR = 100.0
+"""Fastest pacing accepted."""
+
+
+def check_factor(factor: object) -> float:
+    """``factor`` as a float if it is 0 or in [MIN_FACTOR, MAX_FACTOR]; else a
+    ValueError naming the valid range."""
+    if not (
+        isinstance(factor, int | float)
+        and not isinstance(factor, bool)
+        and math.isfinite(factor)
+        and (factor == 0 or MIN_FACTOR <= factor <= MAX_FACTOR)
+    ):
+        raise ValueError(
+            f"realtime_factor must be 0 (as fast as possible) or a number in "
+            f"[{MIN_FACTOR:g}, {MAX_FACTOR:g}], got {factor!r}"
+        )
+    return float(factor)
 
 
 class Pacer:
@@ -41,7 +65,7 @@ class Pacer:
         wall0, sim0 = self._anchor
         ahead = (sim_time - sim0) / self.target - (time.monotonic() - wall0)
         if ahead > MAX_SLEEP_AHEAD:
-            time.sleep(ahead)
+            time.sleep(min(ahead, MAX_SLEEP))
         elif ahead < -MAX_LATENESS:
             self.reanchor(sim_time)
 

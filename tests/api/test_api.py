@@ -89,6 +89,30 @@ def test_nan_is_refused(running_lab: RunningLab) -> None:
     assert get_state(running_lab)["target_realtime_factor"] == 1.0
 
 
+def test_the_slowest_and_a_glacial_factor(running_lab: RunningLab) -> None:
+    """A vanishing factor once made the loop sleep for an age (and die on the
+    overflow): it is refused naming the range, and the slowest valid one keeps
+    the loop alive and answering."""
+    api = running_lab.api_url
+    refused = httpx.post(f"{api}/api/simulation", json={"realtime_factor": 1e-300})
+    assert refused.status_code == 422 and "[0.01, 100]" in refused.text
+    schema = httpx.get(f"{api}/openapi.json").json()
+    assert "[0.01, 100]" in str(schema["components"]["schemas"]["SimulationSettings"])
+    try:
+        slow = httpx.post(f"{api}/api/simulation", json={"realtime_factor": 0.01})
+        assert slow.status_code == 200
+        t0 = get_state(running_lab)["time"]
+        time.sleep(1.5)
+        # commands still run at once, the health check still answers, time moves
+        assert httpx.get(f"{api}/api/health").status_code == 200
+        paused = httpx.post(f"{api}/api/pause", timeout=2.0)
+        assert paused.status_code == 200 and paused.json()["status"] == "paused"
+        assert 0.0 < paused.json()["time"] - t0 < 0.1
+    finally:
+        httpx.post(f"{api}/api/resume")
+        httpx.post(f"{api}/api/simulation", json={"realtime_factor": 1.0})
+
+
 def test_realtime_factor_can_change(running_lab: RunningLab) -> None:
     api = running_lab.api_url
     assert (
