@@ -23,6 +23,7 @@ import json
 import re
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
+from urllib.parse import unquote
 
 from server.core.errors import CommandError
 
@@ -34,7 +35,6 @@ OPEN_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 """Methods that never change the simulation: always open."""
 OPEN_PREFIXES = ("/api/analysis/",)
 """POST routes that compute but change nothing: open as well."""
-PROTECTED_PREFIX = "/api/"
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -82,13 +82,23 @@ def request_token(headers: list[tuple[bytes, bytes]]) -> str | None:
     return None
 
 
-def is_protected(method: str, path: str) -> bool:
-    """Does this request need the token (when one is set)?"""
-    return (
-        method.upper() not in OPEN_METHODS
-        and path.startswith(PROTECTED_PREFIX)
-        and not path.startswith(OPEN_PREFIXES)
-    )
+def normalized_path(path: str, root_path: str = "") -> str:
+    """``path`` as the app routes it: percent-decoded, repeated slashes collapsed,
+    the proxy's ``root_path`` prefix removed (uvicorn passes it included)."""
+    clean = re.sub(r"/+", "/", unquote(path))
+    root = re.sub(r"/+", "/", unquote(root_path)).rstrip("/")
+    if root and (clean == root or clean.startswith(root + "/")):
+        clean = clean[len(root) :] or "/"
+    return clean
+
+
+def is_protected(method: str, path: str, root_path: str = "") -> bool:
+    """Does this request need the token (when one is set)? Every method that may
+    change something does, whatever the path and however it is spelled, unless
+    the normalized path is one of OPEN_PREFIXES."""
+    if method.upper() in OPEN_METHODS:
+        return False
+    return not normalized_path(path, root_path).startswith(OPEN_PREFIXES)
 
 
 class TokenMiddleware:
@@ -107,7 +117,9 @@ class TokenMiddleware:
         if (
             expected is None
             or scope["type"] != "http"
-            or not is_protected(scope["method"], scope["path"])
+            or not is_protected(
+                scope["method"], scope["path"], scope.get("root_path", "")
+            )
         ):
             await self.app(scope, receive, send)
             return

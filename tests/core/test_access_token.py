@@ -210,3 +210,65 @@ def test_behind_a_reverse_proxy(models: RobotModels) -> None:
     assert 'a.href = "view/\\"\\u003c/script>" ||' in landing
     plain = TestClient(create_app(sim, viser_port=8123)).get("/").text
     assert 'a.href = "" ||' in plain and ":8123/" in plain
+
+
+def test_the_token_holds_behind_a_path_prefix_however_the_path_is_spelled() -> None:
+    """The classroom recipe (``--root-path /s01`` and a token), as a real server
+    process: uvicorn passes paths with the prefix included, and a client may spell
+    them with repeated slashes or percent-encoding; none may change the lab
+    without the token."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    api, view = free_port(), free_port()
+    env = {**os.environ, "LAB_TOKEN": TOKEN}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server",
+            "--api-port",
+            str(api),
+            "--viser-port",
+            str(view),
+            "--root-path",
+            "/s01",
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    base = f"http://127.0.0.1:{api}"
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.2)
+        for path in (
+            "/api/pause",
+            "/s01/api/pause",
+            "//api/pause",
+            "/s01//api/pause",
+            "/api/%70ause",
+            "/%61pi/pause",
+        ):
+            refused = httpx.post(f"{base}{path}")
+            assert refused.status_code == 401, (path, refused.status_code)
+        assert httpx.get(f"{base}/api/state").json()["status"] == "standing"
+        # what the proxy forwards (it strips /s01), with the token
+        ok = httpx.post(f"{base}/api/pause", headers={"X-Lab-Token": TOKEN})
+        assert ok.status_code == 200 and ok.json()["status"] == "paused"
+        assert httpx.post(
+            f"{base}/api/analysis/equilibrium", json={"contacts": []}
+        ).status_code in (200, 422)  # open (computes, changes nothing)
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(15)
