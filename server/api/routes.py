@@ -17,6 +17,7 @@ from fastapi import APIRouter, Body, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 
 from server.api.analysis import router as analysis_router
 from server.api.body_limit import MAX_BODY_BYTES, BodySizeLimit
@@ -77,7 +78,9 @@ def create_app(
     ``view_url``: where the landing page links the 3-D view (e.g. ``view/``
     behind a reverse proxy); None = this host at ``viser_port``.
     """
-    app = FastAPI(
+    # the docs' Swagger UI and ReDoc from the package, not a CDN: a lecture hall
+    # without internet still gets /docs (and behind a proxy, under its prefix)
+    app = FastAPIOffline(
         title="Humanoid balance lab",
         description=(
             "Drive the TALOS balance simulation (GIWC torque-based balancing, "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import httpx
@@ -132,6 +133,14 @@ def test_landing_page_and_docs(running_lab: RunningLab) -> None:
     assert f":{running_lab.config.viser_port}/" in page
     assert httpx.get(f"{running_lab.api_url}/docs").status_code == 200
     schema = httpx.get(f"{running_lab.api_url}/openapi.json").json()
+    # the docs work offline: every asset they load is served here, none by a CDN
+    for docs in ("/docs", "/redoc"):
+        html = httpx.get(f"{running_lab.api_url}{docs}").text
+        assets = re.findall(r'(?:src|href)="([^"]+)"', html)
+        assert assets and not [a for a in assets if "//" in a], (docs, assets)
+        for asset in assets:
+            got = httpx.get(f"{running_lab.api_url}{asset}")
+            assert got.status_code == 200 and len(got.content) > 100, asset
     assert "/api/state" in schema["paths"] and "/api/reset" in schema["paths"]
 
 
