@@ -176,6 +176,8 @@ class LivePlots:
         self._titles: dict[str, str] = {}
         self._candidates: tuple[str, ...] = ()
         self._pushed: dict[str, tuple[int, float]] = {}
+        self._ranges: dict[str, dict] = {}
+        """Plot key -> the scales last sent (resent only when they change)."""
         """Plot key -> (buffer version, time.monotonic()) last sent."""
         self.pushes = 0
 
@@ -223,6 +225,7 @@ class LivePlots:
     def clear(self) -> None:
         for buffer in self._buffers.values():
             buffer.clear()
+        self._ranges.clear()
 
     def sample(self, frame: Frame, candidates: dict[str, float] | None = None) -> None:
         """Append one sample of ``frame`` (and candidate potentials, name -> H)."""
@@ -278,6 +281,49 @@ class LivePlots:
                 continue
             if key == "h":
                 data = (data[0], *_infinite_drawn_high(data[1:]))
+            # viser's client keeps the scales of the first data it drew (uPlot's
+            # resetScales is off) and stored relative x bounds that a reset
+            # corrupts: the curves were drawn off the axes. Explicit ranges per
+            # window, changed in steps, make every push land on its axes.
+            scales = axis_ranges(data, log_y=key == "h")
+            if scales != self._ranges.get(key):
+                handle.scales = scales
+                self._ranges[key] = scales
             handle.data = data
             self._pushed[key] = (buffer.version, now)
         self.pushes += 1
+
+
+X_STEP = 0.5
+"""The x range moves in steps of this [s] (each change redraws the plot)."""
+
+
+def axis_ranges(data: tuple, log_y: bool = False) -> dict[str, uplot.Scale]:
+    """Explicit x and y ranges for a plot's arrays (x first): the last WINDOW
+    seconds, and the finite values padded by 10 %, rounded outwards so small
+    changes keep the same ranges (on a log axis: whole decades)."""
+    t = np.asarray(data[0], dtype=float)
+    x_max = math.ceil(float(t[-1]) / X_STEP) * X_STEP
+    x_min = min(float(t[0]), x_max - WINDOW)
+    values = np.concatenate([np.asarray(d, dtype=float) for d in data[1:]])
+    values = values[np.isfinite(values)]
+    if log_y:
+        values = values[values > 0]
+        if not len(values):
+            lo, hi = 1e-3, 1.0
+        else:
+            lo = 10.0 ** math.floor(math.log10(float(values.min())))
+            hi = 10.0 ** math.ceil(math.log10(float(values.max())))
+            hi = hi if hi > lo else lo * 10.0
+        y = uplot.Scale(distr=3, auto=False, range=(lo, hi))
+    else:
+        if not len(values):
+            lo, hi = -1.0, 1.0
+        else:
+            lo, hi = float(values.min()), float(values.max())
+            pad = max(0.1 * (hi - lo), 1e-3 * max(abs(lo), abs(hi)), 1e-6)
+            step = 10.0 ** math.floor(math.log10(hi - lo + 2 * pad))
+            lo = math.floor((lo - pad) / step) * step
+            hi = math.ceil((hi + pad) / step) * step
+        y = uplot.Scale(auto=False, range=(lo, hi))
+    return {"x": uplot.Scale(time=False, auto=False, range=(x_min, x_max)), "y": y}

@@ -543,3 +543,36 @@ def test_lecture_token_gates_the_controls(running_lab: RunningLab, page: Any) ->
         20,
         "the token field removed",
     )
+
+
+def curve_pixels(png: bytes) -> int:
+    """Strongly coloured pixels of ``png`` (a plot's axes, grid and text are grey;
+    its series are the palette's saturated colours)."""
+    rgb = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    return int(((rgb.max(axis=2) - rgb.min(axis=2)) > 80).sum())
+
+
+def test_every_plot_draws_its_curve(running_lab: RunningLab, page: Any) -> None:
+    """The Plots tab once drew axes and legends but no curves (stale scales):
+    each plot's canvas must show its series, also after a reset sends time back
+    to zero."""
+    force = {"body": "right_hand", "force": [-20, 0, 0]}
+    api(running_lab, "POST", "/api/forces", json=force)
+    try:
+        page.get_by_role("tab", name="Plots").click(force=True)
+        settle(page, 6000)  # a few seconds of samples
+        api(running_lab, "POST", "/api/reset")
+        api(running_lab, "POST", "/api/forces", json=force)
+        settle(page, 6000)
+        canvases = page.locator(".uplot canvas")
+        wait_for(lambda: canvases.count() >= 4, 30, "the plots' canvases")
+        counts = []
+        with paused(running_lab):  # the ranges stop moving: no plot is redrawn
+            settle(page, 3000)
+            for k in range(canvases.count()):
+                png = canvases.nth(k).screenshot(timeout=60_000)  # scrolls into view
+                (ARTIFACTS / f"demo_plot_{k}.png").write_bytes(png)
+                counts.append(curve_pixels(png))
+        assert min(counts) > 50, f"a plot shows no curve (coloured pixels: {counts})"
+    finally:
+        api(running_lab, "DELETE", "/api/forces")
