@@ -105,7 +105,8 @@ def test_a_refused_command_raises_its_own_error_and_changes_nothing(
     before = proc.run(Settings())
     with pytest.raises(CommandError, match="Unknown body 'nope'; valid"):
         proc.run(AddForce("nope", (1.0, 0.0, 0.0)))
-    with pytest.raises(CommandError, match=r"realtime_factor must be 0 .* \[0\.01, 100\]"):
+    valid = r"realtime_factor must be 0 .* \[0\.01, 100\]"
+    with pytest.raises(CommandError, match=valid):
         proc.run(SetRealtimeFactor(float("nan")))
     assert proc.run(Settings()) == before
     assert proc.running
