@@ -7,6 +7,8 @@ import logging
 import os
 import signal
 import sys
+import threading
+import time
 from typing import TYPE_CHECKING
 
 from server.core.access_token import validate_token
@@ -182,22 +184,43 @@ def main(argv: list[str] | None = None) -> int:
     # uvicorn catches SIGINT/SIGTERM, shuts down, then re-raises the signal to the
     # handler that was there before it: ours, so that lab.stop() still runs.
     signal.signal(signal.SIGTERM, _on_sigterm)
+    server = uvicorn.Server(
+        uvicorn.Config(
+            lab.app,
+            host=config.host,
+            port=config.api_port,
+            log_level="warning",
+            root_path=config.root_path,
+        )
+    )
+    dead = _watch_simulation(lab, server)
     try:
-        # uvicorn owns SIGINT/SIGTERM: it returns after a graceful shutdown.
-        uvicorn.Server(
-            uvicorn.Config(
-                lab.app,
-                host=config.host,
-                port=config.api_port,
-                log_level="warning",
-                root_path=config.root_path,
-            )
-        ).run()
+        server.run()  # uvicorn owns SIGINT/SIGTERM: it returns after a shutdown
     except (KeyboardInterrupt, _Terminated):
         pass
     finally:
         lab.stop()
-    return 0
+    return 1 if dead.is_set() else 0
+
+
+def _watch_simulation(lab: object, server: object) -> threading.Event:
+    """Stop the server (exit code 1) once its simulation is given up for good, so
+    a supervisor (Docker, systemd, a hub) restarts the whole lab."""
+    dead = threading.Event()
+
+    def watch() -> None:
+        while not getattr(server, "should_exit", False):
+            if getattr(lab.sim, "given_up", False):  # type: ignore[attr-defined]
+                logging.getLogger("balance-lab").error(
+                    "the simulation process died too often: stopping the server"
+                )
+                dead.set()
+                server.should_exit = True  # type: ignore[attr-defined]
+                return
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, name="lab-watch", daemon=True).start()
+    return dead
 
 
 if __name__ == "__main__":

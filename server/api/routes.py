@@ -154,7 +154,7 @@ def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
 
     def run(command: Command[Any]) -> dict[str, Any]:
         submit(command)
-        return snapshot_json(sim.snapshot)
+        return snapshot_json(sim.snapshot, sim.running)
 
     @router.get("/health", response_model=None)
     def health() -> dict[str, str] | JSONResponse:
@@ -168,7 +168,7 @@ def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
     @router.get("/state")
     def state() -> dict[str, Any]:
         """The newest simulation state."""
-        return snapshot_json(sim.snapshot)
+        return snapshot_json(sim.snapshot, sim.running)
 
     @router.post("/reset")
     def reset(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
@@ -316,7 +316,7 @@ def _scenario_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
             sim.run(LoadScenario(body.name), timeout=60.0)
         finally:
             cache.invalidate()
-        return snapshot_json(sim.snapshot)
+        return snapshot_json(sim.snapshot, sim.running)
 
     return router
 

@@ -14,12 +14,14 @@ CONTACTS_MAX_AGE = 0.1
 """GET /api/contacts answers are reused for this long in simulated time [s]."""
 
 
-def snapshot_json(snap: StateSnapshot) -> dict[str, Any]:
-    """The public JSON form of a snapshot (units: m, rad, s, N, N·m)."""
+def snapshot_json(snap: StateSnapshot, running: bool = True) -> dict[str, Any]:
+    """The public JSON form of a snapshot (units: m, rad, s, N, N·m); ``status``
+    is ``stopped`` while the simulation does not run (the snapshot is then the
+    last one it published)."""
     return {
         "time": snap.time,
         "step": snap.step,
-        "status": snap.status,
+        "status": snap.status if running else "stopped",
         "fall_reason": snap.fall_reason,
         "last_fault": jsonable(snap.last_fault.as_json())
         if snap.last_fault is not None

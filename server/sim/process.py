@@ -61,6 +61,13 @@ START_TIMEOUT = 120.0
 """Time for a child to import, load its models and publish [s]."""
 MAX_RESTARTS = 5
 """Restarts of a dying child before the lab gives up on it."""
+STALL_LIMIT = 1.0
+"""A started child whose simulation thread has not run for this long [s] (its
+thread ended, or it stopped answering) is killed and restarted."""
+WATCH_PERIOD = 0.25
+"""How often the parent checks its child [s]."""
+HEALTHY_PERIOD = 60.0
+"""A child that has run this long [s] refills the restart budget."""
 
 
 # --- the parent ------------------------------------------------------------------
@@ -96,8 +103,11 @@ class SimulationProcess:
         self._view: ControllerView | None = None
         self._scene: SceneDescription | None = None
         self._child_running = False
+        self._last_running = time.monotonic()
+        """When the child last reported its simulation thread running."""
         with self._life:
             self._spawn()
+        threading.Thread(target=self._watch, name="sim-watchdog", daemon=True).start()
 
     # -- the handle --
 
@@ -145,6 +155,7 @@ class SimulationProcess:
             self._pending.pop(ident, None)
 
     def start(self) -> None:
+        self._last_running = time.monotonic()
         self._started = True
         self._send(("start",))
 
@@ -206,6 +217,7 @@ class SimulationProcess:
         self._await_first(proc, first)
         if self._started:
             self._send(("start",))
+        self._last_running = self._spawned_at = time.monotonic()
         self._ready.set()
 
     def _await_first(self, proc: Any, first: threading.Event) -> None:
@@ -255,6 +267,8 @@ class SimulationProcess:
                 self._scene = replace(scene, version=max(scene.version, old))
             self._snapshot = snap
             self._child_running = running
+            if running:
+                self._last_running = time.monotonic()
             first.set()
             return
         _, ident, ok, data = message
@@ -270,6 +284,37 @@ class SimulationProcess:
             future.set_result(value)
         else:
             future.set_exception(value)
+
+    @property
+    def given_up(self) -> bool:
+        """The restart budget is spent and no child runs: the lab is dead (the
+        command line exits non-zero so a supervisor restarts the whole server)."""
+        return self.restarts >= MAX_RESTARTS and not self._proc.is_alive()
+
+    def _watch(self) -> None:
+        """Kill a child whose simulation thread stopped (its process alive); the
+        reader then restarts it like any dead child."""
+        while not self._stopping:
+            time.sleep(WATCH_PERIOD)
+            now = time.monotonic()
+            if (
+                self.restarts
+                and self.running
+                and now - self._spawned_at > HEALTHY_PERIOD
+            ):
+                log.info(
+                    "the simulation ran %.0f s: restart budget refilled",
+                    now - self._spawned_at,
+                )
+                self.restarts = 0
+            stalled = now - self._last_running > STALL_LIMIT
+            if self._started and self._ready.is_set() and stalled:
+                log.error(
+                    "the simulation thread has not run for %.1f s: restarting it",
+                    time.monotonic() - self._last_running,
+                )
+                self._last_running = time.monotonic()  # once per stall
+                self._proc.kill()
 
     def _restart(self) -> None:
         with self._life:

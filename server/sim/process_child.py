@@ -21,6 +21,9 @@ log = logging.getLogger("server.sim.process")
 FORWARD_PERIOD = 0.01
 """The child forwards the newest snapshot at most this often [s] (100 Hz: the view
 streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)."""
+HEARTBEAT = 0.2
+"""The state is sent at least this often [s], changed or not (paused): the parent
+restarts a child it has not heard running from for a second."""
 SAME_GIWC = "same"
 """Sent in place of a view's GIWC that the parent already has (same object)."""
 
@@ -50,6 +53,7 @@ class _Child:
         self.stop = threading.Event()
         self.sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
         self.scene_version = -1
+        self.last_sent = 0.0
 
     def forward(self) -> None:
         """Send the newest snapshot (and the view and scene when they changed)."""
@@ -63,7 +67,8 @@ class _Child:
             if sim.scene_version != self.scene_version:
                 scene = sim.scene_description
                 self.scene_version = scene.version
-            if snap is sent["snap"] and not changed and scene is None:
+            quiet = time.monotonic() - self.last_sent < HEARTBEAT
+            if snap is sent["snap"] and not changed and scene is None and quiet:
                 return
             out = None
             if changed:  # the GIWC itself only when it is a new one
@@ -74,6 +79,7 @@ class _Child:
                 )
             sent.update(snap=snap, key=key, giwc=view.giwc)
             self.conn.send_bytes(dumps(("state", snap, out, scene, sim.running)))
+            self.last_sent = time.monotonic()
 
     def forwarder(self) -> None:
         while not self.stop.wait(FORWARD_PERIOD):

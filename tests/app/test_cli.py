@@ -154,3 +154,45 @@ def test_unknown_scenario_is_refused() -> None:
     )
     assert result.returncode != 0
     assert "standing" in result.stderr  # names the valid choices
+
+
+def test_a_simulation_that_keeps_dying_stops_the_server_with_an_error() -> None:
+    """After the restart budget, the server exits non-zero, so that a supervisor
+    (Docker, systemd, a hub) restarts the whole lab instead of serving a dead one."""
+    from server.sim.process import MAX_RESTARTS
+
+    api, view = free_port(), free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server",
+            "--api-port",
+            str(api),
+            "--viser-port",
+            str(view),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    health = f"http://127.0.0.1:{api}/api/health"
+
+    def healthy() -> bool:
+        try:
+            return httpx.get(health, timeout=1).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    try:
+        killed: set[int] = set()
+        for _ in range(MAX_RESTARTS + 1):
+            assert wait_until(healthy, 60.0), "the simulation did not come (back) up"
+            child = simulation_children(process_tree(proc.pid)[1:])
+            assert child and child[0] not in killed
+            killed.add(child[0])
+            os.kill(child[0], signal.SIGKILL)
+        assert proc.wait(timeout=30) == 1
+    finally:
+        if proc.poll() is None:
+            proc.kill()

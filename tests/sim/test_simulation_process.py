@@ -241,3 +241,44 @@ def test_the_in_process_simulation_offers_the_same_view(models) -> None:  # noqa
     assert view.balancing == ("left_foot", "right_foot") and view.active
     assert view.giwc is sim.balance_controller.potential.giwc
     assert isinstance(sim, SimulationHandle)
+
+
+@dataclass(frozen=True)
+class EndTheThread(Command[None]):
+    """Ends the simulation thread (a BaseException is no fault the loop catches):
+    what an unforeseen failure would do, with the process still alive."""
+
+    def apply(self, sim: Simulation) -> None:
+        raise SystemExit("injected: the simulation thread ends")
+
+
+def test_a_simulation_thread_that_ends_is_noticed_and_restarted() -> None:
+    sim = SimulationProcess("standing")
+    sim.start()
+    api = TestClient(create_app(sim))
+    try:
+        assert wait_for(lambda: sim.running, 10.0)
+        restarts, pid = sim.restarts, sim.pid
+        with pytest.raises(Exception):  # noqa: B017 - its caller only times out
+            sim.run(EndTheThread(), timeout=0.5)
+        # within a second: health and state say the simulation does not run
+        assert wait_for(lambda: api.get("/api/health").status_code == 503, 1.0)
+        assert api.get("/api/state").json()["status"] == "stopped"
+        # then the parent kills the silent child and starts a new one
+        assert wait_for(lambda: sim.restarts == restarts + 1 and sim.running, 60.0)
+        assert sim.pid != pid and process_alive(sim.pid)
+        assert api.get("/api/health").json() == {"status": "ok"}
+        assert api.get("/api/state").json()["status"] == "standing"
+    finally:
+        sim.stop()
+
+
+def test_a_paused_child_is_not_taken_for_a_dead_one(proc: SimulationProcess) -> None:
+    """Paused, the state does not change, but the child keeps saying it runs."""
+    restarts = proc.restarts
+    proc.run(SetPaused(True))
+    try:
+        time.sleep(2.5)
+        assert proc.running and proc.restarts == restarts
+    finally:
+        proc.run(SetPaused(False))
