@@ -75,7 +75,12 @@ def _alive_sum(measure: Callable[[int], float], pid: int) -> float:
 class LabProcess:
     """``python -m server`` on free ports; a context manager that stops it."""
 
-    def __init__(self, *args: str, log_level: str = "warning") -> None:
+    def __init__(
+        self,
+        *args: str,
+        log_level: str = "warning",
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.api_port = free_port()
         self.viser_port = free_port()
         self.api_url = f"http://127.0.0.1:{self.api_port}"
@@ -91,6 +96,8 @@ class LabProcess:
             log_level,
             *args,
         ]
+        self.env = dict(env or {})
+        """Extra environment variables (e.g. ``LAB_TOKEN``)."""
         self.proc: subprocess.Popen | None = None
         # a file, not a pipe: a chatty server must never block on a full pipe
         self._log = tempfile.TemporaryFile()
@@ -105,6 +112,7 @@ class LabProcess:
                 **os.environ,
                 "PYTHONUNBUFFERED": "1",
                 "MALLOC_ARENA_MAX": os.environ.get("MALLOC_ARENA_MAX", MALLOC_ARENAS),
+                **self.env,
             },
         )
         deadline = time.monotonic() + timeout

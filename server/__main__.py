@@ -15,6 +15,7 @@ from server.core.access_token import validate_token
 from server.core.errors import BalanceLabError
 from server.robot.config import load_robot_config
 from server.scenarios.loading import DEFAULT_SCENARIO, scenario_names
+from server.sim.pacing import check_factor
 
 if TYPE_CHECKING:  # the simulation process imports this module again (spawn): the
     # servers' imports stay inside the functions, which it does not need
@@ -150,8 +151,10 @@ def _add_process_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Range checks argparse cannot express; ``parser.error`` exits with status 2."""
-    if not (args.realtime_factor >= 0 and args.realtime_factor <= 100):
-        parser.error("--realtime-factor must be in [0, 100]")
+    try:
+        check_factor(args.realtime_factor)
+    except ValueError as exc:
+        parser.error(f"--{exc}".replace("realtime_factor", "realtime-factor", 1))
     if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
         parser.error("--auto-reset must be a delay in [0, 3600] s")
     if args.token is not None:

@@ -8,7 +8,7 @@ moves it to the point). Forces may expire after a duration of simulated time.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -207,8 +207,8 @@ class ForceSet:
         ]
         self._replace({s for r in requests for s in r[5]}, made)
 
-    def _replace(self, sources: object, new: list[ExternalForce]) -> None:
-        gone = set(sources)  # type: ignore[call-overload]
+    def _replace(self, sources: Iterable[str], new: list[ExternalForce]) -> None:
+        gone = set(sources)
         kept = [f for f in self.active if f.source not in gone]
         if len(kept) + len(new) > MAX_FORCES:
             raise CommandError(

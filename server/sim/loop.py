@@ -61,8 +61,10 @@ much as the controller itself. Commands still publish the state they made at onc
 
 
 def _check_settings(realtime_factor: float, auto_reset: float | None) -> None:
-    if not math.isfinite(realtime_factor) or realtime_factor < 0:
-        raise CommandError(f"realtime_factor must be >= 0, got {realtime_factor}")
+    try:
+        check_factor(realtime_factor)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
     if auto_reset is not None and not (math.isfinite(auto_reset) and auto_reset >= 0):
         raise CommandError(
             f"auto_reset must be a delay >= 0 [s] or None (off), got {auto_reset}"
@@ -258,9 +260,6 @@ class Simulation:
     def move_end_effector(self, name: str, target: object, duration: float) -> None:
         """Move an interaction end-effector's compliance target (world, [m])."""
         self.moves.move(name, target, duration, self.data.time)
-
-    def end_effectors_in_contact(self) -> tuple[str, ...]:
-        return self.contacts.in_contact(self.step_count)
 
     def contact_state(self) -> ContactState:
         """What GET /api/contacts reports."""

@@ -168,6 +168,18 @@ def zmp_of_wrench(
     return np.array([(plane_height * fx - ty) / fz, (plane_height * fy + tx) / fz])
 
 
+def total_wrench_at_origin(
+    wrenches: Iterable[tuple[npt.ArrayLike, npt.ArrayLike]],
+) -> FloatArray:
+    """(6,) sum of ``(point, wrench)`` pairs, each moment at its point, with the
+    moment moved to the world origin [N, N·m]."""
+    total = np.zeros(6)
+    origin = np.zeros(3)
+    for point, wrench in wrenches:
+        total += move_moment_point(wrench, point, origin)
+    return total
+
+
 def zmp_of_wrenches(
     wrenches: Iterable[tuple[npt.ArrayLike, npt.ArrayLike]],
     plane_height: float = 0.0,
@@ -179,10 +191,7 @@ def zmp_of_wrenches(
     force/torque sensor). None when the total f_z is below ``min_normal_force`` [N]
     or not positive: the robot is (almost) airborne.
     """
-    total = np.zeros(6)
-    origin = np.zeros(3)
-    for point, wrench in wrenches:
-        total += move_moment_point(wrench, point, origin)
+    total = total_wrench_at_origin(wrenches)
     if not total[2] >= min_normal_force or not total[2] > 0.0:
         return None
     return zmp_of_wrench(total, plane_height)

@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from benchmarks.lab_process import process_tree
+from benchmarks.lab_process import LabProcess, process_tree
 from tests.conftest import free_port
 from tests.sim_helpers import process_alive, wait_until
 
@@ -161,38 +161,19 @@ def test_a_simulation_that_keeps_dying_stops_the_server_with_an_error() -> None:
     (Docker, systemd, a hub) restarts the whole lab instead of serving a dead one."""
     from server.sim.process import MAX_RESTARTS
 
-    api, view = free_port(), free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "server",
-            "--api-port",
-            str(api),
-            "--viser-port",
-            str(view),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    health = f"http://127.0.0.1:{api}/api/health"
+    with LabProcess() as lab:
 
-    def healthy() -> bool:
-        try:
-            return httpx.get(health, timeout=1).status_code == 200
-        except httpx.HTTPError:
-            return False
+        def healthy() -> bool:
+            try:
+                return httpx.get(f"{lab.api_url}/api/health", timeout=1).is_success
+            except httpx.HTTPError:
+                return False
 
-    try:
         killed: set[int] = set()
         for _ in range(MAX_RESTARTS + 1):
             assert wait_until(healthy, 60.0), "the simulation did not come (back) up"
-            child = simulation_children(process_tree(proc.pid)[1:])
+            child = simulation_children(process_tree(lab.pid)[1:])
             assert child and child[0] not in killed
             killed.add(child[0])
             os.kill(child[0], signal.SIGKILL)
-        assert proc.wait(timeout=30) == 1
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+        assert lab.proc is not None and lab.proc.wait(timeout=30) == 1

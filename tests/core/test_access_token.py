@@ -16,6 +16,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
+from benchmarks.lab_process import LabProcess
 from server.__main__ import parse_args
 from server.api.routes import create_app
 from server.app.lab import LabConfig
@@ -192,7 +193,11 @@ def test_command_line_options(monkeypatch: pytest.MonkeyPatch) -> None:
     assert parse_args([]).token == TOKEN
     monkeypatch.delenv("LAB_TOKEN")
     assert parse_args([]).token is None and parse_args([]).auto_reset is None
-    for argv in (["--token", "short"], ["--auto-reset", "-1"]):
+    for argv in (
+        ["--token", "short"],
+        ["--auto-reset", "-1"],
+        ["--realtime-factor", "1e-300"],
+    ):
         with pytest.raises(SystemExit):
             parse_args(argv)
 
@@ -217,41 +222,8 @@ def test_the_token_holds_behind_a_path_prefix_however_the_path_is_spelled() -> N
     process: uvicorn passes paths with the prefix included, and a client may spell
     them with repeated slashes or percent-encoding; none may change the lab
     without the token."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    api, view = free_port(), free_port()
-    env = {**os.environ, "LAB_TOKEN": TOKEN}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "server",
-            "--api-port",
-            str(api),
-            "--viser-port",
-            str(view),
-            "--root-path",
-            "/s01",
-        ],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    base = f"http://127.0.0.1:{api}"
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.2)
+    with LabProcess("--root-path", "/s01", env={"LAB_TOKEN": TOKEN}) as lab:
+        base = lab.api_url
         for path in (
             "/api/pause",
             "/s01/api/pause",
@@ -269,6 +241,3 @@ def test_the_token_holds_behind_a_path_prefix_however_the_path_is_spelled() -> N
         assert httpx.post(
             f"{base}/api/analysis/equilibrium", json={"contacts": []}
         ).status_code in (200, 422)  # open (computes, changes nothing)
-    finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        proc.wait(15)

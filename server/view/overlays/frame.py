@@ -24,11 +24,10 @@ from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 from server.stability.giwc import Giwc
 from server.stability.support_areas import support_polygon
-from server.stability.wrenches import zmp_of_wrenches
+from server.stability.wrenches import total_wrench_at_origin, zmp_of_wrenches
 from server.view.overlays.geometry import (
     MIN_ZMP_NORMAL_FORCE,
     point_in_world,
-    total_wrench_at_origin,
 )
 
 

@@ -9,7 +9,7 @@ the scene nodes that draw them are in server/view/overlays/toggles.py and its pa
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -96,16 +96,6 @@ def wrench_at_origin(point: npt.ArrayLike, wrench: npt.ArrayLike) -> FloatArray:
     τ_o = τ_p + p × f (world axes) [N, N·m].
     """
     return move_moment_point(wrench, point, np.zeros(3))
-
-
-def total_wrench_at_origin(
-    wrenches: Iterable[tuple[npt.ArrayLike, npt.ArrayLike]],
-) -> FloatArray:
-    """(6,) sum of ``(point, wrench at point)`` pairs, moment at the world origin."""
-    total = np.zeros(6)
-    for point, wrench in wrenches:
-        total += wrench_at_origin(point, wrench)
-    return total
 
 
 def arrow_segments(
