@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import logging
 import os
 import signal
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from server.core.access_token import validate_token
@@ -108,14 +110,29 @@ def _add_simulation_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _add_classroom_arguments(parser: argparse.ArgumentParser) -> None:
     """A lecture behind a reverse proxy: --token, --root-path, --view-url."""
-    parser.add_argument(
+    # the token's sources (one at most; see _read_token): --token shows in `ps`
+    # and LAB_TOKEN in /proc/<pid>/environ, a file or standard input in neither
+    sources = parser.add_mutually_exclusive_group()
+    sources.add_argument(
         "--token",
-        default=os.environ.get("LAB_TOKEN") or None,
+        default=None,
         metavar="TOKEN",
         help=(
             "shared lecture token: state-changing API requests and the GUI controls "
-            "need it, watching does not (default: $LAB_TOKEN, else no token)"
+            "need it, watching does not (default: --token-file, --token-stdin or "
+            "$LAB_TOKEN, else no token); visible to every local user in `ps`"
         ),
+    )
+    sources.add_argument(
+        "--token-file",
+        default=None,
+        metavar="PATH",
+        help="read the lecture token from the first line of this file",
+    )
+    sources.add_argument(
+        "--token-stdin",
+        action="store_true",
+        help="read the lecture token from one line of standard input",
     )
     parser.add_argument(
         "--root-path",
@@ -157,11 +174,105 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
         parser.error(f"--{exc}".replace("realtime_factor", "realtime-factor", 1))
     if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
         parser.error("--auto-reset must be a delay in [0, 3600] s")
-    if args.token is not None:
+    args.token = _read_token(parser, args)
+
+
+TOKEN_VARIABLE = "LAB_TOKEN"
+"""The environment variable that may carry the lecture token."""
+
+
+def _read_token(
+    parser: argparse.ArgumentParser, args: argparse.Namespace
+) -> str | None:
+    """The lecture token from --token, --token-file, --token-stdin or $LAB_TOKEN
+    (in that order; the flags exclude each other), None if none is given.
+
+    An empty token is refused (exit 2), never taken for "no token": a deployment
+    that meant to set one must not start open. Messages never quote the token.
+    """
+    if args.token_file is not None:
+        source = f"--token-file {args.token_file}"
         try:
-            validate_token(args.token)
-        except BalanceLabError as exc:
-            parser.error(f"--token: {exc}")
+            lines = Path(args.token_file).read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            parser.error(f"{source}: cannot read the token file ({exc})")
+        token = lines[0].strip() if lines else ""
+    elif args.token_stdin:
+        source = "--token-stdin"
+        if sys.stdin is None:
+            parser.error(f"{source}: there is no standard input")
+        if sys.stdin.isatty():
+            import getpass
+
+            token = getpass.getpass("lecture token: ").strip()
+        else:
+            token = sys.stdin.readline().strip()
+    elif args.token is not None:
+        source, token = "--token", args.token
+    elif TOKEN_VARIABLE in os.environ:
+        source, token = f"${TOKEN_VARIABLE}", os.environ[TOKEN_VARIABLE]
+    else:
+        return None
+    if not token.strip():
+        parser.error(
+            f"{source}: the lecture token is empty; give 8 to 256 printable ASCII "
+            f"characters without spaces, or no token source at all for an open lab"
+        )
+    try:
+        return validate_token(token)
+    except BalanceLabError as exc:
+        parser.error(f"{source}: {exc}")
+
+
+def _forget_environment_token() -> None:
+    """Drop $LAB_TOKEN from this process's environment once it has been read:
+    the simulation process (and anything else started from here) does not inherit
+    it, and, best effort (glibc), its value is overwritten where the kernel shows
+    the environment the process started with (/proc/<pid>/environ)."""
+    if TOKEN_VARIABLE not in os.environ:
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        libc.getenv.restype = ctypes.c_void_p
+        libc.getenv.argtypes = [ctypes.c_char_p]
+        value = libc.getenv(TOKEN_VARIABLE.encode())
+        if value:
+            ctypes.memset(value, 0, len(ctypes.string_at(value)))
+    except (OSError, AttributeError, TypeError):  # not glibc: the unset must do
+        pass
+    del os.environ[TOKEN_VARIABLE]  # unsetenv: children no longer inherit it
+
+
+def _is_loopback(host: str) -> bool:
+    """Does ``host`` keep the servers on this machine (127.0.0.0/8, ::1, localhost)?"""
+    if host.lower() in ("localhost", "localhost."):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: it may resolve to any interface
+        return False
+
+
+def _warn_if_exposed(host: str, token: str | None, ports: tuple[int, int]) -> None:
+    """A loud warning on stderr when the lab listens beyond this machine without
+    a token (it still starts: an open lab on a trusted LAN is allowed)."""
+    if token is not None or _is_loopback(host):
+        return
+    bar = "!" * 78
+    lines = [
+        bar,
+        f"WARNING: the lab listens on {host} (ports {ports[0]} and {ports[1]}) "
+        "WITHOUT a lecture token.",
+        "WARNING: ANYONE ON THE NETWORK who can reach these ports can drive the robot:",
+        "WARNING: push it, reset it, pause it, load scenarios and change the "
+        "controller.",
+        "WARNING: give a token (--token-file PATH, --token-stdin or LAB_TOKEN), or "
+        "bind 127.0.0.1.",
+        bar,
+    ]
+    print("\n".join(lines), file=sys.stderr, flush=True)
 
 
 class _Terminated(Exception):
@@ -178,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     from server.app.lab import BalanceLab
 
     config = parse_args(argv)
+    _forget_environment_token()
+    _warn_if_exposed(config.host, config.token, (config.api_port, config.viser_port))
     try:
         lab = BalanceLab(config)
     except BalanceLabError as exc:
