@@ -1,6 +1,6 @@
 # Two commands do all the set-up on a fresh machine:
 #   make demo   install everything into .venv/ and start the demo (localhost)
-#   make test   install everything (plus test extras and Debian chromium) and run the suite
+#   make test   install everything (plus test extras, Debian chromium, nginx, caddy) and run the suite
 # Other targets: make bench, make lint, make clean.
 
 PYTHON ?= python3
@@ -42,12 +42,18 @@ $(TEST_STAMP): pyproject.toml constraints.txt | $(VENV)/bin/python
 	$(PY) -m pip install --quiet -c constraints.txt -e ".[test]"
 	touch $(STAMP) $@
 
-# Debian's chromium for the browser tests (never `playwright install`: no downloads).
+# Debian packages the tests run: chromium for the browser tests (never `playwright
+# install`: no downloads), nginx and caddy for the reverse-proxy tests (tests/deploy).
+# Only the missing ones are installed (nginx lives in /usr/sbin, often off PATH).
+TEST_DEBS := chromium nginx caddy
 chromium:
-	@command -v chromium >/dev/null 2>&1 || { \
+	@missing=""; for p in $(TEST_DEBS); do \
+	  command -v $$p >/dev/null 2>&1 || [ -x /usr/sbin/$$p ] || missing="$$missing $$p"; \
+	done; \
+	[ -z "$$missing" ] || { \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && \
-	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
+	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null; }
 
 clean:
 	rm -rf $(VENV) .pytest_cache test-artifacts *.egg-info
