@@ -110,8 +110,9 @@ def _add_simulation_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _add_classroom_arguments(parser: argparse.ArgumentParser) -> None:
     """A lecture behind a reverse proxy: --token, --root-path, --view-url."""
-    # the token's sources (one at most; see _read_token): --token shows in `ps`
-    # and LAB_TOKEN in /proc/<pid>/environ, a file or standard input in neither
+    # the token's sources (one flag at most, else LAB_TOKEN; see _read_token):
+    # --token shows in `ps`, LAB_TOKEN in /proc/<pid>/environ, a file or standard
+    # input in neither
     sources = parser.add_mutually_exclusive_group()
     sources.add_argument(
         "--token",
@@ -184,8 +185,8 @@ TOKEN_VARIABLE = "LAB_TOKEN"
 def _read_token(
     parser: argparse.ArgumentParser, args: argparse.Namespace
 ) -> str | None:
-    """The lecture token from --token, --token-file, --token-stdin or $LAB_TOKEN
-    (in that order; the flags exclude each other), None if none is given.
+    """The lecture token from --token, --token-file or --token-stdin (the flags
+    exclude each other), else from $LAB_TOKEN; None if none is given.
 
     An empty token is refused (exit 2), never taken for "no token": a deployment
     that meant to set one must not start open. Messages never quote the token.

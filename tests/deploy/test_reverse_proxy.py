@@ -143,6 +143,7 @@ def test_view_websocket_streams_through_the_proxy(
     assert len(live) >= 5, f"{len(messages)} messages, {len(live)} after 3 s"
 
 
+@pytest.mark.browser
 def test_view_renders_in_chromium_through_the_proxy(
     deployment: Deployment, tmp_path: Path
 ) -> None:
@@ -182,3 +183,24 @@ def test_view_renders_in_chromium_through_the_proxy(
     left, top = int(box["x"]), int(box["y"])
     canvas = image.crop((left, top, left + int(box["width"]), top + int(box["height"])))
     assert np.asarray(canvas, dtype=float).std() > 4.0, "the 3-D canvas is blank"
+
+
+def test_proxy_logs_show_no_errors_and_no_token(deployment: Deployment) -> None:
+    """After the requests above: the proxy logged no error (nginx's error log,
+    Caddy's output) and neither it nor the labs logged a token."""
+    logs = deployment.proxy.logs()
+    assert logs.strip(), "the proxy wrote no log at all"
+    bad = [
+        line
+        for line in logs.splitlines()
+        if any(
+            level in line
+            for level in ("[error]", "[crit]", "[alert]", "[emerg]", '"level":"error"')
+        )
+    ]
+    assert not bad, bad[:5]
+    texts = {"proxy": logs} | {
+        name: lab.logs() for name, lab in deployment.labs.items()
+    }
+    for token in deployment.tokens.values():
+        assert not [where for where, text in texts.items() if token in text]
