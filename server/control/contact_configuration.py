@@ -89,9 +89,18 @@ class ContactConfiguration:
         self._interacting = tuple(names)
         self._int_rows = tuple(self.dyn.index[n] for n in self._interacting)
 
-    def make_contacts(self, names: Sequence[str]) -> list[Contact]:
-        """Contact models (eq. 6) of end-effectors at their current frame poses."""
-        return contact_models(names, self.dyn, self.ee, self.surface_normals)
+    def make_contacts(
+        self,
+        names: Sequence[str],
+        frames: dict[str, tuple[FloatArray, FloatArray]] | None = None,
+        normals: dict[str, FloatArray] | None = None,
+    ) -> list[Contact]:
+        """Contact models (eq. 6) of end-effectors at their current frame poses, or
+        at ``frames`` (position, rotation) with surface ``normals`` for those they
+        name (an end-effector to be put back where it left its support)."""
+        return contact_models(
+            names, self.dyn, self.ee, self.surface_normals | (normals or {}), frames
+        )
 
     def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
         """H (eq. 13) on the GIWC (eq. 8) of these contacts, in the stance's heading."""

@@ -134,8 +134,16 @@ class ContactSwitch:
         elif self.phase == "settle":
             # Beyond Algorithm 1: the leaving contacts must also be (almost) unloaded,
             # so that dropping them from the QP is no jump.
+            # Once they are unloaded and their share is down to MIN_SHARE, end at
+            # once: a "balancing" foot that carries nothing has no friction left and
+            # drifts under the leg's torques (it slid 9 cm inwards while H_cs
+            # converged), so the foot would not be where it left the floor.
             unloaded = self.leaving_load <= UNLOADED_SHARE * self.weight
-            converged = self.h_cs <= self.epsilon_h or self.phase_time > PHASE_TIMEOUT
+            converged = (
+                self.h_cs <= self.epsilon_h
+                or self.phase_time > PHASE_TIMEOUT
+                or self.phase_time >= UNLOAD_TIME
+            )
             if (converged and unloaded) or self.phase_time > SETTLE_TIMEOUT:
                 self.phase = "done"
 

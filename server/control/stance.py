@@ -30,8 +30,18 @@ def contact_models(
     dyn: RobotDynamics,
     end_effectors: dict[str, EndEffector],
     surface_normals: dict[str, FloatArray],
+    frames: dict[str, tuple[FloatArray, FloatArray]] | None = None,
 ) -> list[Contact]:
-    """Contact models (eq. 6) of end-effectors at their current frame poses."""
+    """Contact models (eq. 6) of end-effectors at their current frame poses, or at
+    ``frames[name]`` (position, rotation) for those it names (a lifted foot's
+    spot, to be put back down)."""
+    frames = frames or {}
+
+    def frame_of(name: str) -> tuple[FloatArray, FloatArray]:
+        if name in frames:
+            return frames[name][0].copy(), frames[name][1].copy()
+        return dyn.frame_position(name).copy(), dyn.frame_rotation(name).copy()
+
     unknown = sorted(set(names) - set(end_effectors))
     if unknown:
         raise ControlError(
@@ -39,19 +49,10 @@ def contact_models(
         )
     contacts = []
     feet = [n for n in names if end_effectors[n].kind == "foot"]
-    poses = regularized_ground_poses(
-        {
-            n: (
-                dyn.frame_position(n).copy(),
-                dyn.frame_rotation(n).copy(),
-            )
-            for n in feet
-        }
-    )
+    poses = regularized_ground_poses({n: frame_of(n) for n in feet})
     for name in names:
         params = FOOT_CONTACT if end_effectors[name].kind == "foot" else HAND_CONTACT
-        position = dyn.frame_position(name).copy()
-        rotation = dyn.frame_rotation(name).copy()
+        position, rotation = frame_of(name)
         if name in poses:
             position, rotation = poses[name]
         elif end_effectors[name].kind == "hand" and name in surface_normals:

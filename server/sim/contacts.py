@@ -1,15 +1,31 @@
 """Which end-effectors touch the world, and the contact switches that allows.
 
 Contacts are read from MuJoCo's contact list with their normals, which the
-controller uses to orient new contact frames; every configuration of in-contact
-end-effectors with at least one foot is a candidate whose GIWC potential is kept
-for display (Fig. 8) and for ``POST /api/contacts/switch`` (Algorithm 1).
+controller uses to orient new contact frames. Only a surface that can carry load
+(:func:`carries_load`: the floor, a fixed wall or table) is a support; a free
+object — a table that slides, a box that is carried — never is.
+
+The configurations offered for ``POST /api/contacts/switch`` (Algorithm 1) are few
+and sensible (:meth:`ContactTracker.contact_state`): every combination of supported
+end-effectors with at least one foot has its GIWC potential H (kept for the H plot,
+Fig. 8); of those with a feasible optimum (a finite min H under the current forces,
+eq. 16, the way the controller computes it for a switch), the list offers the way
+back of the last switch and the best others by that optimal H, at most
+:data:`MAX_OFFERED` besides the active one.
+
+Every switch has a way back: an end-effector that leaves the support keeps the spot
+where it left it; a configuration that needs it again is offered, and choosing it
+first puts it back down there (over the spot, then onto it, pressing lightly) and
+starts Algorithm 1 once it touches.
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -18,14 +34,72 @@ import numpy as np
 from server.control.balance_controller import BalanceController
 from server.core.errors import BalanceLabError, CommandError
 from server.core.types import FloatArray
+from server.sim.events import EndEffectorMoves
 from server.sim.values import Candidate, ContactState
+
+log = logging.getLogger("server.sim")
+
+MAX_OFFERED = 4
+"""Configurations offered besides the active one."""
+CLEARANCE = 0.03
+"""A touchdown first goes this far off the spot, along the surface normal [m]."""
+PRESS = 0.01
+"""... then to this far into the surface, so the compliance presses lightly [m]."""
+TOUCHDOWN_SPEED = 0.1
+"""Speed of a touchdown's moves [m/s] (each lasts at least MIN_MOVE)."""
+MIN_MOVE = 1.0
+"""Shortest touchdown move [s]."""
+TOUCHDOWN_GRACE = 2.0
+"""A touchdown that has not touched this long after its moves is given up [s]."""
+
+
+def carries_load(model: mujoco.MjModel, geom: int) -> bool:
+    """Whether the robot may balance on ``geom``: the rule for supports.
+
+    A support must push back whatever the robot asks within its friction cone,
+    which only a surface fixed to the world does: the floor, a fixed wall or
+    table (geoms of bodies welded to the world body, no joint in between). A free
+    object never is — a table that slides under the push, a box that is carried or
+    held by a person (a weld constraint, not a fixed body): what it pushes back
+    depends on its own motion, which the GIWC (eq. 8) does not model.
+    """
+    return int(model.body_weldid[model.geom_bodyid[geom]]) == 0
+
+
+def load_bearing_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Per geom of ``model``: :func:`carries_load`."""
+    return np.array([carries_load(model, g) for g in range(model.ngeom)], dtype=bool)
+
+
+@dataclass
+class _Spot:
+    """Where an end-effector left its support: its frame then, and the surface's
+    normal (into the robot)."""
+
+    position: FloatArray
+    rotation: FloatArray
+    normal: FloatArray
+
+
+@dataclass
+class _Touchdown:
+    """A requested switch whose end-effectors are first put back down."""
+
+    target: tuple[str, ...]
+    names: tuple[str, ...]
+    phase: str
+    """``over`` (to CLEARANCE off the spot), ``down`` (onto it), ``wait``."""
+    deadline: float
+    """Simulated time after which it is given up [s]."""
 
 
 class ContactTracker:
     """Contact detection, candidate configurations and switch requests.
 
     ``robot_geom``: per MuJoCo geom, whether it belongs to the robot;
-    ``ee_of_geom``: geom id -> the end-effector whose link subtree holds it.
+    ``ee_of_geom``: geom id -> the end-effector whose link subtree holds it;
+    ``load_bearing``: per geom, :func:`carries_load` (None: every geom does);
+    ``moves``: the end-effector moves a touchdown uses.
     """
 
     def __init__(
@@ -34,25 +108,43 @@ class ContactTracker:
         controller: BalanceController,
         robot_geom: np.ndarray,
         ee_of_geom: dict[int, str],
+        load_bearing: np.ndarray | None = None,
+        moves: EndEffectorMoves | None = None,
     ) -> None:
         self.data = data
         self.ctrl = controller
         self._robot_geom = robot_geom
         self._ee_of_geom = ee_of_geom
-        self._cache: tuple[int, tuple[str, ...]] = (-1, ())
-        self._candidate_key: tuple[str, ...] | None = None
+        self._load_bearing = (
+            load_bearing
+            if load_bearing is not None
+            else np.ones(len(robot_geom), dtype=bool)
+        )
+        self._moves = moves
+        self._cache: tuple[int, tuple[str, ...], tuple[str, ...]] = (-1, (), ())
+        self._candidate_key: tuple | None = None
+        self._spots: dict[str, _Spot] = {}
+        self._previous: tuple[str, ...] | None = None
+        """The configuration before the last switch (its way back)."""
+        self._touchdown: _Touchdown | None = None
+        self.last_refusal: str | None = None
+        """Why the last touchdown was given up, or None."""
 
     def reset(self) -> None:
-        self._cache = (-1, ())
+        self._cache = (-1, (), ())
         self._candidate_key = None
+        self._spots = {}
+        self._previous = None
+        self._touchdown = None
+        self.last_refusal = None
 
-    def in_contact(self, step: int) -> tuple[str, ...]:
-        """End-effectors whose links touch something that is not the robot (and
-        the controller's surface normals of each), computed once per ``step``."""
+    # --- contacts ---------------------------------------------------------------
+    def _scan(self, step: int) -> None:
         if self._cache[0] == step:
-            return self._cache[1]
+            return
         d = self.data
-        touching = set()
+        touching: set[str] = set()
+        supported: set[str] = set()
         normals: dict[str, FloatArray] = {}
         for i in range(d.ncon):
             con = d.contact[i]
@@ -60,94 +152,142 @@ class ContactTracker:
             for mine, other, sign in ((g1, g2, -1.0), (g2, g1, 1.0)):
                 if self._robot_geom[mine] and not self._robot_geom[other]:
                     ee = self._ee_of_geom.get(int(mine))
-                    if ee is not None:
-                        touching.add(ee)
-                        # MuJoCo's normal points from geom 1 to geom 2: flip it so
-                        # it points from the environment into the robot.
-                        normals[ee] = (
-                            normals.get(ee, np.zeros(3)) + sign * con.frame[:3]
-                        )
+                    if ee is None:
+                        continue
+                    touching.add(ee)
+                    if not self._load_bearing[other]:
+                        continue  # a free object: touched, never a support
+                    supported.add(ee)
+                    # MuJoCo's normal points from geom 1 to geom 2: flip it so
+                    # it points from the environment into the robot.
+                    normals[ee] = normals.get(ee, np.zeros(3)) + sign * con.frame[:3]
         self.ctrl.surface_normals = {
             n: v / np.linalg.norm(v)
             for n, v in normals.items()
             if np.linalg.norm(v) > 0
         }
         order = tuple(n for n in self.ctrl.ee if n in touching)
-        self._cache = (step, order)
-        return order
+        on_support = tuple(n for n in self.ctrl.ee if n in supported)
+        self._cache = (step, order, on_support)
 
+    def in_contact(self, step: int) -> tuple[str, ...]:
+        """End-effectors whose links touch something that is not the robot (and
+        the controller's surface normals of each support), once per ``step``."""
+        self._scan(step)
+        return self._cache[1]
+
+    def supported(self, step: int) -> tuple[str, ...]:
+        """End-effectors touching a surface that can carry load (:func:`carries_load`)."""
+        self._scan(step)
+        return self._cache[2]
+
+    def _put_back(self, step: int) -> tuple[str, ...]:
+        """End-effectors off their support that a switch may put back on its spot."""
+        on = set(self.supported(step)) | set(self.ctrl.balancing)
+        return tuple(
+            n for n in self._spots if n not in on and n in self.ctrl.interacting
+        )
+
+    # --- candidates ---------------------------------------------------------------
     def refresh_candidates(self, step: int) -> None:
-        """Potentials of every configuration the in-contact end-effectors allow."""
+        """Potentials of every configuration of supported end-effectors (those
+        off their support at their spot) with at least one foot."""
         ctrl = self.ctrl
-        key = tuple(sorted(set(self.in_contact(step)) | set(ctrl.balancing)))
+        back = self._put_back(step)
+        on = set(self.supported(step)) | set(ctrl.balancing)
+        key = (tuple(sorted(on)), back)
         if key == self._candidate_key:
             return
         self._candidate_key = key
+        frames = {n: (self._spots[n].position, self._spots[n].rotation) for n in back}
+        normals = {n: self._spots[n].normal for n in back}
         candidates: dict[tuple[str, ...], Any] = {}
-        names = [n for n in ctrl.ee if n in key]
+        names = [n for n in ctrl.ee if n in on or n in back]
         for r in range(1, len(names) + 1):
             for combo in itertools.combinations(names, r):
                 if not any(ctrl.ee[n].kind == "foot" for n in combo):
                     continue
                 try:
-                    candidates[combo] = ctrl.potential_of(ctrl.make_contacts(combo))
+                    contacts = ctrl.make_contacts(combo, frames, normals)
+                    candidates[combo] = ctrl.potential_of(contacts)
                 except BalanceLabError:
                     continue
         ctrl.candidates = candidates
 
     def contact_state(self, step: int, com_xy: FloatArray) -> ContactState:
-        """What GET /api/contacts reports (run in the simulation thread)."""
+        """What GET /api/contacts reports (run in the simulation thread): the
+        active configuration and the few offered ones (module docstring)."""
         ctrl = self.ctrl
         in_contact = self.in_contact(step)
         self.refresh_candidates(step)
+        back = set(self._put_back(step))
         w_int = (
             ctrl.potential.interaction_wrench_at_origin
             if ctrl.potential
             else np.zeros(6)
         )
-        entries = []
+        active: list[Candidate] = []
+        offered: list[Candidate] = []
         for combo, cand in ctrl.candidates.items():
             cand.update_interaction_wrench_at_origin(w_int)
             optimum = cand.argmin(com_xy)
-            reason = self._unreachable(combo, in_contact, optimum.feasible)
             best = optimum.com_xy
-            entries.append(
-                Candidate(
-                    tuple(combo),
-                    reason is None,
-                    reason,
-                    float(cand.evaluate(com_xy).value),
-                    (float(best[0]), float(best[1])) if best is not None else None,
-                )
+            is_active = set(combo) == set(ctrl.balancing)
+            if not is_active and (
+                not optimum.feasible or not math.isfinite(optimum.potential)
+            ):
+                continue  # a support it cannot balance on: not offered
+            reason = self._unreachable(combo)
+            entry = Candidate(
+                tuple(combo),
+                reason is None,
+                reason,
+                float(cand.evaluate(com_xy).value),
+                (float(best[0]), float(best[1])) if best is not None else None,
+                float(optimum.potential) if math.isfinite(optimum.potential) else None,
+                tuple(n for n in combo if n in back),
             )
+            (active if is_active else offered).append(entry)
         return ContactState(
             tuple(in_contact),
             tuple(ctrl.balancing),
             tuple(ctrl.interacting),
             ctrl.switch.diagnostics() if ctrl.switch is not None else None,
-            tuple(entries),
+            tuple(active + self._shortlist(offered)),
+            self._touchdown.names if self._touchdown is not None else (),
         )
 
-    def _unreachable(
-        self, combo: tuple[str, ...], in_contact: Sequence[str], feasible: bool
-    ) -> str | None:
+    def _shortlist(self, offered: list[Candidate]) -> list[Candidate]:
+        """The way back of the last switch, then the best by optimal H."""
+        offered.sort(key=lambda c: c.optimal_potential or math.inf)
+        undo = [
+            c
+            for c in offered
+            if self._previous is not None
+            and set(c.configuration) == set(self._previous)
+        ]
+        rest = [c for c in offered if c not in undo]
+        return undo + rest[: MAX_OFFERED - len(undo)]
+
+    def _unreachable(self, combo: tuple[str, ...]) -> str | None:
         """Why ``combo`` cannot be switched to now, or None."""
         ctrl = self.ctrl
-        missing = [n for n in combo if n not in in_contact and n not in ctrl.balancing]
         if set(combo) == set(ctrl.balancing):
             return "active configuration"
-        if missing:
-            return f"not in contact: {', '.join(missing)}"
-        if not feasible:
-            return "no feasible CoM under the current forces"
+        if self._touchdown is not None:
+            names = ", ".join(self._touchdown.names)
+            return f"putting {names} back down first"
         if ctrl.switch is not None:
             return "a switch is in progress"
         return None
 
+    # --- switching -------------------------------------------------------------------
     def start_switch(
         self, configuration: Sequence[str], step: int, dt: float
     ) -> dict[str, Any]:
-        """Validate and start Algorithm 1 towards ``configuration``."""
+        """Validate and start Algorithm 1 towards ``configuration`` — after putting
+        back down, where they left their support, the end-effectors it needs that
+        are off it (then the answer says ``touchdown``)."""
         ctrl = self.ctrl
         target = tuple(configuration)
         unknown = sorted(set(target) - set(ctrl.ee))
@@ -161,16 +301,125 @@ class ContactTracker:
             )
         if not any(ctrl.ee[n].kind == "foot" for n in target):
             raise CommandError("configuration needs at least one foot")
+        if self._touchdown is not None:
+            raise CommandError(
+                f"Putting {', '.join(self._touchdown.names)} back down for a switch "
+                f"to {list(self._touchdown.target)}: wait until it is done"
+            )
         in_contact = self.in_contact(step)
-        missing = [n for n in target if n not in in_contact]
+        on = set(self.supported(step)) | set(ctrl.balancing)
+        back = set(self._put_back(step))
+        missing = [n for n in target if n not in on and n not in back]
         if missing:
+            touching = [n for n in missing if n in in_contact]
+            free = (
+                f"; {', '.join(touching)} touches only a free object, which cannot "
+                "carry load (supports: the floor and fixed walls or tables)"
+                if touching
+                else ""
+            )
             raise CommandError(
                 f"Not in contact now: {', '.join(missing)} "
-                f"(in contact: {', '.join(in_contact) or 'none'})"
+                f"(in contact: {', '.join(in_contact) or 'none'}){free}"
             )
         order = tuple(n for n in ctrl.ee if n in target)
+        down = tuple(n for n in order if n in back)
+        if down:
+            return self._start_touchdown(order, down, step)
+        return self._begin(order, dt)
+
+    def _begin(self, order: tuple[str, ...], dt: float) -> dict[str, Any]:
+        ctrl = self.ctrl
+        source = ctrl.balancing
         contacts = ctrl.make_contacts(order)
         potential = ctrl.potential_of(contacts)
+        leaving = {c.name: c for c in ctrl.contacts if c.name not in order}
         ctrl.start_switch(order, potential, contacts, dt)
-        self.refresh_candidates(step)
+        for name, contact in leaving.items():
+            self._spots[name] = _Spot(
+                ctrl.dyn.frame_position(name).copy(),
+                ctrl.dyn.frame_rotation(name).copy(),
+                contact.rotation[:, 2].copy(),
+            )
+        for name in order:
+            self._spots.pop(name, None)
+        self._previous = tuple(source)
+        self._candidate_key = None
         return ctrl.switch.as_json() if ctrl.switch is not None else {}
+
+    def _start_touchdown(
+        self, order: tuple[str, ...], down: tuple[str, ...], step: int
+    ) -> dict[str, Any]:
+        """Check the target balances with ``down`` at their spots, then move them."""
+        ctrl = self.ctrl
+        if ctrl.switch is not None:
+            raise CommandError(
+                f"A switch to {list(ctrl.switch.target)} is in progress "
+                f"(phase {ctrl.switch.phase})"
+            )
+        if self._moves is None:
+            raise CommandError("This simulation cannot move end-effectors back down")
+        frames = {n: (self._spots[n].position, self._spots[n].rotation) for n in down}
+        normals = {n: self._spots[n].normal for n in down}
+        potential = ctrl.potential_of(ctrl.make_contacts(order, frames, normals))
+        if ctrl.potential is not None:
+            potential.update_interaction_wrench_at_origin(
+                ctrl.potential.interaction_wrench_at_origin
+            )
+        if not potential.argmin(ctrl.dyn.com[:2].copy()).feasible:
+            raise CommandError(
+                f"No CoM position balances the robot on {list(order)} under the "
+                "current interaction forces"
+            )
+        now = float(self.data.time)
+        longest = 0.0
+        for name in down:
+            spot = self._spots[name]
+            over = spot.position + CLEARANCE * spot.normal
+            duration = self._move_time(ctrl.dyn.frame_position(name), over)
+            self._moves.move(name, over, duration, now)
+            ctrl.ee[name].target_rotation = spot.rotation.copy()
+            longest = max(longest, duration)
+        self._touchdown = _Touchdown(
+            order, down, "over", now + longest + 2 * MIN_MOVE + TOUCHDOWN_GRACE
+        )
+        self.last_refusal = None
+        log.info("Putting %s back down before switching to %s", down, list(order))
+        return {"touchdown": list(down), "target": list(order)}
+
+    @staticmethod
+    def _move_time(start: FloatArray, goal: FloatArray) -> float:
+        return max(MIN_MOVE, float(np.linalg.norm(goal - start)) / TOUCHDOWN_SPEED)
+
+    def advance(self, step: int, dt: float) -> None:
+        """A touchdown's next move, and its switch once every end-effector touches
+        its support (called every tick; nothing to do without a touchdown)."""
+        job = self._touchdown
+        if job is None or self._moves is None:
+            return
+        moving = set(self._moves.moving) & set(job.names)
+        now = float(self.data.time)
+        if job.phase == "over" and not moving:
+            for name in job.names:
+                spot = self._spots[name]
+                goal = spot.position - PRESS * spot.normal
+                self._moves.move(name, goal, MIN_MOVE, now)
+            job.phase = "down"
+            return
+        if job.phase == "down" and step % 10 == 0:
+            if set(job.names) <= set(self.supported(step)):
+                job.phase = "wait"
+            elif now > job.deadline:
+                self._give_up(f"{', '.join(job.names)} did not reach the support")
+            return
+        if job.phase == "wait" and not moving:
+            self._touchdown = None
+            try:
+                self._begin(job.target, dt)
+            except BalanceLabError as exc:
+                self._give_up(str(exc))
+
+    def _give_up(self, why: str) -> None:
+        self._touchdown = None
+        self.last_refusal = why
+        log.warning("Touchdown given up: %s", why)

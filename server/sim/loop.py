@@ -33,7 +33,7 @@ from server.scenarios.loading import Scenario, load_scenario
 from server.sim.balance_health import BalanceWatch, observe
 from server.sim.command_queue import CommandQueue
 from server.sim.commands import Command
-from server.sim.contacts import ContactTracker
+from server.sim.contacts import ContactTracker, load_bearing_geoms
 from server.sim.events import EndEffectorMoves, ScenarioScript
 from server.sim.external_forces import ExternalForce, ForceSet
 from server.sim.faults import FaultKind, FaultLog, GuardedController, physics_fault
@@ -108,9 +108,13 @@ class Simulation:
         self.dt = float(s.model.opt.timestep)
         self.balance_controller = s.controller
         self.guard = GuardedController(s.controller, s.effort_limits, self.faults)
-        self.contacts = ContactTracker(s.data, s.controller, s.robot_geom, s.ee_of_geom)
         self.script = ScenarioScript(spec)
         self.moves = EndEffectorMoves(s.controller)
+        self.contacts = ContactTracker(
+            *(s.data, s.controller, s.robot_geom, s.ee_of_geom),
+            load_bearing=load_bearing_geoms(s.model),
+            moves=self.moves,
+        )
         self.monitor = RobotMonitor(
             s.model, s.data, s.feet, s.robot_geom, s.foot_geom, s.map.root_qadr
         )
@@ -330,6 +334,7 @@ class Simulation:
         s = self.scene
         m, d = s.model, s.data
         self.script.run_due(self, d.time)
+        self.contacts.advance(self.step_count, self.dt)
         self.moves.advance(d.time)
         s.read_state()
         self.guard.torques(s.q, s.v, s.tau, d.time)

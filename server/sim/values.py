@@ -236,6 +236,12 @@ class Candidate:
     """H at the current CoM [1/N] (inf outside its GIWC); None if not evaluated."""
     optimal_com_xy: tuple[float, float] | None = None
     """argmin H (eq. 16) under the current forces [m], if feasible."""
+    optimal_potential: float | None = None
+    """H at that optimum [1/N]: the configuration's best balance, the key the list
+    is ranked by (inf when infeasible; None if not evaluated)."""
+    touchdown: tuple[str, ...] = ()
+    """End-effectors a switch to it first puts back where they left their support
+    (a lifted foot onto its spot on the floor), before Algorithm 1 starts."""
 
 
 @dataclass(frozen=True)
@@ -251,6 +257,10 @@ class ContactState:
     """The running switch's :class:`~server.control.diagnostics.SwitchDiagnostics`,
     or None."""
     configurations: tuple[Candidate, ...]
+    """The active configuration and the few offered ones (server/sim/contacts.py:
+    the way back of the last switch, then the best by optimal H)."""
+    touchdown: tuple[str, ...] = ()
+    """End-effectors being put back down before a requested switch starts."""
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -258,6 +268,7 @@ class ContactState:
             "active": list(self.active),
             "interacting": list(self.interacting),
             "switch": self.switch.as_json() if self.switch is not None else None,
+            "touchdown": list(self.touchdown),
             "configurations": [
                 {
                     "configuration": list(c.configuration),
@@ -267,6 +278,8 @@ class ContactState:
                     "optimal_com_xy": list(c.optimal_com_xy)
                     if c.optimal_com_xy is not None
                     else None,
+                    "optimal_potential": c.optimal_potential,
+                    "touchdown": list(c.touchdown),
                 }
                 for c in self.configurations
             ],
