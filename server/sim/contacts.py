@@ -177,7 +177,7 @@ class ContactTracker:
         return self._cache[1]
 
     def supported(self, step: int) -> tuple[str, ...]:
-        """End-effectors touching a surface that can carry load (:func:`carries_load`)."""
+        """End-effectors on a surface that can carry load (:func:`carries_load`)."""
         self._scan(step)
         return self._cache[2]
 

@@ -20,9 +20,23 @@ def short_name(end_effector: str) -> str:
     return end_effector.replace("_", " ")
 
 
-def configuration_label(configuration: Sequence[str]) -> str:
-    """Button text of a configuration, e.g. "Switch to left foot + right hand"."""
-    return "Switch to " + " + ".join(short_name(n) for n in configuration)
+def configuration_label(
+    configuration: Sequence[str], touchdown: Sequence[str] = ()
+) -> str:
+    """Button text of a configuration, e.g. "Switch to left foot + right hand", or
+    "Put right foot down: left foot + right foot" when it first puts an
+    end-effector back where it left its support."""
+    names = " + ".join(short_name(n) for n in configuration)
+    if touchdown:
+        return f"Put {' and '.join(short_name(n) for n in touchdown)} down: {names}"
+    return "Switch to " + names
+
+
+def potential_text(value: float | None) -> str:
+    """H [1/N] as the list shows it."""
+    if value is None or value != value or value == float("inf"):
+        return "H = ∞"
+    return f"H = {value:.3g}"
 
 
 def scenario_label(name: str, spec: Scenario | None) -> str:
@@ -46,7 +60,8 @@ def scenario_text(spec: Scenario | None, error: str | None = None) -> str:
 
 
 def contacts_html(state: ContactState, entries: list[Candidate]) -> str:
-    """The contact summary: active stance, touching end-effectors, each candidate's
+    """The contact summary: active stance, touching end-effectors, each offered
+    configuration with its best H (its optimum under the current forces) and its
     reachability (the reasons the disabled buttons have)."""
 
     def names(items: Sequence[str]) -> str:
@@ -64,29 +79,33 @@ def contacts_html(state: ContactState, entries: list[Candidate]) -> str:
                 f"{switch.phase} · α = {switch.alpha:.2f} → {names(switch.target)}",
             )
         )
+    if state.touchdown:
+        rows.append(("putting down", names(state.touchdown)))
     table = "".join(
         f"<tr><td style='padding-right:0.8em;color:#57606a'>{k}</td><td>{v}</td></tr>"
         for k, v in rows
     )
+
+    def best(e: Candidate) -> str:
+        down = f", puts {names(e.touchdown)} down first" if e.touchdown else ""
+        text = potential_text(e.optimal_potential)
+        return f" <span style='color:#57606a'>(best {text}{down})</span>"
+
+    reasons = {e.reason for e in entries}
+    shared = len(entries) > 1 and len(reasons) == 1 and None not in reasons
+    ok = "<span style='color:#1a7f37'>✔</span>"
+    no = "<span style='color:#cf222e'>✘</span>"
     items = "".join(
-        "<li>"
-        + (
-            f"<span style='color:#1a7f37'>✔</span> {names(e.configuration)}"
-            if e.reachable
-            else f"<span style='color:#cf222e'>✘</span> {names(e.configuration)}"
-            f": <i>{e.reason}</i>"
-        )
+        f"<li>{ok if e.reachable else no} {names(e.configuration)}{best(e)}"
+        + ("" if e.reachable or shared else f": <i>{e.reason}</i>")
         + "</li>"
         for e in entries
     )
-    reasons = {e.reason for e in entries}
-    if len(entries) > 1 and len(reasons) == 1 and None not in reasons:
-        # one shared reason (a switch in progress): one line, not one per button
-        items = (
-            f"<li><span style='color:#cf222e'>✘</span> all: <i>{reasons.pop()}</i></li>"
-        )
+    if shared:
+        # one shared reason (a switch in progress): one line, not one per entry
+        items += f"<li>{no} all: <i>{reasons.pop()}</i></li>"
     if not entries:
-        items = "<li><i>no other configuration: only the feet touch anything</i></li>"
+        items = "<li><i>no other configuration balances on the supports now</i></li>"
     return (
         "<div style='font-size:0.85em'>"
         f"<table>{table}</table>"

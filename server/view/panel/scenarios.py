@@ -13,16 +13,16 @@ Loading runs the same command as ``POST /api/scenario``; the 3-D view follows th
 new scene by itself. The switch buttons follow
 :meth:`Simulation.contact_state`, polled by a small thread (:data:`POLL_HZ`,
 never the streaming thread: a new stance's GIWC can take the simulation thread
-a few tenths of a second): one button per candidate configuration other than the
-active one, enabled when it is reachable now, otherwise disabled with the reason
-written next to it.
+a few tenths of a second): one button per configuration the simulation offers
+besides the active one (the way back of the last switch, then the best by optimal
+H, server/sim/contacts.py), enabled when it is reachable now, otherwise disabled
+with the reason written next to it; each shows its best H.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,7 @@ from server.view.panel.context import PanelContext
 from server.view.panel.scenario_text import (
     configuration_label,
     contacts_html,
+    potential_text,
     scenario_label,
     scenario_text,
     short_name,
@@ -254,9 +255,9 @@ class ScenarioControls:
     def _untouched(
         self, state: ContactState, entries: list[Candidate]
     ) -> list[Candidate]:
-        """Configurations with the scenario's hand while it is off its target:
-        shown disabled, so the class sees what becomes possible once it touches
-        (GET /api/contacts lists only end-effectors in contact)."""
+        """The configuration of the feet and the scenario's hand while the hand is
+        off its target: one disabled entry, so the class sees what becomes possible
+        once it touches (the simulation offers only end-effectors on a support)."""
         if self._move is None or self._move[0] in state.in_contact:
             return []
         hand = self._move[0]
@@ -265,31 +266,21 @@ class ScenarioControls:
             for name, kind in self.panel.sim.scene_description.end_effectors
             if kind == "foot"
         ]
-        known = {frozenset(e.configuration) for e in entries}
-        known.add(frozenset(state.active))
-        out = []
-        for subset in _feet_subsets(feet):
-            configuration = (*subset, hand)
-            if frozenset(configuration) in known:
-                continue
-            out.append(
-                Candidate(
-                    configuration,
-                    False,
-                    f'not in contact: {hand} (press "{self._move_text}")',
-                )
-            )
-        return out
+        configuration = (*feet, hand)
+        if any(set(e.configuration) == set(configuration) for e in entries):
+            return []
+        reason = f'not in contact: {hand} (press "{self._move_text}")'
+        return [Candidate(configuration, False, reason)]
 
     def show_contacts(self, state: ContactState) -> None:
         """Buttons and reasons for ``state`` (what GET /api/contacts reports)."""
         gui = self.panel.server.gui
         gate = self.panel.gate
+        # the simulation's order: the way back of the last switch, then by best H
         entries = [
             e for e in state.configurations if set(e.configuration) != set(state.active)
         ]
         entries += self._untouched(state, entries)
-        entries.sort(key=lambda e: (len(e.configuration), e.configuration))
         wanted = {e.configuration: e for e in entries}
         with self._lock:
             self.last_contacts = state
@@ -302,7 +293,7 @@ class ScenarioControls:
                 if button is None:
                     with self.folder:
                         button = gui.add_button(
-                            configuration_label(key),
+                            configuration_label(key, entry.touchdown),
                             icon=viser.Icon.ARROWS_EXCHANGE,
                             disabled=True,
                         )
@@ -313,15 +304,15 @@ class ScenarioControls:
                     )
                     self.switch_buttons[key] = button
                     gate.gate(button)
-                hint = entry.reason or "reachable now: starts Algorithm 1"
+                label = configuration_label(key, entry.touchdown)
+                if button.label != label:
+                    button.label = label
+                hint = (
+                    f"best {potential_text(entry.optimal_potential)} (its optimum "
+                    "under the current forces); "
+                    + (entry.reason or "reachable now: starts Algorithm 1")
+                )
                 if button.hint != hint:
                     button.hint = hint
                 gate.set_enabled(button, entry.reachable)
         self.contacts_html.content = contacts_html(state, entries)
-
-
-def _feet_subsets(feet: Sequence[str]) -> list[tuple[str, ...]]:
-    return [
-        tuple(f for k, f in enumerate(feet) if mask >> k & 1)
-        for mask in range(1, 2 ** len(feet))
-    ]
