@@ -10,8 +10,8 @@ and sensible (:meth:`ContactTracker.contact_state`): every combination of suppor
 end-effectors with at least one foot has its GIWC potential H (kept for the H plot,
 Fig. 8); of those with a feasible optimum (a finite min H under the current forces,
 eq. 16, the way the controller computes it for a switch), the list offers the way
-back of the last switch and the best others by that optimal H, at most
-:data:`MAX_OFFERED` besides the active one.
+back of the last switch and the way home (on all feet), then the best others by
+that optimal H, at most :data:`MAX_OFFERED` besides the active one.
 
 Every switch has a way back: an end-effector that leaves the support keeps the spot
 where it left it; a configuration that needs it again is offered, and choosing it
@@ -258,16 +258,15 @@ class ContactTracker:
         )
 
     def _shortlist(self, offered: list[Candidate]) -> list[Candidate]:
-        """The way back of the last switch, then the best by optimal H."""
+        """The way back of the last switch and the way home (on all feet), then
+        the best others by optimal H."""
         offered.sort(key=lambda c: c.optimal_potential or math.inf)
-        undo = [
-            c
-            for c in offered
-            if self._previous is not None
-            and set(c.configuration) == set(self._previous)
-        ]
-        rest = [c for c in offered if c not in undo]
-        return undo + rest[: MAX_OFFERED - len(undo)]
+        feet = {n for n, e in self.ctrl.ee.items() if e.kind == "foot"}
+        wanted = [feet] if self._previous is None else [set(self._previous), feet]
+        first = [c for key in wanted for c in offered if set(c.configuration) == key]
+        first = list(dict.fromkeys(first))
+        rest = [c for c in offered if c not in first]
+        return first + rest[: MAX_OFFERED - len(first)]
 
     def _unreachable(self, combo: tuple[str, ...]) -> str | None:
         """Why ``combo`` cannot be switched to now, or None."""
@@ -311,16 +310,16 @@ class ContactTracker:
         back = set(self._put_back(step))
         missing = [n for n in target if n not in on and n not in back]
         if missing:
-            touching = [n for n in missing if n in in_contact]
-            free = (
-                f"; {', '.join(touching)} touches only a free object, which cannot "
-                "carry load (supports: the floor and fixed walls or tables)"
-                if touching
-                else ""
-            )
+            free = [n for n in missing if n in in_contact]
+            if free == missing:
+                raise CommandError(
+                    f"Not a support: {', '.join(free)} touches only a free object, "
+                    "which cannot carry load (supports: the floor and fixed walls "
+                    "or tables)"
+                )
             raise CommandError(
                 f"Not in contact now: {', '.join(missing)} "
-                f"(in contact: {', '.join(in_contact) or 'none'}){free}"
+                f"(in contact: {', '.join(in_contact) or 'none'})"
             )
         order = tuple(n for n in ctrl.ee if n in target)
         down = tuple(n for n in order if n in back)
