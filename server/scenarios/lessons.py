@@ -55,7 +55,7 @@ the forces the hands feel right now. Without hand forces it is the support polyg
 Push a table with 80 N with the hands h ≈ 0.74 m above the soles: the table pushes
 the hands back with 80 N. That force tips the robot backwards with a moment of
 80 N × 0.74 m ≈ 59 N·m about the feet. Gravity can cancel it only if the CoM moves
-forward by F h / (m g) = 59 / 886 ≈ 6.7 cm (measured in the lab: 6.1 cm). So the
+forward by F h / (m g) = 59 / 886 ≈ 6.7 cm (measured in the lab: 6.5 cm). So the
 whole blue area slides forward, and the CoM may leave the support polygon while the
 ZMP stays inside. The same reasoning
 explains why you lean into a heavy door, and lean back carrying a box.""",
@@ -175,12 +175,17 @@ torso pitch joint (``torso_2_joint``, 78 N·m) is the first to saturate above ab
     Lesson(
         "table_push",
         "Exercise — pushing a table",
-        """1. Press **80 N table push**: the hands now feel 80 N backwards.
-2. Watch the CoM region and the CoM move forward by about 6 cm (lesson *Why the
-   CoM leaves the polygon*), while the measured ZMP stays well inside the feet.
-3. Switch the controller mode to ``com_compliance`` and repeat: the CoM stays put
-   and the ZMP has to move towards the heels instead — less margin for the same
-   push.""",
+        """The script pushes the table (4–12 s), then the hands let go of it and
+go back to where they started (13–15 s). Do the exercise after that, from 16 s on.
+
+1. Press **80 N table push**: the hands now feel 80 N backwards, as if they pushed a
+   table, at h ≈ 0.92 m above the soles in this arm posture.
+2. Watch the CoM region and the CoM move forward: statics says F h / (m g) =
+   80 × 0.92 / 886 ≈ 8.3 cm; the lab moves it about 8 cm (± 1 cm), while the
+   measured ZMP stays inside the feet.
+3. Press *Clear all*, switch the controller mode to ``com_compliance`` and press the
+   preset again: the CoM stays put (within 1 cm) and the ZMP moves about 8 cm
+   (± 2 cm) towards the heels instead — less margin for the same push.""",
     ),
     Lesson(
         "foot_push",
@@ -196,12 +201,22 @@ free to push an object.
     Lesson(
         "contact_switching",
         "Exercise — switching contacts",
-        """1. Watch the H plot: one line per candidate contact configuration.
-2. Trigger the switch from two feet to left foot + right hand (the buttons in
-   *Scenario & contacts*). Follow the red dot as it moves from one GIWC slice to the
-   other, and the blue foot arrow of the right foot shrinking to zero before the
-   foot lifts.
-3. Why is the switch smooth? Both GIWCs are convex and both contact sets touch
+        """The script does the paper's two switches by itself: the right hand onto
+the wall (0.5–2.5 s), two feet → two feet + right hand (from 4 s), then → left
+foot + right hand (from 17 s). While a switch runs the switch buttons in *Scenario
+& contacts* are disabled ("a switch is in progress"); they become available when the
+second switch is done, at about 26 s.
+
+1. Watch the H plot: one line per candidate contact configuration. Follow the red
+   dot as it moves from one GIWC slice to the other, and the blue foot arrow of the
+   right foot shrinking to zero before the foot is freed.
+2. From 26 s on, press *Switch to left foot*: the load leaves the hand and the robot
+   stands on one foot. The list now offers the way back first.
+3. Press *Put right foot down: left foot + right foot* (*Switch to left foot +
+   right foot* if the foot still touches the floor): the right foot goes back to
+   where it left the floor (within 2 cm), the load shifts back onto both feet, and
+   the robot stands.
+4. Why is each switch smooth? Both GIWCs are convex and both contact sets touch
    during the switch, so every blend of the two wrenches is feasible.""",
     ),
 )
