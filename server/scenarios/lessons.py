@@ -131,7 +131,7 @@ EXERCISES: tuple[Lesson, ...] = (
    is pulled backwards): the blue CoM region and the level sets slide forward, and
    the CoM follows them (about 5 cm); TALOS holds it for minutes. Around −100 N the
    right elbow and wrist sit at their torque limits, the pull twists the feet on
-   the floor, and the robot falls within about 10 s. The status block lists
+   the floor, and the robot falls after about 11 s. The status block lists
    what gives way (*About to give way*) seconds before the fall.
 3. Shift-drag the torso gently sideways (40–60 N). The controller does not know
    this push (it only knows the forces its hand compliances feel), so the CoM
@@ -176,7 +176,7 @@ torso pitch joint (``torso_2_joint``, 78 N·m) is the first to saturate above ab
         "table_push",
         "Exercise — pushing a table",
         """The script pushes the table (4–12 s), then the hands let go of it and
-go back to where they started (13–15 s). Do the exercise after that, from 16 s on.
+go back to where they started (13–16 s). Do the exercise after that, from 16 s on.
 
 1. Press **80 N table push**: the hands now feel 80 N backwards, as if they pushed a
    table, at h ≈ 0.92 m above the soles in this arm posture.

@@ -325,9 +325,9 @@ class ContactTracker:
         down = tuple(n for n in order if n in back)
         if down:
             return self._start_touchdown(order, down, step)
-        return self._begin(order, dt)
+        return self._begin(order, dt, step)
 
-    def _begin(self, order: tuple[str, ...], dt: float) -> dict[str, Any]:
+    def _begin(self, order: tuple[str, ...], dt: float, step: int) -> dict[str, Any]:
         ctrl = self.ctrl
         source = ctrl.balancing
         contacts = ctrl.make_contacts(order)
@@ -344,6 +344,7 @@ class ContactTracker:
             self._spots.pop(name, None)
         self._previous = tuple(source)
         self._candidate_key = None
+        self.refresh_candidates(step)  # the H plot follows the new stance at once
         return ctrl.switch.as_json() if ctrl.switch is not None else {}
 
     def _start_touchdown(
@@ -414,7 +415,7 @@ class ContactTracker:
         if job.phase == "wait" and not moving:
             self._touchdown = None
             try:
-                self._begin(job.target, dt)
+                self._begin(job.target, dt, step)
             except BalanceLabError as exc:
                 self._give_up(str(exc))
 
