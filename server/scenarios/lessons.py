@@ -195,8 +195,13 @@ free to push an object.
 
 1. Look at the support polygon: one foot only. The hand contact is not on the floor,
    so the classical polygon misses it, but the GIWC slice includes it.
-2. Apply +100 N in x at ``right_foot`` and watch the CoM region move: the hand takes
-   part of the load, which the polygon alone cannot explain.""",
+2. After the script (40 s), apply +100 N in x at ``right_foot``, the free foot
+   3 cm above the floor: its compliance gives way — the foot moves about 13 cm
+   (± 3 cm) forward — and the push reaches the robot through it. The left foot's
+   friction takes it: the measured ground force on the left foot turns about
+   75 N (± 15 N) backwards, while the hand, already at its 60 N normal cap,
+   changes by under 5 N. The support polygon cannot show any of this; the GIWC
+   slice shows how close the hand sits to its limits.""",
     ),
     Lesson(
         "contact_switching",

@@ -215,3 +215,124 @@ def test_standing_exercise_hand_pull_com_shift() -> None:
     shift = float(np.linalg.norm(sim.snapshot.com[:2] - com0[:2]))
     print(f"standing, right hand −{pull:.0f} N: CoM moved {100 * shift:.2f} cm")
     assert shift == pytest.approx(follows / 100, abs=0.01)
+
+
+@pytest.mark.slow
+def test_foot_push_exercise_after_the_script() -> None:
+    text = exercise_for("foot_push").text
+    moved, moved_tol = quoted(text, r"foot moves about (\d+) cm \(± (\d+) cm\)")
+    turned, turned_tol = quoted(text, r"turns about (\d+) N \(± (\d+) N\) backwards")
+    hand_change = quoted(text, r"changes by under (\d+) N")[0]
+    sim = scenario_sim("foot_push")
+    run_for(sim, 40.0)
+    assert sim.balance_controller.balancing == ("left_foot", "right_hand")
+
+    def hand() -> np.ndarray:
+        return np.array(sim.snapshot.controller.contact_wrenches["right_hand"][:3])
+
+    foot0 = sim.dynamics.frame_position("right_foot").copy()
+    left0 = sim.snapshot.foot_wrenches["left_foot"][:3].copy()
+    hand0 = hand()
+    sim.run(AddForce("right_foot", (100.0, 0.0, 0.0), source="gui:right_foot"))
+    run_for(sim, 6.0)
+    foot_dx = sim.dynamics.frame_position("right_foot")[0] - foot0[0]
+    left_dfx = sim.snapshot.foot_wrenches["left_foot"][0] - left0[0]
+    hand_change_n = float(np.linalg.norm(hand() - hand0))
+    print(
+        f"foot_push +100 N: foot {100 * foot_dx:.1f} cm, left foot fx "
+        f"{left_dfx:+.1f} N, hand {hand_change_n:.1f} N"
+    )
+    assert foot_dx == pytest.approx(moved / 100, abs=moved_tol / 100)
+    assert -left_dfx == pytest.approx(turned, abs=turned_tol)
+    assert hand_change_n < hand_change
+
+
+@pytest.mark.slow
+def test_standing_exercise_sideways_push_limit() -> None:
+    """Step 3: "A steady 60 N sideways at the torso is held (tests/sim/test_holds.py,
+    a minute); near 100 N the robot falls within 2 s"."""
+    text = exercise_for("standing").text
+    near, within = quoted(text, r"near (\d+) N the robot falls within (\d+) s")
+    sim = scenario_sim("standing")
+    run_for(sim, 0.3)
+    start = sim.data.time
+    sim.run(AddForce("torso", (0.0, near, 0.0), source="gui:torso"))
+    while sim.data.time < start + within + 1e-9 and sim.snapshot.status != "fallen":
+        sim.step(100)
+    after = sim.data.time - start
+    print(f"torso {near:.0f} N sideways: {sim.snapshot.status} after {after:.2f} s")
+    assert sim.snapshot.status == "fallen"
+
+
+@pytest.mark.slow
+def test_box_carry_25kg_exercise() -> None:
+    """Step 1: the variant's CoM moves back "about 4 cm" and the margin stays large;
+    step 2: stock TALOS with the 25 kg preset: the torso pitch at its limit, the
+    torso "folds forward about 45°", the feet still balance."""
+    text = exercise_for("box_carry_25kg").text
+    back = quoted(text, r"moves back by about (\d+) cm")[0]
+    fold = quoted(text, r"folds forward about (\d+)°")[0]
+    sim = scenario_sim("box_carry_25kg")
+    run_for(sim, 6.0)
+    before = sim.snapshot.com[0]
+    run_for(sim, 12.0)
+    shift = before - sim.snapshot.com[0]
+    margin = sim.snapshot.health.margin
+    print(f"25 kg on the variant: CoM back {100 * shift:.2f} cm, margin {margin:.0f} N")
+    assert shift == pytest.approx(back / 100, abs=0.01)
+    assert margin is not None and margin > 200.0  # "stays large": over 200 N
+    stock = scenario_sim("standing")
+    run_for(stock, 0.3)
+    half = (0.0, 0.0, -245.0 / 2)  # the panel's "25 kg box in the hands"
+    stock.run(
+        AddForces(
+            tuple(
+                AddForce(h, half, source="preset:hands", replaces=("preset:hands",))
+                for h in HANDS
+            )
+        )
+    )
+    run_for(stock, 6.0)
+    torso = mujoco_body_z(stock, "torso_2_link")
+    tilt = float(np.degrees(np.arccos(np.clip(torso[2], -1.0, 1.0))))
+    print(f"stock TALOS, 25 kg preset: torso tilted {tilt:.1f}°")
+    assert "torso_2_joint" in stock.snapshot.health.saturated
+    assert tilt == pytest.approx(fold, abs=10.0)
+
+
+def mujoco_body_z(sim: Simulation, body: str) -> np.ndarray:
+    """The z axis of a MuJoCo body in the world."""
+    import mujoco
+
+    bid = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_BODY, body)
+    return sim.data.xmat[bid].reshape(3, 3)[:, 2]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("extra_kg", [0.0, 2.0])
+def test_box_carry_largest_box_without_saturation(extra_kg: float) -> None:
+    """box_carry's description: its box is "the largest box stock TALOS carries in
+    this posture with no joint saturated"; 2 kg more "saturates the torso pitch"."""
+    from dataclasses import replace
+
+    spec = load_scenario("box_carry")
+    heavier = quoted(spec.description, r"\((\d+) kg saturates the torso pitch")[0]
+    box = next(o for o in spec.objects if o.name == "box")
+    assert heavier == box.mass + 2.0
+    objects = tuple(
+        replace(o, mass=o.mass + extra_kg) if o.name == "box" else o
+        for o in spec.objects
+    )
+    spec = replace(spec, objects=objects)
+    sim = Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
+    saturated: set[str] = set()
+    while sim.data.time < 19.0:  # held from 6.5 s to 19.5 s
+        sim.step(100)
+        if sim.data.time > 6.5:
+            saturated |= set(sim.snapshot.health.saturated)
+    assert sim.snapshot.status == "standing"
+    print(f"box {box.mass + extra_kg:.0f} kg: saturated {sorted(saturated)}")
+    if extra_kg == 0.0:
+        assert not saturated
+    else:
+        assert "torso_2_joint" in saturated
