@@ -216,3 +216,72 @@ def test_the_list_is_short_ranked_by_optimal_h_and_balanceable(
         assert not best.feasible or (
             len(others) == MAX_OFFERED and best.potential >= ranked[-1] * 0.999
         ), (combo, best.potential, values)
+
+
+@pytest.mark.slow
+def test_from_outside_the_table_is_no_support_and_the_list_shows_h() -> None:
+    """The real server as a process: GET /api/contacts during the table push lists
+    no hand on the sliding table, each entry with its best H, and a switch onto it
+    is a 422 that says why and changes nothing."""
+    import time
+
+    import httpx
+
+    from benchmarks.lab_process import LabProcess
+
+    with LabProcess("--scenario", "table_push", "--realtime-factor", "2") as lab:
+        client = httpx.Client(base_url=lab.api_url, timeout=60.0)
+        deadline = time.monotonic() + 120.0
+        while client.get("/api/state").json()["time"] < 7.0:  # hands on the table
+            assert time.monotonic() < deadline, "too slow to reach the push"
+            time.sleep(0.2)
+        client.post("/api/pause")
+        state = client.get("/api/contacts").json()
+        assert {"left_hand", "right_hand"} <= set(state["in_contact"])
+        entries = state["configurations"]
+        assert 1 < len(entries) <= 1 + MAX_OFFERED
+        for entry in entries:
+            assert not {"left_hand", "right_hand"} & set(entry["configuration"])
+            assert math.isfinite(entry["optimal_potential"])
+        reply = client.post(
+            "/api/contacts/switch",
+            json={"configuration": ["left_foot", "right_foot", "left_hand"]},
+        )
+        assert reply.status_code == 422, reply.text
+        assert "free object" in reply.json()["detail"]
+        assert client.get("/api/contacts").json()["switch"] is None
+        assert client.get("/api/state").json()["controller"]["balancing"] == [
+            "left_foot",
+            "right_foot",
+        ]
+        client.close()
+
+
+def test_the_panel_shows_each_offered_configuration_with_its_best_h() -> None:
+    from server.sim.values import Candidate
+    from server.view.panel.scenario_text import configuration_label, contacts_html
+
+    state = ContactState(
+        ("left_foot", "right_hand"),
+        ("left_foot",),
+        ("right_hand", "right_foot"),
+        None,
+        (
+            Candidate(("left_foot",), False, "active configuration", 0.04, None, 0.04),
+            Candidate(
+                ("left_foot", "right_foot"),
+                True,
+                None,
+                0.1,
+                (0.0, 0.0),
+                0.0771,
+                ("right_foot",),
+            ),
+            Candidate(("left_foot", "right_hand"), True, None, 0.4, (0.0, 0.05), 0.391),
+        ),
+    )
+    html = contacts_html(state, list(state.configurations[1:]))
+    assert "H = 0.0771" in html and "H = 0.391" in html
+    assert "puts right foot down first" in html
+    label = configuration_label(("left_foot", "right_foot"), ("right_foot",))
+    assert label == "Put right foot down: left foot + right foot"
