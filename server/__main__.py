@@ -53,6 +53,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         root_path=args.root_path.rstrip("/"),
         view_url=args.view_url,
         sim_process=not args.in_process,
+        allowed_hosts=tuple(args.allowed_host),
     )
 
 
@@ -68,6 +69,16 @@ def _add_server_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--api-port", type=int, default=8000, help="FastAPI port (default 8000)"
+    )
+    parser.add_argument(
+        "--allowed-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help=(
+            "a Host name the API answers to besides localhost, 127.0.0.1, [::1] "
+            "and --host (a reverse proxy's name; repeatable); others get 400"
+        ),
     )
     parser.add_argument(
         "--viser-port",

@@ -20,13 +20,46 @@ the contact model rejects (e.g. a non-orthonormal rotation). The handler never
 answers 500: a failure of the GIWC computation degrades to ``giwc_error`` with the
 exact LP answer still given.
 
-Public API: ``router`` (a FastAPI ``APIRouter``); request/response models.
+**Limits** (in the OpenAPI schema too; over them: 422 naming the limit). They
+were chosen from the cost of each step, measured on the 2-core VM (CPU seconds,
+contacts around a circle, each yawed, 2026-12-17, quiet machine):
+
+========  ======  =========================  ==================================
+contacts  LP      whole request, no caps     whole request, all with max_normal_force
+========  ======  =========================  ==================================
+1         3 ms    0.01 s                     0.01 s
+2         3 ms    0.01 s                     0.01 s
+3         3 ms    0.03 s                     0.04 s
+4         3 ms    0.07 s                     0.18 s
+5         6 ms    0.15 s                     1.5 s
+6         3 ms    0.27 s                     6.6 s
+7         4 ms    0.31 s                     18 s
+8         4 ms    0.52 s                     70 s
+========  ======  =========================  ==================================
+
+The exact LP stays in milliseconds; the GIWC's fast route sums one 5-vertex
+polytope per contact with ``max_normal_force``, so its cost grows about fivefold
+per such contact (4 in random 3-D orientations: 0.4 s). Hence at most
+:data:`MAX_CONTACTS` contacts, of which at most :data:`MAX_BOUNDED_CONTACTS` with
+``max_normal_force`` (``LAB_ANALYSIS_MAX_BOUNDED_CONTACTS`` changes it, up to 8),
+``method="exact"`` for at most :data:`MAX_EXACT_CONTACTS`, at most
+:data:`MAX_INTERACTIONS` interaction wrenches; each contact is a rectangle (4
+corners). What the counts cannot foresee (a stance whose geometry makes qhull
+slow) the time limit stops: the analysis runs in a worker process
+(:mod:`server.api.analysis_pool`) and is answered 504 after
+``LAB_ANALYSIS_TIMEOUT`` (10 s); when the workers are busy and the queue is full,
+429 with ``Retry-After``.
+
+Public API: ``router`` (a FastAPI ``APIRouter``); request/response models;
+:func:`analyse` (what a worker runs).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
+import threading
 from collections.abc import Callable, Coroutine
 from typing import Annotated, Any, Literal
 
@@ -37,6 +70,13 @@ from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from server.api.analysis_pool import (
+    AnalysisPool,
+    AnalysisTimeout,
+    PoolBusy,
+    WorkerFailed,
+    pool_settings,
+)
 from server.core.errors import BalanceLabError, ContactError
 from server.stability.balance_potential import (
     BalancePotential,
@@ -50,6 +90,24 @@ from server.stability.support_areas import static_com_polygon
 log = logging.getLogger(__name__)
 
 MAX_CONTACTS = 8
+"""Most contacts in one request (8 without force caps: ≈ 0.5 s)."""
+
+
+def _bounded_limit() -> int:
+    text = os.environ.get("LAB_ANALYSIS_MAX_BOUNDED_CONTACTS", "")
+    if not text:
+        return 4
+    if not text.isdigit() or not 1 <= int(text) <= MAX_CONTACTS:
+        raise BalanceLabError(
+            f"LAB_ANALYSIS_MAX_BOUNDED_CONTACTS must be in [1, {MAX_CONTACTS}], "
+            f"got {text!r}"
+        )
+    return int(text)
+
+
+MAX_BOUNDED_CONTACTS = _bounded_limit()
+"""Most contacts with ``max_normal_force`` (4: ≤ 0.4 s; 5 took 1.5–2.5 s, 8 took
+70 s); ``LAB_ANALYSIS_MAX_BOUNDED_CONTACTS`` overrides it."""
 MAX_EXACT_CONTACTS = 2
 """The exact GIWC takes ~0.1–0.5 s for 2 contacts and seconds for 3: refused."""
 MAX_INTERACTIONS = 16
@@ -79,7 +137,13 @@ class ContactIn(_Strict):
     friction: float = Field(gt=0.0, le=5.0)
     min_normal_force: float = Field(default=0.0, ge=0.0, le=1e5, description="[N]")
     max_normal_force: float | None = Field(
-        default=None, gt=0.0, le=1e5, description="[N]; null = unbounded"
+        default=None,
+        gt=0.0,
+        le=1e5,
+        description=(
+            f"[N]; null = unbounded. At most {MAX_BOUNDED_CONTACTS} contacts of a "
+            "request may have one: each multiplies the cost of the GIWC by about 5"
+        ),
     )
     torsion: Literal["exact", "paper"] = "exact"
 
@@ -93,13 +157,45 @@ class InteractionIn(_Strict):
 
 
 class EquilibriumRequest(_Strict):
-    contacts: list[ContactIn] = Field(min_length=1, max_length=MAX_CONTACTS)
+    """A stance to analyse. Limits: 1 to MAX_CONTACTS contacts, at most
+    MAX_BOUNDED_CONTACTS of them with ``max_normal_force``, ``method="exact"``
+    for at most MAX_EXACT_CONTACTS, at most MAX_INTERACTIONS interaction
+    wrenches; the analysis runs at most the pool's timeout (504 after it)."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "x-limits": {
+                "contacts": MAX_CONTACTS,
+                "contacts_with_max_normal_force": MAX_BOUNDED_CONTACTS,
+                "exact_contacts": MAX_EXACT_CONTACTS,
+                "interaction_wrenches": MAX_INTERACTIONS,
+            }
+        }
+    )
+
+    contacts: list[ContactIn] = Field(
+        min_length=1,
+        max_length=MAX_CONTACTS,
+        description=(
+            f"1 to {MAX_CONTACTS} rectangular contacts (4 corners each), at most "
+            f"{MAX_BOUNDED_CONTACTS} of them with max_normal_force, at most "
+            f"{MAX_EXACT_CONTACTS} with method 'exact'"
+        ),
+    )
     mass: float = Field(gt=0.0, le=1000.0, description="[kg]")
     com: Vector3
     interaction_wrenches: list[InteractionIn] = Field(
-        default_factory=list, max_length=MAX_INTERACTIONS
+        default_factory=list,
+        max_length=MAX_INTERACTIONS,
+        description=f"at most {MAX_INTERACTIONS} wrenches acting on the robot",
     )
-    method: Literal["fast", "exact"] = "fast"
+    method: Literal["fast", "exact"] = Field(
+        default="fast",
+        description=(
+            "fast: the controller's conservative GIWC; exact: the exact Minkowski "
+            f"sum, at most {MAX_EXACT_CONTACTS} contacts"
+        ),
+    )
 
     @model_validator(mode="after")
     def _check(self) -> EquilibriumRequest:
@@ -107,6 +203,12 @@ class EquilibriumRequest(_Strict):
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             raise ValueError(f"contact names must be distinct; repeated: {repeated}")
+        bounded = sum(c.max_normal_force is not None for c in self.contacts)
+        if bounded > MAX_BOUNDED_CONTACTS:
+            raise ValueError(
+                f"at most {MAX_BOUNDED_CONTACTS} contacts may have max_normal_force "
+                f"(got {bounded}): each multiplies the cost of the GIWC by about 5"
+            )
         if self.method == "exact" and len(self.contacts) > MAX_EXACT_CONTACTS:
             raise ValueError(
                 f"method 'exact' accepts at most {MAX_EXACT_CONTACTS} contacts, "
@@ -201,7 +303,8 @@ def _contacts(body: EquilibriumRequest) -> list[Contact]:
     return out
 
 
-def _analyse(body: EquilibriumRequest) -> EquilibriumResponse:
+def analyse(body: EquilibriumRequest) -> EquilibriumResponse:
+    """The analysis itself (what a worker process of the pool runs)."""
     contacts = _contacts(body)
     triples = [(w.point, w.force, w.torque) for w in body.interaction_wrenches]
     w_int = interaction_wrench_at_origin(triples)
@@ -246,11 +349,63 @@ def _analyse(body: EquilibriumRequest) -> EquilibriumResponse:
     return result
 
 
-@router.post("/equilibrium", response_model=EquilibriumResponse)
-def equilibrium(body: EquilibriumRequest) -> EquilibriumResponse | JSONResponse:
-    """Static equilibrium of a stance: exact feasibility, GIWC margin, H, argmin H."""
+ANALYSIS_TARGET = "server.api.analysis:analyse"
+"""What the workers run (imported by name in each worker process)."""
+_default: AnalysisPool | None = None
+_default_lock = threading.Lock()
+
+
+def make_pool(target: str = ANALYSIS_TARGET) -> AnalysisPool:
+    """A pool sized by ``LAB_ANALYSIS_WORKERS`` / ``_QUEUE`` / ``_TIMEOUT``."""
+    workers, waiting, timeout = pool_settings()
+    return AnalysisPool(target, workers, waiting, timeout)
+
+
+def _pool(request: Request) -> AnalysisPool:
+    """The app's pool (``app.state.analysis_pool``), else one for this process
+    (an app that only includes the router)."""
+    pool = getattr(request.app.state, "analysis_pool", None)
+    if pool is not None:
+        return pool
+    global _default
+    with _default_lock:
+        if _default is None:
+            _default = make_pool()
+        return _default
+
+
+_RESPONSES: dict[int | str, dict[str, Any]] = {
+    422: {"description": "invalid stance, or over a limit (the message names it)"},
+    429: {
+        "description": "every analysis worker busy and the queue full; see Retry-After"
+    },
+    504: {"description": "the analysis ran out of time (its worker was killed)"},
+}
+
+
+@router.post("/equilibrium", response_model=EquilibriumResponse, responses=_RESPONSES)
+def equilibrium(
+    body: EquilibriumRequest, request: Request
+) -> EquilibriumResponse | JSONResponse:
+    """Static equilibrium of a stance: exact feasibility, GIWC margin, H, argmin H.
+
+    Runs in a worker process with a time limit (504 after it); 429 with
+    ``Retry-After`` when every worker is busy and the queue is full. Limits of
+    the body: see its schema (``x-limits``)."""
+    pool = _pool(request)
     try:
-        return _analyse(body)
+        return pool.run(body)
+    except PoolBusy as exc:
+        return JSONResponse(
+            status_code=429,
+            content={"detail": str(exc)},
+            headers={"Retry-After": str(exc.retry_after)},
+        )
+    except AnalysisTimeout as exc:
+        return JSONResponse(status_code=504, content={"detail": str(exc)})
+    except WorkerFailed as exc:
+        log.error("analysis failed: %s", exc)
+        return JSONResponse(status_code=500, content={"detail": str(exc)})
     except BalanceLabError as exc:  # the stance is refused (a client error)
         return _refuse(str(exc))
     # anything else is a server bug: FastAPI answers 500 and logs the traceback

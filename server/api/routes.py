@@ -7,8 +7,11 @@ what is valid) changes nothing. OpenAPI docs are served at ``/docs``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import threading
+from collections.abc import AsyncIterator, Sequence
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
 from typing import Any
@@ -19,6 +22,7 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi_offline import FastAPIOffline
 
+from server.api.analysis import make_pool
 from server.api.analysis import router as analysis_router
 from server.api.body_limit import MAX_BODY_BYTES, BodySizeLimit
 from server.api.models import (
@@ -29,6 +33,12 @@ from server.api.models import (
     ScenarioRequest,
     SimulationSettings,
     SwitchRequest,
+)
+from server.api.request_guard import (
+    WILDCARD_HOSTS,
+    HostGuard,
+    SimpleRequestGuard,
+    allowed_hosts,
 )
 from server.api.state_json import (
     ContactsCache,
@@ -71,16 +81,28 @@ def create_app(
     viser_port: int | None = None,
     token: str | None = None,
     view_url: str | None = None,
+    host: str = "127.0.0.1",
+    extra_hosts: Sequence[str] = (),
 ) -> FastAPI:
     """The FastAPI app bound to one running simulation.
 
     ``token``: the shared lecture token (server/core/access_token.py); None = open.
     ``view_url``: where the landing page links the 3-D view (e.g. ``view/``
     behind a reverse proxy); None = this host at ``viser_port``.
+    ``host``, ``extra_hosts``: the bind host and the ``--allowed-host`` names, the
+    Host headers accepted besides loopback (server/api/request_guard.py).
     """
     # the docs' Swagger UI and ReDoc from the package, not a CDN: a lecture hall
     # without internet still gets /docs (and behind a proxy, under its prefix)
+    pool = make_pool()  # its workers start on the first analysis
+
+    @contextlib.asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        yield
+        pool.close()  # the server stops: its analysis workers go too
+
     app = FastAPIOffline(
+        lifespan=lifespan,
         title="Humanoid balance lab",
         description=(
             "Drive the TALOS balance simulation (GIWC torque-based balancing, "
@@ -98,10 +120,18 @@ def create_app(
     app.include_router(_controller_router(sim, cache))
     app.include_router(_scenario_router(sim, cache))
     app.include_router(analysis_router)
+    app.state.analysis_pool = pool
     _mount_web(app)
-    # outermost first: the token is checked before any body is read
+    # the last added runs first: the Host, then the token (401 says how to send
+    # it), then the cross-site rule, then the body size; no body is read before
     app.add_middleware(BodySizeLimit, limit=MAX_BODY_BYTES)
+    app.add_middleware(SimpleRequestGuard)
     app.add_middleware(TokenMiddleware, get_token=lambda: token)
+    app.add_middleware(
+        HostGuard,
+        names=allowed_hosts(host, extra_hosts),
+        any_ip=host in WILDCARD_HOSTS,
+    )
     return app
 
 
@@ -308,13 +338,35 @@ def _scenario_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
                 out.append({"name": name, "error": str(exc)})
         return {"current": sim.snapshot.scenario, "scenarios": out}
 
-    @router.post("/scenario")
-    def set_scenario(body: ScenarioRequest) -> dict[str, Any]:
-        """Load a scenario by name (never a path); resets the simulation."""
+    loading = threading.Lock()
+    """Held while a scenario loads: one load at a time (409 for the others)."""
+    current: list[str] = []
+
+    @router.post(
+        "/scenario",
+        response_model=None,
+        responses={409: {"description": "another scenario load is under way"}},
+    )
+    def set_scenario(body: ScenarioRequest) -> dict[str, Any] | JSONResponse:
+        """Load a scenario by name (never a path); resets the simulation. One load
+        at a time: while one runs (seconds) the others are answered 409 at once."""
         load_scenario(body.name)  # validate before touching anything
+        if not loading.acquire(blocking=False):
+            under_way = current[0] if current else "another scenario"
+            return JSONResponse(
+                status_code=409,
+                content={
+                    "detail": f"'{under_way}' is being loaded; one scenario load "
+                    "at a time: retry when it is done (GET /api/state says "
+                    "which scenario runs)"
+                },
+            )
         try:
+            current[:] = [body.name]
             sim.run(LoadScenario(body.name), timeout=60.0)
         finally:
+            current.clear()
+            loading.release()
             cache.invalidate()
         return snapshot_json(sim.snapshot, sim.running)
 

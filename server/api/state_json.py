@@ -4,6 +4,7 @@ by concurrent pollers."""
 from __future__ import annotations
 
 import math
+import threading
 from typing import Any
 
 from server.sim.commands import GetContactState
@@ -11,7 +12,8 @@ from server.sim.handle import SimulationHandle
 from server.sim.values import BalanceHealth, StateSnapshot
 
 CONTACTS_MAX_AGE = 0.1
-"""GET /api/contacts answers are reused for this long in simulated time [s]."""
+"""GET /api/contacts answers are reused for this long in simulated time [s]
+after the one that computed them."""
 
 
 def snapshot_json(snap: StateSnapshot, running: bool = True) -> dict[str, Any]:
@@ -93,11 +95,19 @@ class ContactsCache:
     simulated time as long as nothing changed it: no state-changing request
     (:meth:`invalidate`), the same scene, configuration, switch and status, and
     simulated time has not gone back (a reset).
+
+    Single flight: callers that arrive while the answer is being computed wait
+    for that computation instead of starting their own, so 20 concurrent pollers
+    cost the simulation one computation. :attr:`computations` counts them; each
+    answer carries the number of the one that made it (``computation``).
     """
 
     def __init__(self, sim: SimulationHandle) -> None:
         self.sim = sim
         self.generation = 0
+        self.computations = 0
+        """Contact-state computations run in the simulation since the start."""
+        self._lock = threading.Lock()
         self._key: tuple | None = None
         self._time = 0.0
         self._value: dict[str, Any] = {}
@@ -113,17 +123,25 @@ class ContactsCache:
             self.generation,
             sim.scene_description.version,
             snap.scenario,
-            int(snap.time // CONTACTS_MAX_AGE),
             ctrl.balancing,
             ctrl.interacting,
             ctrl.switching,
             snap.status,
         )
 
+    def _fresh(self, key: tuple, now: float) -> bool:
+        return key == self._key and 0.0 <= now - self._time < CONTACTS_MAX_AGE
+
     def get(self) -> dict[str, Any]:
-        key = self._current_key()
-        now = self.sim.snapshot.time
-        if key != self._key or now < self._time:
-            self._value = jsonable(self.sim.run(GetContactState()).as_json())
-            self._key, self._time = key, now
-        return self._value
+        with self._lock:  # one computation at a time; the waiters reuse it
+            key = self._current_key()
+            if not self._fresh(key, self.sim.snapshot.time):
+                generation = self.generation
+                value = jsonable(self.sim.run(GetContactState()).as_json())
+                self.computations += 1
+                value["computation"] = self.computations
+                # the state the answer was made in (the reply follows it)
+                after = self._current_key()
+                self._value, self._time = value, self.sim.snapshot.time
+                self._key = after if generation == self.generation else None
+            return self._value

@@ -46,6 +46,9 @@ class LabConfig:
     """Run the simulation in a child process (server/sim/process.py), off
     the GIL of the views and the API; False keeps it in this process (tests that
     inject faults into it, debugging)."""
+    allowed_hosts: tuple[str, ...] = ()
+    """Host names the API answers to besides loopback and ``host`` (a reverse
+    proxy's public name; server/api/request_guard.py): others get 400."""
     token: str | None = field(default=None, repr=False)
     """Shared lecture token protecting the state-changing endpoints and GUI
     controls (server/core/access_token.py); None = open to whoever reaches the ports."""
@@ -70,6 +73,8 @@ class BalanceLab:
             viser_port=config.viser_port,
             token=config.token,
             view_url=config.view_url,
+            host=config.host,
+            extra_hosts=config.allowed_hosts,
         )
 
     def start(self) -> None:

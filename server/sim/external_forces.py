@@ -148,8 +148,10 @@ def apply_forces(
         data.xfrc_applied[b, 5] += lever[0] * f[1] - lever[1] * f[0]
 
 
-MAX_FORCES = 64
-"""Most external forces active at once (each costs the loop a little per tick)."""
+MAX_FORCES = 16
+"""Most external forces active at once, whoever applied them (API, GUI, scenario
+events): each costs the 1 kHz loop a little every tick and the view an arrow;
+the lessons and scenarios use at most 4."""
 
 
 class ForceSet:
@@ -212,7 +214,9 @@ class ForceSet:
         kept = [f for f in self.active if f.source not in gone]
         if len(kept) + len(new) > MAX_FORCES:
             raise CommandError(
-                f"at most {MAX_FORCES} external forces at once; clear some first"
+                f"at most {MAX_FORCES} external forces at once ({len(kept)} active, "
+                f"{len(new)} more asked); let some expire or clear them first "
+                "(DELETE /api/forces)"
             )
         self.active = [*kept, *new]
 

@@ -17,7 +17,9 @@ Pinocchio: what it draws comes from the child as data
   command did (the reply follows the snapshot on the same pipe).
 * ``run(command)`` pickles the command (a :mod:`server.sim.commands` dataclass),
   runs it in the child's simulation thread, and returns its result or raises its
-  exception, as :meth:`Simulation.run` does.
+  exception, as :meth:`Simulation.run` does. At most :data:`MAX_IN_FLIGHT`
+  commands are outstanding; one more fails at once with SimulationUnavailable
+  (HTTP 503, "busy; retry"): no caller ever blocks behind a full pipe.
 * The scene description is sent once per loaded model (its ``version``).
 * The GIWC in a view is unpickled once per stance change, so readers may key
   caches on its identity, as with the in-process controller.
@@ -68,6 +70,11 @@ WATCH_PERIOD = 0.25
 """How often the parent checks its child [s]."""
 HEALTHY_PERIOD = 60.0
 """A child that has run this long [s] refills the restart budget."""
+MAX_IN_FLIGHT = 8
+"""Most commands sent to the child and not yet answered. One more is refused at
+once (SimulationUnavailable, HTTP 503) instead of queueing behind them: the child
+runs commands one by one, so a deeper queue only makes every caller wait longer
+(a scenario load takes seconds) and holds a server thread per caller."""
 
 
 # --- the parent ------------------------------------------------------------------
@@ -94,6 +101,9 @@ class SimulationProcess:
         self._life = threading.Lock()  # spawning, restarting and stopping
         self._ids = itertools.count()
         self._pending: dict[int, Future] = {}
+        self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
+        self.refused_busy = 0
+        """Commands refused because MAX_IN_FLIGHT were already in flight."""
         self._stopping = False
         self._started = False
         self._ready = threading.Event()
@@ -144,6 +154,12 @@ class SimulationProcess:
         if not self._ready.is_set():
             raise SimulationUnavailable("the simulation process is restarting; retry")
         payload = dumps(command)
+        if not self._in_flight.acquire(blocking=False):
+            self.refused_busy += 1
+            raise SimulationUnavailable(
+                f"the simulation is busy: {MAX_IN_FLIGHT} commands are already "
+                f"waiting for it; {type(command).__name__} was not run; retry"
+            )
         future: Future = Future()
         ident = next(self._ids)
         self._pending[ident] = future
@@ -153,6 +169,7 @@ class SimulationProcess:
             return future.result(timeout + 1.0)
         finally:
             self._pending.pop(ident, None)
+            self._in_flight.release()
 
     def start(self) -> None:
         self._last_running = time.monotonic()
