@@ -9,13 +9,15 @@ process of its own, at a lower priority (``nice`` +:data:`WORKER_NICE`), so the
 simulation, the view and ``/api/health`` keep their CPU.
 
 * **Workers**: :data:`DEFAULT_WORKERS` processes (``LAB_ANALYSIS_WORKERS``),
-  started on first use (≈ 1 s each to import numpy, scipy and cdd) and kept; a
-  lab nobody analyses with never starts one. Each is named ``lab-analysis`` in
-  ``ps`` and ``top`` (its ``comm``).
+  started in the background when the server starts (:meth:`AnalysisPool.prestart`;
+  1–5 s each to import numpy, scipy and cdd, ≈ 100 MiB each) and kept; an app
+  that is not served (a test client) starts them on first use. Each is named
+  ``lab-analysis`` in ``ps`` and ``top`` (its ``comm``).
 * **Time limit**: a request that runs longer than :data:`DEFAULT_TIMEOUT` seconds
   (``LAB_ANALYSIS_TIMEOUT``, wall time in the worker, not counting its start) is
   answered 504 and its worker is killed (SIGKILL), which releases the CPU at
-  once; the next request starts a new one.
+  once; the next request starts a new one (not before: a lab flooded with heavy
+  requests does not also pay for restarts nobody asked for).
 * **Queue**: at most :data:`DEFAULT_QUEUE` requests (``LAB_ANALYSIS_QUEUE``) wait
   for a busy worker; one more is refused at once (429, with ``Retry-After`` the
   seconds until the first running request must end) instead of piling up
@@ -272,6 +274,25 @@ class AnalysisPool:
             with self._lock:
                 self._deadlines.pop(ident, None)
             self._idle.put(worker)
+
+    def prestart(self) -> None:
+        """Start the workers now, in the background (the server is starting), so
+        that the first analysis does not wait for their imports."""
+
+        def fill() -> None:
+            for _ in range(self.workers):
+                try:
+                    slot = self._idle.get_nowait()
+                except queue.Empty:  # requests hold them all: they start their own
+                    return
+                if slot is None:
+                    try:
+                        slot = self._start(-1)
+                    except WorkerFailed as exc:
+                        log.error("%s", exc)
+                self._idle.put(slot)
+
+        threading.Thread(target=fill, name="analysis-prestart", daemon=True).start()
 
     def _start(self, ident: int) -> _Worker:
         worker = _Worker(self.target)

@@ -94,10 +94,11 @@ def create_app(
     """
     # the docs' Swagger UI and ReDoc from the package, not a CDN: a lecture hall
     # without internet still gets /docs (and behind a proxy, under its prefix)
-    pool = make_pool()  # its workers start on the first analysis
+    pool = make_pool()  # its workers start with the server (or on first use)
 
     @contextlib.asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        pool.prestart()  # in the background: the first analysis need not wait
         yield
         pool.close()  # the server stops: its analysis workers go too
 

@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import threading
+import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,7 +21,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from server.api.analysis import router
+from server.api.analysis import MAX_BOUNDED_CONTACTS, router
+from server.api.analysis_pool import AnalysisPool
 
 TOL = {
     # argmin from the API vs the lever-arm rule F h/(m g): Newton to ~1e-12 m, the
@@ -218,6 +223,16 @@ INVALID = [
         "at most 2",
     ),
     (body(mass="heavy"), "mass"),
+    (
+        body(
+            contacts=[
+                foot(f"c{i}", 0.3 * i, max_normal_force=500.0)
+                for i in range(MAX_BOUNDED_CONTACTS + 1)
+            ]
+        ),
+        f"at most {MAX_BOUNDED_CONTACTS} contacts may have max_normal_force",
+    ),
+    (body(contacts=[foot(f"c{i}", 0.3 * i) for i in range(9)]), "at most 8"),
 ]
 
 
@@ -321,23 +336,106 @@ def test_fuzzed_bodies_never_give_500(
         assert out["feasible"] == oracle_feasible(payload)
 
 
-def test_a_server_bug_is_a_500_and_a_refused_stance_a_422(
-    client: TestClient, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _bug(_: object) -> None:
+    """A worker target with a server bug."""
+    raise ZeroDivisionError("injected server bug")
+
+
+def _refused(_: object) -> None:
+    """A worker target refusing the stance (a client error)."""
+    from server.core.errors import ContactError
+
+    raise ContactError("contacts[0]: friction must be > 0")
+
+
+def _sleepy(_: object) -> None:
+    """A worker target that outlasts any time limit."""
+    time.sleep(120.0)
+
+
+def _app_with(pool: AnalysisPool) -> TestClient:
+    app = FastAPI()
+    app.include_router(router)
+    app.state.analysis_pool = pool
+    return TestClient(app, raise_server_exceptions=False)
+
+
+def test_a_server_bug_is_a_500_and_a_refused_stance_a_422() -> None:
     """A client error (the stance is refused) answers 422; anything else is the
-    server's fault: 500 (the server logs its traceback), never dressed up as 422."""
-    import server.api.analysis as analysis
+    server's fault: 500 (the server logs its traceback), never dressed up as 422.
+    Both raised in a real worker process of the pool."""
+    for target, code, word in (
+        ("_bug", 500, None),
+        ("_refused", 422, "friction"),
+    ):
+        pool = AnalysisPool(f"{__name__}:{target}", workers=1, waiting=0, timeout=30)
+        try:
+            r = _app_with(pool).post(URL, json=body())
+            assert r.status_code == code, r.text
+            if word is not None:
+                assert word in r.json()["detail"]
+            assert len(pool.pids) == 1  # the worker lives on after an error
+        finally:
+            pool.close()
 
-    def broken(_: object) -> None:
-        raise ZeroDivisionError("injected server bug")
 
-    monkeypatch.setattr(analysis, "_analyse", broken)
+def _pid_alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def test_an_analysis_over_its_time_is_stopped_and_its_worker_killed() -> None:
+    pool = AnalysisPool(f"{__name__}:_sleepy", workers=1, waiting=1, timeout=1.0)
+    client = _app_with(pool)
+    try:
+        answers: list[tuple[int, float, Any]] = []
+
+        def call() -> None:
+            start = time.monotonic()
+            r = client.post(URL, json=body())
+            answers.append((r.status_code, time.monotonic() - start, r))
+
+        first = threading.Thread(target=call)
+        first.start()
+        assert wait_until(lambda: len(pool.pids) == 1, 60.0)  # started, running
+        worker = pool.pids[0]
+        second = threading.Thread(target=call)  # waits in the queue
+        second.start()
+        time.sleep(0.2)
+        start = time.monotonic()
+        busy = client.post(URL, json=body())  # workers busy, queue full
+        assert busy.status_code == 429 and time.monotonic() - start < 1.0
+        assert 1 <= int(busy.headers["retry-after"]) <= 2
+        first.join(60)
+        second.join(60)
+        codes = sorted(code for code, _, _ in answers)
+        assert codes == [504, 504], [r.text for _, _, r in answers]
+        assert "longer than 1 s" in answers[0][2].json()["detail"]
+        assert not _pid_alive(worker)  # killed: its CPU is free
+        assert pool.pids == [] and pool.timeouts == 2 and pool.refused == 1
+    finally:
+        pool.close()
+
+
+def test_a_bare_router_runs_the_real_analysis_in_a_worker(client: TestClient) -> None:
+    """The router alone (this module's app) uses a pool of its own: the
+    analysis runs in another process, so this one's monkeypatching cannot
+    reach it, and the answer still comes."""
     r = client.post(URL, json=body())
-    assert r.status_code == 500
+    assert r.status_code == 200
+    from server.api import analysis
 
-    def refused(_: object) -> None:
-        raise analysis.ContactError("contacts[0]: friction must be > 0")
+    pool = analysis._default
+    assert pool is not None and pool.pids and os.getpid() not in pool.pids
 
-    monkeypatch.setattr(analysis, "_analyse", refused)
-    r = client.post(URL, json=body())
-    assert r.status_code == 422 and "friction" in r.json()["detail"]
+
+def wait_until(check: Any, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if check():
+            return True
+        time.sleep(0.05)
+    return check()

@@ -45,12 +45,12 @@ def test_time_advances_in_real_time(running_lab: RunningLab) -> None:
 
 def test_pause_resume_reset(running_lab: RunningLab) -> None:
     api = running_lab.api_url
-    paused = httpx.post(f"{api}/api/pause").json()
+    paused = httpx.post(f"{api}/api/pause", json={}).json()
     assert paused["status"] == "paused"
     t_paused = paused["time"]
     time.sleep(0.3)
     assert get_state(running_lab)["time"] == t_paused
-    resumed = httpx.post(f"{api}/api/resume").json()
+    resumed = httpx.post(f"{api}/api/resume", json={}).json()
     assert resumed["status"] == "standing"
     time.sleep(0.3)
     assert get_state(running_lab)["time"] > t_paused
@@ -106,11 +106,11 @@ def test_the_slowest_and_a_glacial_factor(running_lab: RunningLab) -> None:
         time.sleep(1.5)
         # commands still run at once, the health check still answers, time moves
         assert httpx.get(f"{api}/api/health").status_code == 200
-        paused = httpx.post(f"{api}/api/pause", timeout=2.0)
+        paused = httpx.post(f"{api}/api/pause", json={}, timeout=2.0)
         assert paused.status_code == 200 and paused.json()["status"] == "paused"
         assert 0.0 < paused.json()["time"] - t0 < 0.1
     finally:
-        httpx.post(f"{api}/api/resume")
+        httpx.post(f"{api}/api/resume", json={})
         httpx.post(f"{api}/api/simulation", json={"realtime_factor": 1.0})
 
 
@@ -219,7 +219,8 @@ def test_external_force_lifecycle(running_lab: RunningLab) -> None:
     assert len(get_state(running_lab)["forces"]) == 2
     time.sleep(0.8)  # the 0.2 s push expires in simulated time
     assert [f["body"] for f in get_state(running_lab)["forces"]] == ["right_hand"]
-    assert httpx.delete(f"{api}/api/forces").status_code == 200
+    cleared = httpx.delete(f"{api}/api/forces", headers={"X-Requested-With": "test"})
+    assert cleared.status_code == 200
     assert get_state(running_lab)["forces"] == []
     assert "left_hand" in httpx.get(f"{api}/api/bodies").json()["aliases"]
 
@@ -273,7 +274,9 @@ def test_analysis_route_is_served(running_lab: RunningLab) -> None:
         "com": [0.0, 0.0, 0.88],
         "interaction_wrenches": [],
     }
-    reply = httpx.post(f"{running_lab.api_url}/api/analysis/equilibrium", json=body)
+    reply = httpx.post(  # its worker process may still be importing: time
+        f"{running_lab.api_url}/api/analysis/equilibrium", json=body, timeout=60
+    )
     assert reply.status_code == 200, reply.text
     data = reply.json()
     assert data["feasible"] is True and data["margin"] > 0

@@ -172,7 +172,14 @@ class Fuzzer:
     def __init__(self, lab: RunningLab) -> None:
         self.lab = lab
         self.sim = lab.lab.sim
-        self.client = httpx.Client(base_url=lab.api_url, timeout=30.0)
+        # a script of the lab's user: its state-changing requests carry the
+        # custom header, so bodiless and oddly typed ones reach the routes
+        # (server/api/request_guard.py; tests/api/test_request_guard.py)
+        self.client = httpx.Client(
+            base_url=lab.api_url,
+            timeout=30.0,
+            headers={"X-Requested-With": "balance-lab-fuzz"},
+        )
         self.restore()
 
     def restore(self) -> None:
@@ -398,7 +405,7 @@ def test_oversized_bodies_get_413(fuzzer: Fuzzer) -> None:
     for declared in (b"9" * 20, b"-5", b"abc"):
         with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
             sock.sendall(
-                b"POST /api/reset HTTP/1.1\r\nHost: x\r\n"
+                b"POST /api/reset HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                 b"Content-Type: application/json\r\nContent-Length: "
                 + declared
                 + b"\r\n\r\n{}"

@@ -9,6 +9,7 @@ import os
 import signal
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +31,7 @@ from server.sim.commands import (
 )
 from server.sim.handle import SimulationHandle
 from server.sim.loop import Simulation
-from server.sim.process import SimulationProcess
+from server.sim.process import MAX_IN_FLIGHT, SimulationProcess
 from tests.sim_helpers import process_alive
 from tests.sim_helpers import wait_until as wait_for
 
@@ -61,6 +62,17 @@ class StepCount(Command[int]):
 class ChildView(Command[Any]):
     def apply(self, sim: Simulation) -> Any:
         return sim.controller_view()
+
+
+@dataclass(frozen=True)
+class Slow(Command[float]):
+    """Holds the simulation thread for ``seconds``."""
+
+    seconds: float = 1.0
+
+    def apply(self, sim: Simulation) -> float:
+        time.sleep(self.seconds)
+        return self.seconds
 
 
 @dataclass(frozen=True)
@@ -210,8 +222,9 @@ def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> N
     assert wait_for(lambda: not proc.ready, 10.0)
     with pytest.raises(SimulationUnavailable, match="restarting; retry"):
         proc.run(Reset())  # refused at once, never queued
-    api = TestClient(create_app(proc))  # the API says so too (a new child takes
-    down = api.post("/api/reset", json={})  # seconds to import and load)
+    # the API says so too (a new child takes seconds to import and load)
+    api = TestClient(create_app(proc), base_url="http://127.0.0.1")
+    down = api.post("/api/reset", json={})
     assert down.status_code == 503 and "retry" in down.json()["detail"]
     assert api.get("/api/health").status_code == 503
     assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
@@ -255,7 +268,7 @@ class EndTheThread(Command[None]):
 def test_a_simulation_thread_that_ends_is_noticed_and_restarted() -> None:
     sim = SimulationProcess("standing")
     sim.start()
-    api = TestClient(create_app(sim))
+    api = TestClient(create_app(sim), base_url="http://127.0.0.1")
     try:
         assert wait_for(lambda: sim.running, 10.0)
         restarts, pid = sim.restarts, sim.pid
@@ -282,3 +295,22 @@ def test_a_paused_child_is_not_taken_for_a_dead_one(proc: SimulationProcess) -> 
         assert proc.running and proc.restarts == restarts
     finally:
         proc.run(SetPaused(False))
+
+
+def test_at_most_max_in_flight_commands_wait_for_the_child(
+    proc: SimulationProcess,
+) -> None:
+    """MAX_IN_FLIGHT slow commands fill the pipe; one more fails at once with a
+    clear message (never queued behind them, never run), and once they are
+    answered commands run again."""
+    results: list[object] = []
+    with ThreadPoolExecutor(MAX_IN_FLIGHT) as pool:
+        futures = [pool.submit(proc.run, Slow(0.4), 10.0) for _ in range(MAX_IN_FLIGHT)]
+        time.sleep(0.2)  # all sent (each thread sends at once); the first runs
+        start = time.monotonic()
+        with pytest.raises(SimulationUnavailable, match="commands are already"):
+            proc.run(Answer())
+        assert time.monotonic() - start < 0.5
+        results = [f.result() for f in futures]
+    assert results == [0.4] * MAX_IN_FLIGHT
+    assert proc.run(Answer()) == 42
