@@ -278,16 +278,17 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
     lab: LabProcess,
 ) -> None:
     """While a scenario load holds the simulation thread for seconds, 24 more
-    commands arrive at once: at most MAX_IN_FLIGHT wait for it, the others get
-    503 at once with a clear message; afterwards everything is answered."""
+    commands arrive at once: at most MAX_IN_FLIGHT wait for it (they run after it,
+    or give up after their own 5 s, 503 "retry"), the others get 503 at once with
+    a clear message; no caller hangs."""
     api = lab.api_url
     results: list[tuple[int, float, str]] = []
+    loaded: list[httpx.Response] = []
     lock = threading.Lock()
 
     def load() -> None:
         r = httpx.post(f"{api}/api/scenario", json={"name": "table_push"}, timeout=120)
-        with lock:
-            results.append((r.status_code, 0.0, "load"))
+        loaded.append(r)
 
     def pause(_: int) -> None:
         with httpx.Client(timeout=120) as client:
@@ -303,16 +304,14 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
         with ThreadPoolExecutor(24) as pool:
             list(pool.map(pause, range(24)))
         loader.join()
-        refused = [(t, text) for code, t, text in results if code == 503]
-        served = [t for code, t, _ in results if code == 200]
-        assert refused, results
-        assert len(served) >= 1 and len(refused) >= 24 - MAX_IN_FLIGHT + 1
-        assert all(t < 2.0 for t, _ in refused), refused  # at once, never queued
-        assert all(
-            f"{MAX_IN_FLIGHT} commands are already waiting" in text
-            for _, text in refused
-        )
-        assert sorted({code for code, _, _ in results}) == [200, 503]
+        assert loaded and loaded[0].status_code == 200, loaded[0].text
+        busy = f"{MAX_IN_FLIGHT} commands are already waiting"
+        at_once = [(t, text) for code, t, text in results if busy in text]
+        # the load holds one place: at most MAX_IN_FLIGHT - 1 pauses wait
+        assert len(at_once) >= 24 - (MAX_IN_FLIGHT - 1), results
+        assert all(t < 2.0 for t, _ in at_once), at_once  # never queued
+        assert all(code in (200, 503) for code, _, _ in results), results
+        assert all(t < 30.0 for _, t, _ in results), results  # nobody hangs
     finally:
         loader.join()
         httpx.post(f"{api}/api/scenario", json={"name": "standing"}, timeout=120)
