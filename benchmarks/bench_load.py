@@ -329,7 +329,7 @@ def soak(
                 call("POST", "/api/controller", {"mode": mode})
             elif r < 0.80:
                 action = "reset"
-                call("POST", "/api/reset")
+                call("POST", "/api/reset", {})
             else:
                 action = "watch"
             actions[action] = actions.get(action, 0) + 1

@@ -77,8 +77,8 @@ def test_host_option_binds_both_ports_there(lecture_lab: RunningLab) -> None:
 
 def test_default_mode_needs_no_token(running_lab: RunningLab) -> None:
     api = running_lab.api_url
-    assert httpx.post(f"{api}/api/pause").status_code == 200
-    assert httpx.post(f"{api}/api/resume").status_code == 200
+    assert httpx.post(f"{api}/api/pause", json={}).status_code == 200
+    assert httpx.post(f"{api}/api/resume", json={}).status_code == 200
     assert running_lab.lab.view.panel.gate.token_ok("x")  # no token: no gate
     assert token_matches(None, None) and token_matches("x", None)
 
@@ -209,11 +209,12 @@ def test_behind_a_reverse_proxy(models: RobotModels) -> None:
     assert config.root_path == "/s01" and config.view_url == "view/"
     sim = Simulation(models, realtime_factor=0.0)
     app = create_app(sim, viser_port=8080, view_url='view/"</script>')
-    with TestClient(app, root_path="/s01") as client:
+    with TestClient(app, root_path="/s01", base_url="http://127.0.0.1") as client:
         assert "/s01/openapi.json" in client.get("/docs").text
         landing = client.get("/").text
     assert 'a.href = "view/\\"\\u003c/script>" ||' in landing
-    plain = TestClient(create_app(sim, viser_port=8123)).get("/").text
+    plain = TestClient(create_app(sim, viser_port=8123), base_url="http://127.0.0.1")
+    plain = plain.get("/").text
     assert 'a.href = "" ||' in plain and ":8123/" in plain
 
 

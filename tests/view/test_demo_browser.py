@@ -65,7 +65,11 @@ def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
 
 
 def api(lab: RunningLab, method: str, path: str, **kwargs: Any) -> dict:
-    response = httpx.request(method, f"{lab.api_url}{path}", timeout=10.0, **kwargs)
+    # a script's request: the header no foreign web page can send
+    headers = {"X-Requested-With": "balance-lab-tests", **kwargs.pop("headers", {})}
+    response = httpx.request(
+        method, f"{lab.api_url}{path}", timeout=10.0, headers=headers, **kwargs
+    )
     assert response.status_code == 200, response.text
     return response.json()
 
