@@ -284,8 +284,9 @@ def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
         return {"forces": [f.as_json() for f in sim.snapshot.forces]}
 
     @router.delete("/forces")
-    def clear_forces() -> dict[str, Any]:
-        """Remove all external forces."""
+    def clear_forces(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:
+        """Remove all external forces. (The optional empty JSON body lets the docs'
+        "Try it out" send the JSON content type every change must carry.)"""
         submit(ClearForces())
         return {"forces": []}
 

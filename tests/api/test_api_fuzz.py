@@ -57,6 +57,7 @@ VALID_BODIES: dict[tuple[str, str], dict[str, Any] | None] = {
         "duration": 1.0,
     },
     ("POST", "/api/scenario"): {"name": "standing"},
+    ("DELETE", "/api/forces"): {},
     ("POST", "/api/analysis/equilibrium"): {
         "contacts": [
             {
