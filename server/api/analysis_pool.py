@@ -211,6 +211,7 @@ class AnalysisPool:
         """Requests stopped at their time limit since the pool started."""
         self.refused = 0
         """Requests answered 429 since the pool started."""
+        self._closed = False
 
     @property
     def pids(self) -> list[int]:
@@ -289,7 +290,8 @@ class AnalysisPool:
                     try:
                         slot = self._start(-1)
                     except WorkerFailed as exc:
-                        log.error("%s", exc)
+                        if not self._closed:  # else: the server is stopping
+                            log.error("%s", exc)
                 self._idle.put(slot)
 
         threading.Thread(target=fill, name="analysis-prestart", daemon=True).start()
@@ -297,7 +299,12 @@ class AnalysisPool:
     def _start(self, ident: int) -> _Worker:
         worker = _Worker(self.target)
         with self._lock:
-            self._live[id(worker)] = worker
+            closed = self._closed
+            if not closed:
+                self._live[id(worker)] = worker
+        if closed:  # closed while it started: it must not outlive the pool
+            worker.kill()
+            raise WorkerFailed("the analysis pool is closed")
         log.info("analysis worker %s started (pid %s)", ident, worker.pid)
         return worker
 
@@ -310,6 +317,7 @@ class AnalysisPool:
     def close(self) -> None:
         """Kill every worker (the server is stopping)."""
         with self._lock:
+            self._closed = True
             workers = list(self._live.values())
             self._live.clear()
         for worker in workers:
