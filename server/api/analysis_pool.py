@@ -15,7 +15,10 @@ simulation, the view and ``/api/health`` keep their CPU.
   ``lab-analysis`` in ``ps`` and ``top`` (its ``comm``).
 * **Time limit**: a request that runs longer than :data:`DEFAULT_TIMEOUT` seconds
   (``LAB_ANALYSIS_TIMEOUT``, wall time in the worker, not counting its start) is
-  answered 504 and its worker is killed (SIGKILL), which releases the CPU at
+  answered 504 (not 422: finishing in time depends on the machine's load, so it is
+  the server's limit rather than an invalid request; not 503: the same stance
+  sent again would not finish either) and its worker is killed (SIGKILL), which
+  releases the CPU at
   once; the next request starts a new one (not before: a lab flooded with heavy
   requests does not also pay for restarts nobody asked for).
 * **Queue**: at most :data:`DEFAULT_QUEUE` requests (``LAB_ANALYSIS_QUEUE``) wait
