@@ -141,6 +141,20 @@ class _Child:
             self.sim.stop()
 
 
+PROCESS_NAME = "lab-simulation"
+"""The child's process name (``comm``), as ``ps`` and ``top`` show it: beside the
+server and its analysis workers (``lab-analysis``) it says which one is which."""
+
+
+def _name_process(name: str) -> None:
+    """Set this process's ``comm`` (Linux; elsewhere nothing happens)."""
+    try:
+        with open("/proc/self/comm", "w") as comm:
+            comm.write(name)
+    except OSError:
+        pass
+
+
 def child_main(
     conn: Connection,
     scenario: str,
@@ -152,6 +166,7 @@ def child_main(
     """The child: build the simulation, forward its state, run commands."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _name_process(PROCESS_NAME)
     logging.basicConfig(
         level=log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )

@@ -97,15 +97,18 @@ def test_starts_serves_and_stops(sig: signal.Signals) -> None:
 
 
 def simulation_children(pids: list[int]) -> list[int]:
-    """The simulation processes among ``pids`` (multiprocessing's spawned children,
-    not its resource tracker)."""
+    """The simulation processes among ``pids`` (by their process name: not the
+    resource tracker, not the analysis workers)."""
+    from server.sim.process_child import PROCESS_NAME
+
     out = []
     for pid in pids:
         try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+            name = Path(f"/proc/{pid}/comm").read_text().strip()
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
         except OSError:
             continue
-        if b"spawn_main" in cmdline:
+        if name == PROCESS_NAME and state != "Z":  # a zombie keeps its name
             out.append(pid)
     return out
 
@@ -170,10 +173,18 @@ def test_a_simulation_that_keeps_dying_stops_the_server_with_an_error() -> None:
                 return False
 
         killed: set[int] = set()
+
+        def new_child() -> list[int]:
+            pids = simulation_children(process_tree(lab.pid)[1:])
+            return [pid for pid in pids if pid not in killed]
+
         for _ in range(MAX_RESTARTS + 1):
-            assert wait_until(healthy, 60.0), "the simulation did not come (back) up"
-            child = simulation_children(process_tree(lab.pid)[1:])
-            assert child and child[0] not in killed
+            # health may still say ok for a moment after a kill: wait for a new child
+            assert wait_until(lambda: healthy() and bool(new_child()), 60.0), (
+                "the simulation did not come (back) up"
+            )
+            child = new_child()
+            assert len(child) == 1  # one simulation process, never two
             killed.add(child[0])
             os.kill(child[0], signal.SIGKILL)
         assert lab.proc is not None and lab.proc.wait(timeout=30) == 1
