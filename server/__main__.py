@@ -32,6 +32,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
     _add_server_arguments(parser)
     _add_simulation_arguments(parser)
     _add_classroom_arguments(parser)
+    _add_origin_arguments(parser)
     _add_process_arguments(parser)
     args = parser.parse_args(argv)
     from server.app.lab import LabConfig
@@ -53,6 +54,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         root_path=args.root_path.rstrip("/"),
         view_url=args.view_url,
         sim_process=not args.in_process,
+        allowed_origins=tuple(args.allowed_origin),
     )
 
 
@@ -134,6 +136,21 @@ def _add_classroom_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_origin_arguments(parser: argparse.ArgumentParser) -> None:
+    """Browsers the 3-D view accepts: --allowed-origin (repeatable)."""
+    parser.add_argument(
+        "--allowed-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help=(
+            "another browser origin the 3-D view's websocket accepts, e.g. a "
+            "reverse proxy's host name (lab.example.org) or origin "
+            "(https://lab.example.org); this machine's are always accepted"
+        ),
+    )
+
+
 def _add_process_arguments(parser: argparse.ArgumentParser) -> None:
     """Debugging: --in-process, --log-level."""
     parser.add_argument(
@@ -162,6 +179,18 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
             validate_token(args.token)
         except BalanceLabError as exc:
             parser.error(f"--token: {exc}")
+    _validate_origins(parser, args.allowed_origin)
+
+
+def _validate_origins(parser: argparse.ArgumentParser, origins: list[str]) -> None:
+    """--allowed-origin values are host names or origins (exits otherwise)."""
+    from server.view.origin_check import normalise_allowed_origin
+
+    for origin in origins:
+        try:
+            normalise_allowed_origin(origin)
+        except BalanceLabError as exc:
+            parser.error(f"--allowed-origin: {exc}")
 
 
 class _Terminated(Exception):

@@ -11,12 +11,11 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
-import viser
-
 from server.api.routes import create_app
 from server.core.access_token import validate_token
 from server.sim.handle import SimulationHandle
 from server.sim.process import SimulationProcess
+from server.view.origin_check import OriginPolicy, normalise_allowed_origin, start_viser
 from server.view.scene_view import SceneView
 
 log = logging.getLogger(__name__)
@@ -50,9 +49,16 @@ class LabConfig:
     """Shared lecture token protecting the state-changing endpoints and GUI
     controls (server/core/access_token.py); None = open to whoever reaches the ports."""
 
+    allowed_origins: tuple[str, ...] = ()
+    """Extra browser origins the 3-D view's websocket accepts besides this machine's
+    (server/view/origin_check.py): host names (``lab.example.org``) or full origins
+    (``https://lab.example.org``), e.g. a reverse proxy's."""
+
     def __post_init__(self) -> None:
         if self.token is not None:
             validate_token(self.token)
+        for origin in self.allowed_origins:
+            normalise_allowed_origin(origin)
 
 
 class BalanceLab:
@@ -61,8 +67,10 @@ class BalanceLab:
     def __init__(self, config: LabConfig) -> None:
         self.config = config
         self.sim: SimulationHandle = _simulation(config)
-        self.viser = viser.ViserServer(
-            host=config.host, port=config.viser_port, verbose=False
+        self.viser = start_viser(
+            config.host,
+            config.viser_port,
+            OriginPolicy(config.host, config.allowed_origins),
         )
         self.view = SceneView(self.viser, self.sim, token=config.token)
         self.app = create_app(

@@ -34,6 +34,7 @@ import viser
 from server.sim.handle import SimulationHandle
 from server.sim.values import BodyNode
 from server.view.drag_push import DragPush
+from server.view.gui_guard import GuiGuard
 from server.view.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
 from server.view.overlays.frame import Frame, SiteTable, derive_frame
 from server.view.overlays.toggles import DEFAULT_ROBOT_OPACITY, Overlays
@@ -154,6 +155,9 @@ class SceneView:
         self.overlays.allowed = self.panel.gate.allowed
         self.panel.gate.gate(*self.overlays.controls)
         self.panel.gate.refresh()  # gated from the start when a token is set
+        # what clients may change, checked before viser applies it (gui_guard.py)
+        self.guard = GuiGuard(server, self.panel.gate)
+        self.guard.install()
 
     @property
     def streaming(self) -> bool:

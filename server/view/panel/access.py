@@ -9,13 +9,18 @@ disabled for every viewer until that viewer types the token into its own *Lectur
 token* field; viewers without it still watch (their own camera, the status, the
 plots, the overlays and lesson the teacher chose).
 
+Disabling a control in the browser is only what a viewer sees: the server-side
+check is server/view/gui_guard.py, which asks :meth:`AccessGate.is_gated` and
+:meth:`AccessGate.allowed` before viser applies or broadcasts a client's update.
+
 Why per viewer, and how: viser's panel is shared by all viewers, so a shared text
 field would broadcast the typed token to every browser. The token field is
 therefore a per-client element (``client.gui``) nested in the shared status folder,
 its value never leaves that client's connection. The shared controls are created
-disabled; an authorised viewer gets per-client "enabled" updates for them. Every
-callback also checks :meth:`AccessGate.allowed` with the clicking viewer's id, so a
-modified browser cannot bypass the gate by enabling a button itself.
+disabled; an authorised viewer gets per-client "enabled" updates for them. A
+modified browser that enables a control itself is refused by the guard (the value
+never reaches the shared handle); callbacks check :meth:`AccessGate.allowed` with
+the viewer's id as well.
 
 Tokens are compared by :func:`server.core.access_token.token_matches`, the one
 comparison the API uses too (constant-time, surrounding whitespace ignored).
@@ -85,6 +90,10 @@ class AccessGate:
             return True
         with self._lock:
             return client_id in self._authorised
+
+    def is_gated(self, uuid: str) -> bool:
+        """Whether the shared control ``uuid`` needs the token (when one is set)."""
+        return any(h._impl.uuid == uuid for h in list(self._gated))
 
     # -- gated controls --
 

@@ -364,6 +364,7 @@ class ControlPanel:
         target = snap.target_realtime_factor
         if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
             self.speed.value = target
+        self.forces.mirror(snap)
         gains = self.sim.controller_view().gains
         for name, slider in self.gain_sliders.items():
             value = float(getattr(gains, name))

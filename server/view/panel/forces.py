@@ -4,14 +4,27 @@ Each widget runs the same commands (server/sim/commands.py) as
 ``POST /api/forces`` / ``DELETE /api/forces``: the sliders put one force per body
 (source ``gui:<body>``, replacing the previous one), the presets replace their own
 earlier force (sources ``preset:hands``, ``preset:push``).
+
+The sliders show the force that acts: :meth:`ForceControls.mirror` (4 Hz, from the
+simulation's state) sets them to the ``gui:<body>`` force of the chosen body — or
+zero — whenever that differs from what the panel last put there (a reset, a
+scenario load, ``DELETE /api/forces``, a duration that ran out) and after every
+reset or scenario load. The commands are built from the server-side slider
+values, which only accepted client updates change (server/view/gui_guard.py).
 """
 
 from __future__ import annotations
 
+import threading
+
 import viser
 
 from server.sim.commands import AddForce, AddForces, ClearForces
+from server.sim.values import StateSnapshot
 from server.view.panel.context import PanelContext
+
+Vector = tuple[float, float, float]
+ZERO: Vector = (0.0, 0.0, 0.0)
 
 FORCE_RANGE = 500.0
 """Force sliders span ±this [N]."""
@@ -35,6 +48,12 @@ class ForceControls:
 
     def __init__(self, panel: PanelContext) -> None:
         self.panel = panel
+        self._lock = threading.Lock()
+        """Held while a slider command runs and its result is recorded."""
+        self._put: dict[str, Vector] = {}
+        """Body -> the ``gui:<body>`` force the panel last put (absent: none)."""
+        self._seen = (-1, "")
+        """(step, scenario) of the last mirrored state: a reset lowers the step."""
 
     def build(self) -> None:
         """The folder's widgets, in the current GUI container."""
@@ -117,8 +136,8 @@ class ForceControls:
         def _(event: viser.GuiEvent) -> None:
             if event.client is None:
                 return
-            for slider in self.force_sliders:  # programmatic: no callback action
-                slider.value = 0.0
+            # the sliders show what the sliders put on the newly chosen body
+            self._show(self._put.get(str(event.target.value), ZERO))
 
         @self.drag_stiffness.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -135,9 +154,10 @@ class ForceControls:
 
         @self.clear_button.on_click
         def _(event: viser.GuiEvent) -> None:
-            self.panel.run(event, "Clear all", ClearForces())
-            for slider in self.force_sliders:
-                slider.value = 0.0
+            with self._lock:
+                if self.panel.run(event, "Clear all", ClearForces()):
+                    self._put.clear()
+                    self._show(ZERO)
 
         @self.box_button.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -176,17 +196,51 @@ class ForceControls:
         )
 
     def apply_slider_force(self, event: viser.GuiEvent) -> None:
-        """The sliders' force on the chosen body (replacing its previous one)."""
-        body = str(self.force_body.value)
-        fx, fy, fz = (float(s.value) for s in self.force_sliders)
-        force = (fx, fy, fz)
-        duration = float(self.force_duration.value) or None
-        source = gui_force_source(body)
-        if not any(force):
-            self.panel.run(event, "Clear", ClearForces(source))
-            return
-        self.panel.run(
-            event,
-            "Force",
-            AddForce(body, force, duration=duration, source=source, replaces=(source,)),
-        )
+        """The sliders' force on the chosen body (replacing its previous one).
+
+        Built from the server-side values; if the simulation refuses it, the
+        sliders go back to what acts.
+        """
+        with self._lock:
+            body = str(self.force_body.value)
+            fx, fy, fz = (float(s.value) for s in self.force_sliders)
+            force = (fx, fy, fz)
+            duration = float(self.force_duration.value) or None
+            source = gui_force_source(body)
+            if not any(force):
+                if self.panel.run(event, "Clear", ClearForces(source)):
+                    self._put.pop(body, None)
+                return
+            command = AddForce(
+                body, force, duration=duration, source=source, replaces=(source,)
+            )
+            if self.panel.run(event, "Force", command):
+                self._put[body] = force
+            elif self.panel.gate.allowed(event.client_id):
+                self._show(self._put.get(body, ZERO))
+
+    def mirror(self, snap: StateSnapshot) -> None:
+        """Set the sliders from the simulation's forces when those changed by
+        themselves (see the module docstring); called from the status refresh."""
+        if not self._lock.acquire(blocking=False):
+            return  # a slider command is running: its result is recorded first
+        try:
+            acting = {
+                f.body: f.force
+                for f in snap.forces
+                if f.source == gui_force_source(f.body)
+            }
+            restarted = snap.step < self._seen[0] or snap.scenario != self._seen[1]
+            self._seen = (snap.step, snap.scenario)
+            if acting == self._put and not restarted:
+                return
+            self._put = {body: tuple(map(float, f)) for body, f in acting.items()}  # type: ignore[misc]
+            self._show(self._put.get(str(self.force_body.value), ZERO))
+        finally:
+            self._lock.release()
+
+    def _show(self, force: Vector) -> None:
+        """Set the sliders (programmatic: the callbacks take no action)."""
+        for slider, value in zip(self.force_sliders, force, strict=True):
+            if slider.value != value:
+                slider.value = value
