@@ -62,6 +62,16 @@ def viewers(lab: LabProcess) -> Iterator[tuple[RawViewer, RawViewer, RawViewer]]
     httpx.post(f"{lab.api_url}/api/reset", headers=AUTH, timeout=10)
 
 
+def is_value_update(message: dict, uuid: str) -> bool:
+    """A value update of ``uuid`` (the gate also sends an authorised viewer its
+    own "enabled" updates, every second)."""
+    return (
+        message.get("type") == "GuiUpdateMessage"
+        and message.get("uuid") == uuid
+        and "value" in message["updates"]
+    )
+
+
 def state(lab: LabProcess) -> dict:
     return httpx.get(f"{lab.api_url}/api/state", timeout=10).json()
 
@@ -118,7 +128,7 @@ def test_locked_viewer_value_is_refused_before_anyone_sees_it(
     stranger.update(fx, value=444.0)
     # the sender alone is sent the value back, and told why
     revert = stranger.wait_for(
-        lambda m: m.get("type") == "GuiUpdateMessage" and m.get("uuid") == fx,
+        lambda m: is_value_update(m, fx),
         after=mark,
     )
     assert revert["updates"] == {"value": before}
@@ -246,7 +256,7 @@ def test_bad_values_are_refused_for_everyone(
     mark, seen = holder.mark(), watcher.mark()
     holder.update(uuid, value=bad)
     revert = holder.wait_for(
-        lambda m: m.get("type") == "GuiUpdateMessage" and m.get("uuid") == uuid,
+        lambda m: is_value_update(m, uuid),
         after=mark,
     )
     assert revert["updates"] == {"value": before}
@@ -291,6 +301,26 @@ def test_sliders_show_the_forces_that_act_after_reset_and_load(
             after=seen,
         )
         assert late_value(lab, "Fx [N]") == 0.0
+
+
+def test_speed_slider_shows_a_speed_set_by_the_api(
+    lab: LabProcess, viewers: tuple[RawViewer, RawViewer, RawViewer]
+) -> None:
+    _, _, watcher = viewers
+    speed = watcher.uuid("Speed (real-time factor)")
+    seen = watcher.mark()
+    simulation = f"{lab.api_url}/api/simulation"
+    try:
+        httpx.post(simulation, headers=AUTH, json={"realtime_factor": 10}, timeout=10)
+        watcher.wait_for(
+            lambda m: m.get("uuid") == speed and m.get("updates") == {"value": 10.0},
+            after=seen,
+        )
+        assert late_props(lab, (speed,))[speed]["max"] == 10.0
+    finally:
+        httpx.post(simulation, headers=AUTH, json={"realtime_factor": 1}, timeout=10)
+    wait_until(lambda: late_props(lab, (speed,))[speed]["max"] == 4.0)
+    assert late_value(lab, "Speed (real-time factor)") == 1.0
 
 
 def test_a_force_that_ends_by_itself_zeroes_the_sliders(
@@ -371,3 +401,20 @@ def test_websocket_origin_is_checked(
             open_socket(lab.viser_port, origin=header)
         assert refused.value.response.status_code == 403
         assert b"not allowed" in refused.value.response.body
+
+
+@pytest.mark.parametrize(
+    "bad", ["http://lab.example.org/path", "lab example", "ftp://lab.example.org", ""]
+)
+def test_command_line_refuses_a_bad_allowed_origin(bad: str) -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "server", "--allowed-origin", bad],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert "--allowed-origin" in done.stderr and "host name" in done.stderr

@@ -72,6 +72,8 @@ GAINS = (
     ("hand_stiffness", "Hand stiffness [N/m]", 0.0, 2000.0, 10.0),
 )
 """(gain name, label, min, max, step) of the gain sliders."""
+SPEED_MAX = 4.0
+"""The speed slider's range is [0, this] unless the API set a higher speed."""
 STATUS_COLOURS = {
     "standing": "#1a7f37",
     "fallen": "#cf222e",
@@ -191,7 +193,7 @@ class ControlPanel:
             self.speed = gui.add_slider(
                 "Speed (real-time factor)",
                 min=0.0,
-                max=4.0,
+                max=SPEED_MAX,
                 step=0.05,
                 initial_value=float(self.sim.snapshot.target_realtime_factor),
                 hint="Simulated seconds per wall second; 0 = as fast as possible.",
@@ -362,7 +364,10 @@ class ControlPanel:
         if mode in MODES and self.mode.value != mode:
             self.mode.value = mode
         target = snap.target_realtime_factor
-        if abs(self.speed.value - target) > 1e-9 and target <= 4.0:
+        top = max(SPEED_MAX, target)  # the API may go up to 100 x: show it
+        if self.speed.max != top:
+            self.speed.max = top
+        if abs(self.speed.value - target) > 1e-9:
             self.speed.value = target
         self.forces.mirror(snap)
         gains = self.sim.controller_view().gains
