@@ -67,6 +67,9 @@ class RawViewer:
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
         self.send(CAMERA)
+        # the server's state as of now: the scene and panel backlog is replayed
+        # up to viser's end-of-replay marker
+        self.wait_for(lambda m: m.get("type") == "ReplayDoneMessage", timeout=60.0)
 
     def _read(self) -> None:
         try:

@@ -60,6 +60,8 @@ def viewers(lab: LabProcess) -> Iterator[tuple[RawViewer, RawViewer, RawViewer]]
         viewer.close()
     httpx.delete(f"{lab.api_url}/api/forces", headers=AUTH, timeout=10)
     httpx.post(f"{lab.api_url}/api/reset", headers=AUTH, timeout=10)
+    # the next test starts from rest: the sliders followed the reset
+    wait_until(lambda: late_value(lab, "Fx [N]") == 0.0)
 
 
 def is_value_update(message: dict, uuid: str) -> bool:
@@ -84,9 +86,7 @@ def late_value(lab: LabProcess, label: str) -> object:
     """The value a viewer connecting now is shown: the server-side value."""
     late = RawViewer(lab.viser_port)
     try:
-        uuid = late.uuid(label)
-        time.sleep(0.5)  # the rest of the backlog
-        return late.value_of(uuid)
+        return late.value_of(late.uuid(label))
     finally:
         late.close()
 
@@ -96,8 +96,6 @@ def late_props(lab: LabProcess, uuids: tuple[str, ...]) -> dict[str, dict]:
     each element of ``uuids``: their creation, then every update, merged."""
     late = RawViewer(lab.viser_port)
     try:
-        late.uuid("Fx [N]")
-        time.sleep(0.5)  # the rest of the backlog
         props: dict[str, dict] = {uuid: {} for uuid in uuids}
         for message in late.snapshot():
             uuid = message.get("uuid")
