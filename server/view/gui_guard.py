@@ -9,9 +9,10 @@ puts a filter in front of viser's own message handlers, so that:
 * only ``value`` reaches a GUI handle; any other property in a client's
   ``GuiUpdateMessage`` is dropped (logged once per viewer);
 * in lecture mode a viewer that has not typed the token cannot change a gated
-  control nor click a gated button (server/view/panel/access.py): the update is
-  refused before viser applies or broadcasts it, and that viewer alone is sent the
-  current value back, so its widget reverts and nobody else sees anything;
+  control nor click a gated button (server/view/panel/access.py) — nor any other
+  shared element: the update is refused before viser applies or broadcasts it,
+  and that viewer alone is sent the current value back, so its widget reverts and
+  nobody else sees anything;
 * a value that is out of range or ill-typed (a number beyond a slider's or a
   number field's bounds, NaN or infinite, a string into a number, an option not in
   a dropdown) is refused for everyone, token or not: the sender's widget is
@@ -179,8 +180,11 @@ class GuiGuard:
                 self._replace(interface, cls, None, self._drop_share(cls_name))
         self.server.on_client_connect(self._guard_client)
 
-    def _guard_client(self, client: viser.ClientHandle) -> None:
-        """A viewer's own GUI (its token field): value-only, checked, not gated."""
+    async def _guard_client(self, client: viser.ClientHandle) -> None:
+        """A viewer's own GUI (its token field): value-only, checked, not gated.
+
+        A coroutine, so viser runs it on its event loop, between two client
+        messages, not in a thread while messages are dispatched."""
         interface = getattr(client, "_websock_connection", None)
         if interface is None or not hasattr(interface, "unregister_handler"):
             log.error(
@@ -308,7 +312,7 @@ class GuiGuard:
                 self._count()
                 return
             label = str(getattr(handle._impl.props, "label", "control"))
-            if shared and self.gate.is_gated(uuid) and not self.gate.allowed(client_id):
+            if self._locked(client_id, uuid, shared):
                 self._count()
                 self._revert(client, handle)
                 _notify(client, f"{label}: locked", "Type the lecture token first.")
@@ -416,9 +420,25 @@ class GuiGuard:
         """Whether the viewer may act on the element ``uuid`` (the gate)."""
         if self._client(client_id) is None:
             return False
-        return not (
-            shared and self.gate.is_gated(uuid) and not self.gate.allowed(client_id)
-        )
+        return not self._locked(client_id, uuid, shared)
+
+    def _locked(self, client_id: int, uuid: str, shared: bool) -> bool:
+        """Whether a locked viewer tries to change the shared element ``uuid``.
+
+        Every shared element is refused to a viewer without the token, gated or
+        not (what one viewer changes there, every viewer sees): a control someone
+        forgot to gate stays closed, with a warning naming it.
+        """
+        if not shared or not self.gate.active or self.gate.allowed(client_id):
+            return False
+        if not self.gate.is_gated(uuid):
+            self._warn(
+                client_id,
+                f"ungated:{uuid}",
+                f"changed the ungated shared element {uuid}: refused in lecture "
+                "mode (gate it in the panel)",
+            )
+        return True
 
     def _client(self, client_id: int) -> viser.ClientHandle | None:
         return self.server.get_clients().get(client_id)
