@@ -29,13 +29,15 @@ services:
     <<: *lab
     command: [--host, 0.0.0.0, --root-path, /s01, --view-url, view/, --auto-reset, "3",
               --token-file, /run/secrets/s01_token,
-              --allowed-host, "${LAB_SITE:-lab.example.org}"]   # the Host the proxy passes on
+              --allowed-host, "${LAB_SITE:-lab.example.org}",     # the Host the proxy passes on
+              --allowed-origin, "${LAB_SITE:-lab.example.org}"]   # the page the view is opened from
     secrets: [s01_token]
   s02:
     <<: *lab
     command: [--host, 0.0.0.0, --root-path, /s02, --view-url, view/, --auto-reset, "3",
               --token-file, /run/secrets/s02_token,
-              --allowed-host, "${LAB_SITE:-lab.example.org}"]   # the Host the proxy passes on
+              --allowed-host, "${LAB_SITE:-lab.example.org}",     # the Host the proxy passes on
+              --allowed-origin, "${LAB_SITE:-lab.example.org}"]   # the page the view is opened from
     secrets: [s02_token]
 
   caddy:

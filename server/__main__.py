@@ -34,6 +34,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
     _add_server_arguments(parser)
     _add_simulation_arguments(parser)
     _add_classroom_arguments(parser)
+    _add_origin_arguments(parser)
     _add_process_arguments(parser)
     args = parser.parse_args(argv)
     from server.app.lab import LabConfig
@@ -56,6 +57,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         view_url=args.view_url,
         sim_process=not args.in_process,
         allowed_hosts=tuple(args.allowed_host),
+        allowed_origins=tuple(args.allowed_origin),
     )
 
 
@@ -163,6 +165,21 @@ def _add_classroom_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_origin_arguments(parser: argparse.ArgumentParser) -> None:
+    """Browsers the 3-D view accepts: --allowed-origin (repeatable)."""
+    parser.add_argument(
+        "--allowed-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help=(
+            "another browser origin the 3-D view's websocket accepts, e.g. a "
+            "reverse proxy's host name (lab.example.org) or origin "
+            "(https://lab.example.org); this machine's are always accepted"
+        ),
+    )
+
+
 def _add_process_arguments(parser: argparse.ArgumentParser) -> None:
     """Debugging: --in-process, --log-level."""
     parser.add_argument(
@@ -187,6 +204,7 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
     if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
         parser.error("--auto-reset must be a delay in [0, 3600] s")
     args.token = _read_token(parser, args)
+    _validate_origins(parser, args.allowed_origin)
 
 
 TOKEN_VARIABLE = "LAB_TOKEN"
@@ -285,6 +303,17 @@ def _warn_if_exposed(host: str, token: str | None, ports: tuple[int, int]) -> No
         bar,
     ]
     print("\n".join(lines), file=sys.stderr, flush=True)
+
+
+def _validate_origins(parser: argparse.ArgumentParser, origins: list[str]) -> None:
+    """--allowed-origin values are host names or origins (exits otherwise)."""
+    from server.view.origin_check import normalise_allowed_origin
+
+    for origin in origins:
+        try:
+            normalise_allowed_origin(origin)
+        except BalanceLabError as exc:
+            parser.error(f"--allowed-origin: {exc}")
 
 
 class _Terminated(Exception):
