@@ -38,6 +38,7 @@ from server.view.live_plots import PUSH_HZ, SAMPLE_HZ, LivePlots
 from server.view.overlays.frame import Frame, SiteTable, derive_frame
 from server.view.overlays.toggles import DEFAULT_ROBOT_OPACITY, Overlays
 from server.view.panel.control_panel import ControlPanel
+from server.view.panel.status_text import status_html, status_rows
 from server.view.pose_streaming import (
     PoseWriter,
     relative_poses,
@@ -88,6 +89,16 @@ CAMERA_POSITION = (2.75, -2.45, 2.0)
 CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
 CAMERA_FOV = 0.85
 """Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
+SCENARIO_CAMERAS: dict[
+    str, tuple[tuple[float, float, float], tuple[float, float, float]]
+] = {
+    "foot_push": ((3.1, 1.25, 1.75), (0.15, -0.2, 0.55)),
+    "contact_switching": ((3.1, 1.25, 1.75), (0.15, -0.2, 0.55)),
+}
+"""(position, look-at) of the default camera where the default one does not see
+the interaction: in foot_push and contact_switching the wall (y = −0.61 m) stands
+between the front-right camera and the right hand on it, so these look from the
+front-left, from the robot's side of the wall."""
 
 
 class SceneView:
@@ -154,6 +165,20 @@ class SceneView:
         self.overlays.allowed = self.panel.gate.allowed
         self.panel.gate.gate(*self.overlays.controls)
         self.panel.gate.refresh()  # gated from the start when a token is set
+        self._build_status_panel()
+
+    def _build_status_panel(self) -> None:
+        """The status in a panel of its own, above the controls: it never scrolls
+        away while the controls are used, and the panels sit beside the 3-D view
+        instead of over it (the control panel's own status table is hidden; its
+        folder keeps the shift-drag hint and the lecture-token field)."""
+        gui = self.server.gui
+        self.status_panel = gui.add_panel()
+        with self.status_panel.add_tab("Status", viser.Icon.ACTIVITY):
+            self.status_html = gui.add_html("<i>starting…</i>")
+        gui.main_panel.dock_right()
+        self.status_panel.dock_above(gui.main_panel)
+        self.panel.status_html.visible = False
 
     @property
     def streaming(self) -> bool:
@@ -256,12 +281,21 @@ class SceneView:
             self.overlays.set_stance((), None, 1.0)
             self.plots.clear()
             self.panel.on_rebind()
+        for client in self.server.get_clients().values():
+            self._aim_camera(client)  # the new scenario's default view
         log.info("3-D view rebound to scenario '%s'", self.sim.snapshot.scenario)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self.panel.on_connect(client)
-        client.camera.position = CAMERA_POSITION
-        client.camera.look_at = CAMERA_LOOK_AT
+        self._aim_camera(client)
+
+    def _aim_camera(self, client: viser.ClientHandle) -> None:
+        """The scenario's default camera (:data:`SCENARIO_CAMERAS`)."""
+        position, look_at = SCENARIO_CAMERAS.get(
+            self.sim.snapshot.scenario, (CAMERA_POSITION, CAMERA_LOOK_AT)
+        )
+        client.camera.position = position
+        client.camera.look_at = look_at
         client.camera.up_direction = (0.0, 0.0, 1.0)
         client.camera.fov = CAMERA_FOV
 
@@ -342,8 +376,26 @@ class SceneView:
             self.resend_labels()
             last["labels"] = now
         if now - last["status"] >= 1.0 / STATUS_HZ:
-            self.panel.update_status(self.sim.snapshot, self.last_frame)
+            self.update_status()
             last["status"] = now
+
+    def update_status(self) -> None:
+        """The status panel (student words, server/view/panel/status_text.py) and
+        the controls that mirror the simulation."""
+        snap = self.sim.snapshot
+        frame = self.last_frame
+        self.panel.update_status(snap, frame)
+        margin = frame.margin if frame is not None else snap.controller.margin
+        ratio = frame.margin_ratio if frame is not None else 0.0
+        rows = status_rows(
+            snap, margin, ratio, self.panel.scenarios.label_of(snap.scenario)
+        )
+        note = (
+            " <span style='color:#57606a'>· controls need the lecture token</span>"
+            if self.panel.gate.active
+            else ""
+        )
+        self.status_html.content = status_html(snap, rows, note)
 
     def push_frame(self) -> None:
         """Send the node poses that changed since they were last sent (one batch).
