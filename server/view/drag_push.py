@@ -36,6 +36,7 @@ from server.core.types import FloatArray
 from server.sim.commands import AddForce, ClearForces
 from server.sim.handle import SimulationHandle
 from server.view.overlays.geometry import COLOURS, point_in_body, point_in_world
+from server.view.overlays.nodes import LABEL_SCALE
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +130,11 @@ class DragPush:
             visible=False,
         )
         self._label = scene.add_label(
-            "/drag/label", "", anchor="bottom-left", visible=False
+            "/drag/label",
+            "",
+            anchor="bottom-left",
+            visible=False,
+            font_screen_scale=LABEL_SCALE,
         )
         server.on_client_disconnect(self._on_disconnect)
 

@@ -85,20 +85,22 @@ hands and the GIWC slice."""
 LABEL_PERIOD = 3.0
 """Every this many seconds [s] the text labels are resent (see
 :meth:`SceneView.resend_labels`)."""
-CAMERA_POSITION = (2.75, -2.45, 2.0)
-CAMERA_LOOK_AT = (0.3, -0.05, 0.5)
+CAMERA_POSITION = (4.2, -2.2, 2.2)
+CAMERA_LOOK_AT = (0.2, -0.2, 0.55)
+"""The default camera: from the front right, far enough back that the robot, the
+GIWC slice (left of it) and the floor map (front right) all fit the 3-D view
+beside the docked panels (636 px wide at 1024×768)."""
 CAMERA_FOV = 0.85
 """Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
-SCENARIO_CAMERAS: dict[
-    str, tuple[tuple[float, float, float], tuple[float, float, float]]
-] = {
-    "foot_push": ((3.1, 1.25, 1.75), (0.15, -0.2, 0.55)),
-    "contact_switching": ((3.1, 1.25, 1.75), (0.15, -0.2, 0.55)),
+Vec3 = tuple[float, float, float]
+SCENARIO_CAMERAS: dict[str, tuple[Vec3, Vec3]] = {
+    "foot_push": ((3.4, 0.8, 2.2), (0.1, 0.4, 0.55)),
+    "contact_switching": ((3.4, 0.8, 2.2), (0.1, 0.4, 0.55)),
 }
 """(position, look-at) of the default camera where the default one does not see
 the interaction: in foot_push and contact_switching the wall (y = −0.61 m) stands
 between the front-right camera and the right hand on it, so these look from the
-front-left, from the robot's side of the wall."""
+front, from the robot's side of the wall."""
 
 
 class SceneView:

@@ -14,6 +14,7 @@ import numpy as np
 from server.view.overlays.frame import Stance
 from server.view.overlays.geometry import loop_segments
 from server.view.overlays.nodes import (
+    LABEL_SCALE,
     MAP_HALF_SIZE,
     MAP_SCALE,
     NodeRegistry,
@@ -41,9 +42,9 @@ class FloorMap:
         self.frame = reg.lines((110, 119, 129), 1.5)("/overlays/map/frame")
         self.title = scene.add_label(
             "/overlays/map/title",
-            f"Floor map, {MAP_SCALE:g} times magnified (top view)",
+            f"Floor map ×{MAP_SCALE:g} (top view)",
             anchor="bottom-center",
-            font_screen_scale=0.9,
+            font_screen_scale=LABEL_SCALE,
         )
         self.axes = scene.add_arrows(
             "/overlays/map/axes",

@@ -114,6 +114,8 @@ class Frame:
     hand_forces: FloatArray
     hand_force_by_name: dict[str, FloatArray]
     external: list[tuple[FloatArray, FloatArray, str]] = field(default_factory=list)
+    fallen: bool = False
+    """The robot has fallen: the controller's forces and margins mean nothing."""
     """(world point, force, source) of each active external force."""
 
 
@@ -153,6 +155,7 @@ def derive_frame(
         hand_forces=hand_f,
         hand_force_by_name=by_name,
         external=_external_forces(snap, sites),
+        fallen=snap.status == "fallen",
     )
 
 

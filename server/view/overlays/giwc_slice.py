@@ -18,7 +18,12 @@ from server.core.types import FloatArray
 from server.stability.support_areas import force_slice_mesh
 from server.view.overlays.frame import Frame, Stance
 from server.view.overlays.geometry import COLOURS, mesh_feature_edges
-from server.view.overlays.nodes import NodeRegistry, rounded
+from server.view.overlays.nodes import (
+    LABEL_SCALE,
+    SMALL_LABEL_SCALE,
+    NodeRegistry,
+    rounded,
+)
 
 SLICE_NEWTONS_PER_METRE = 1500.0
 """Drawing scale of the GIWC force slice: 1 m = 1500 N."""
@@ -63,15 +68,15 @@ class GiwcSliceOverlay:
                 f"/overlays/giwc_slice/axis_{axis}",
                 f"f{axis}",
                 anchor="center-left",
-                font_screen_scale=0.8,
+                font_screen_scale=SMALL_LABEL_SCALE,
             )
             for axis in "xyz"
         ]
         self.label = scene.add_label(
             "/overlays/giwc_slice/label",
             f"GIWC force slice\n1 m = {SLICE_NEWTONS_PER_METRE:.0f} N",
-            anchor="bottom-center",
-            font_screen_scale=0.9,
+            anchor="top-center",
+            font_screen_scale=LABEL_SCALE,
         )
         reg.add(
             "giwc_slice",
@@ -107,6 +112,6 @@ class GiwcSliceOverlay:
         ).astype(np.float32)
         for label, tip in zip(self.axis_labels, tips, strict=True):
             label.position = rounded(tip + 0.01)
-        self.label.position = rounded(
-            anchor + np.array([0.0, 0.0, SLICE_CLIP * scale + 0.05])
-        )
+        # on the floor in front of the slice, below its fx axis letter: above the
+        # slice it met the push labels at the hands' height ("122 N" over it)
+        self.label.position = rounded(anchor + np.array([0.45, 0.1, 0.0]))

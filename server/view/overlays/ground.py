@@ -31,6 +31,7 @@ from server.view.overlays.nodes import (
     EMPTY_SEGMENTS,
     MAP_HALF_SIZE,
     MAP_SCALE,
+    ZMP_POST_HEIGHT,
     NodeRegistry,
     Twin,
     rounded,
@@ -56,11 +57,21 @@ class GroundOverlays:
         reg.add("com", self.com_marker, self.com_plumb)
         self.com_shadow = reg.twin("com", "com/shadow", reg.disc(c["good"], 0.04), True)
         self.com_colour: Rgb = c["good"]
+        # ZMPs: posts in the scene (a disc on the floor hides under the sole),
+        # side by side; discs on the floor map (seen from above)
         self.zmp_cmd = reg.twin(
-            "zmp", "zmp/commanded", reg.disc(c["commanded"], 0.03), True
+            "zmp",
+            "zmp/commanded",
+            reg.post(c["commanded"], 0.016, ZMP_POST_HEIGHT),
+            True,
+            make_map=reg.disc(c["commanded"], 0.03),
         )
         self.zmp_meas = reg.twin(
-            "zmp", "zmp/measured", reg.disc(c["measured"], 0.02), True
+            "zmp",
+            "zmp/measured",
+            reg.post(c["measured"], 0.011, ZMP_POST_HEIGHT + 0.06),
+            True,
+            make_map=reg.disc(c["measured"], 0.02),
         )
         self.support = reg.twin(
             "support_polygon", "support_polygon", reg.lines(c["support"], 4.0)
@@ -122,8 +133,12 @@ class GroundOverlays:
         )
 
     def update_zmp(self, frame: Frame) -> None:
-        self._place_disc(self.zmp_cmd, frame.zmp_commanded, FLOOR_Z + 0.004)
-        self._place_disc(self.zmp_meas, frame.zmp_measured, FLOOR_Z + 0.008)
+        self._place_disc(
+            self.zmp_cmd, frame.zmp_commanded, FLOOR_Z + ZMP_POST_HEIGHT / 2
+        )
+        self._place_disc(
+            self.zmp_meas, frame.zmp_measured, FLOOR_Z + (ZMP_POST_HEIGHT + 0.06) / 2
+        )
 
     def _place_disc(self, disc: Twin, xy: FloatArray | None, z: float) -> None:
         self.reg.content(disc.world, xy is not None)

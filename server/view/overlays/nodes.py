@@ -28,6 +28,14 @@ MAP_MARKER_SCALE = 1.6
 ARROW_STYLE = {"shaft_radius": 0.011, "head_radius": 0.026, "head_length": 0.055}
 """Arrow proportions [m] of the hand-force, push and gradient arrows."""
 EMPTY_SEGMENTS = np.zeros((1, 2, 3))
+LABEL_SCALE = 1.5
+"""Screen size of the 3-D labels (viser: 12 CSS px at 1): 18 px, readable on a
+projector at 1024×768."""
+SMALL_LABEL_SCALE = 1.35
+"""The axis letters of the GIWC slice: 16 px."""
+ZMP_POST_HEIGHT = 0.3
+"""Height of the ZMP posts [m]: they rise above the soles (the ankles are at
+≈ 0.1 m), so a ZMP under a foot stays visible."""
 
 Factory = Callable[[str], viser.SceneNodeHandle]
 """Creates one scene node under the given name."""
@@ -147,6 +155,13 @@ class NodeRegistry:
         """A flat disc on the floor (markers: CoM shadow, ZMPs)."""
         return lambda name: self.scene.add_cylinder(
             name, radius=radius, height=0.006, color=colour, cast_shadow=False
+        )
+
+    def post(self, colour: Rgb, radius: float, height: float) -> Factory:
+        """A thin vertical post (markers that must stick out of a foot: ZMPs);
+        placed at half its height."""
+        return lambda name: self.scene.add_cylinder(
+            name, radius=radius, height=height, color=colour, cast_shadow=False
         )
 
     def flat_mesh(self, colour: Rgb, opacity: float) -> Factory:

@@ -31,7 +31,7 @@ import viser
 from server.stability.contact_model import Contact
 from server.stability.giwc import Giwc
 from server.view.overlays.floor_map import FloorMap
-from server.view.overlays.force_arrows import ForceArrows
+from server.view.overlays.force_arrows import PUSH_AFTERGLOW, ForceArrows
 from server.view.overlays.frame import Frame, Stance
 from server.view.overlays.geometry import COLOURS, Rgb, hex_colour, slice_moment_at_com
 from server.view.overlays.giwc_slice import SLICE_NEWTONS_PER_METRE, GiwcSliceOverlay
@@ -50,6 +50,19 @@ DEFAULT_NEWTONS_PER_METRE = 1000.0
 """Default contact-force arrow scale [N/m] (a foot carries ≈ 440 N)."""
 DEFAULT_PUSH_NEWTONS_PER_METRE = 300.0
 """Default push arrow scale [N/m] (pushes are tens to hundreds of N)."""
+FALLEN_HIDDEN = frozenset(
+    {
+        "zmp",
+        "support_polygon",
+        "com_region",
+        "potential",
+        "giwc_slice",
+        "friction",
+        "contact_forces",
+    }
+)
+"""Overlays hidden while the robot lies fallen: they draw the controller's
+contacts and forces, which then mean nothing (huge arrows into the sky)."""
 DEFAULT_ROBOT_OPACITY = 0.5
 """The robot is drawn see-through by default: CoM and foot forces are inside it."""
 
@@ -84,9 +97,10 @@ SPECS: tuple[OverlaySpec, ...] = (
     OverlaySpec(
         "zmp",
         "ZMP",
-        _swatch(COLOURS["commanded"], "commanded (QP)", "⬤")
+        "posts where the feet's pressure is centred: "
+        + _swatch(COLOURS["commanded"], "commanded (QP), thick", "▮")
         + " &nbsp; "
-        + _swatch(COLOURS["measured"], "measured (F/T)", "⬤"),
+        + _swatch(COLOURS["measured"], "measured (F/T), thin and taller", "▮"),
     ),
     OverlaySpec(
         "support_polygon",
@@ -129,9 +143,10 @@ SPECS: tuple[OverlaySpec, ...] = (
     OverlaySpec(
         "contact_forces",
         "Contact forces",
-        _swatch(COLOURS["commanded"], "commanded (QP)", "➜")
+        "side by side: "
+        + _swatch(COLOURS["commanded"], "commanded (QP), thin", "➜")
         + " &nbsp; "
-        + _swatch(COLOURS["measured"], "measured (MuJoCo)", "➜")
+        + _swatch(COLOURS["measured"], "measured (MuJoCo), thick", "➜")
         + " &nbsp; "
         + _swatch(COLOURS["interaction"], "expected at the hands", "➜"),
     ),
@@ -144,7 +159,7 @@ SPECS: tuple[OverlaySpec, ...] = (
         "external_forces",
         "External forces",
         _swatch(COLOURS["external"], "pushes and loads", "➜")
-        + " &nbsp; "
+        + f" (a push that ended stays {PUSH_AFTERGLOW:g} s, fading) &nbsp; "
         + _swatch(COLOURS["drag"], "your shift-drag", "➜"),
     ),
 )
@@ -253,23 +268,26 @@ class Overlays:
     def _add_scale_sliders(
         self,
     ) -> tuple[viser.GuiInputHandle, viser.GuiInputHandle]:
-        """The contact and push arrow scales [N/m]."""
+        """The contact and push arrow scales: how many newtons 1 m of arrow
+        stands for (a drawing scale, not a stiffness)."""
         gui = self.server.gui
         contact_scale = gui.add_slider(
-            "Contact arrows [N/m]",
+            "Contact arrows: 1 m = … N",
             min=100.0,
             max=4000.0,
             step=50.0,
             initial_value=self.newtons_per_metre,
-            hint="Contact and hand forces: an arrow 1 m long is this many newtons.",
+            hint="Contact and hand forces: an arrow 1 m long stands for this many "
+            "newtons (larger: shorter arrows).",
         )
         push_scale = gui.add_slider(
-            "Push arrows [N/m]",
+            "Push arrows: 1 m = … N",
             min=50.0,
             max=2000.0,
             step=25.0,
             initial_value=self.push_newtons_per_metre,
-            hint="Pushes, loads, shift-drag and −k_b∇H: newtons per metre of arrow.",
+            hint="Pushes, loads, shift-drag and −k_b∇H: an arrow 1 m long stands "
+            "for this many newtons.",
         )
 
         @contact_scale.on_update
@@ -339,15 +357,17 @@ class Overlays:
         if v["external_forces"]:
             self.arrows.update_external(frame, self.push_newtons_per_metre)
         self._rebuild_one(frame)
-        self._apply_visibility()
+        self._apply_visibility(frame.fallen)
 
-    def _apply_visibility(self) -> None:
+    def _apply_visibility(self, fallen: bool = False) -> None:
         """A node is shown iff its overlay is on and it has content; map copies
-        also need the floor map on."""
+        also need the floor map on; after a fall the controller's overlays
+        (:data:`FALLEN_HIDDEN`) are hidden."""
         reg = self.reg
         map_on = self.visible["floor_map"] and self.stance is not None
         for key, handles in reg.nodes.items():
             on = self.visible[key] and (self.stance is not None or key == "com")
+            on = on and not (fallen and key in FALLEN_HIDDEN)
             for h in handles:
                 shown = on and reg.has_content.get(h.name, True)
                 if h.name in reg.map_nodes:
