@@ -94,8 +94,8 @@ CAMERA_FOV = 0.85
 """Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
 Vec3 = tuple[float, float, float]
 SCENARIO_CAMERAS: dict[str, tuple[Vec3, Vec3]] = {
-    "foot_push": ((3.4, 0.8, 2.2), (0.1, 0.4, 0.55)),
-    "contact_switching": ((3.4, 0.8, 2.2), (0.1, 0.4, 0.55)),
+    "foot_push": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
+    "contact_switching": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
 }
 """(position, look-at) of the default camera where the default one does not see
 the interaction: in foot_push and contact_switching the wall (y = −0.61 m) stands
