@@ -36,7 +36,7 @@ MIN_ARROW_LENGTH = 0.01
 
 COLOURS: dict[str, Rgb] = {
     "commanded": (31, 111, 235),
-    "measured": (251, 133, 0),
+    "measured": (235, 90, 0),
     "interaction": (130, 80, 223),
     "gradient": (10, 126, 110),
     "support": (36, 41, 47),
