@@ -47,10 +47,13 @@ the controller's overlays are hidden then, and no arrow points into the sky)."""
 SIDE_OFFSET = 0.035
 """Commanded and measured contact-force arrows are drawn this far [m] to either
 side of their point, across the force."""
-PUSH_AFTERGLOW = 1.5
+PUSH_AFTERGLOW = 2.0
 """An ended push stays drawn this long [s of wall time], fading out."""
 FADE_STEPS = 6
 """Colour steps of the fading (viser resends a colour only when it changes)."""
+FADE_LIMIT = 0.5
+"""How far an ended push's arrow fades towards white (viser's arrows have no
+opacity; paler than this it vanishes against the light floor)."""
 
 
 def side_offsets(forces: FloatArray, distance: float) -> FloatArray:
@@ -208,8 +211,8 @@ class ForceArrows:
         self.reg.set_arrows(self.fading, self._push_arrows(ended, npm))
         if ended:
             age = max(a for _, _, a in ended) / PUSH_AFTERGLOW
-            step = min(FADE_STEPS, int(age * FADE_STEPS) + 1) / (FADE_STEPS + 1)
-            colour = blend(COLOURS["external"], (255, 255, 255), step)
+            step = min(FADE_STEPS, int(age * FADE_STEPS) + 1) / FADE_STEPS
+            colour = blend(COLOURS["external"], (255, 255, 255), FADE_LIMIT * step)
             if colour != self._fade_colour:
                 self.fading.colors = np.array(colour, dtype=np.uint8)
                 self._fade_colour = colour
