@@ -64,8 +64,12 @@ START_TIMEOUT = 120.0
 MAX_RESTARTS = 5
 """Restarts of a dying child before the lab gives up on it."""
 STALL_LIMIT = 1.0
-"""A started child whose simulation thread has not run for this long [s] (its
-thread ended, or it stopped answering) is killed and restarted."""
+"""A started child that reports its simulation thread has not run for this long
+[s] (the thread ended while the process lives) is killed and restarted."""
+SILENCE_LIMIT = 10.0
+"""A started child that sends nothing for this long [s] (it hangs) is killed and
+restarted. Longer than STALL_LIMIT: on a loaded machine the parent's reader may
+not run for a second or more, and silence alone must not kill a healthy child."""
 WATCH_PERIOD = 0.25
 """How often the parent checks its child [s]."""
 HEALTHY_PERIOD = 60.0
@@ -113,7 +117,7 @@ class SimulationProcess:
         self._view: ControllerView | None = None
         self._scene: SceneDescription | None = None
         self._child_running = False
-        self._last_running = time.monotonic()
+        self._last_running = self._last_message = time.monotonic()
         """When the child last reported its simulation thread running."""
         with self._life:
             self._spawn()
@@ -172,7 +176,7 @@ class SimulationProcess:
             self._in_flight.release()
 
     def start(self) -> None:
-        self._last_running = time.monotonic()
+        self._last_running = self._last_message = time.monotonic()
         self._started = True
         self._send(("start",))
 
@@ -234,7 +238,7 @@ class SimulationProcess:
         self._await_first(proc, first)
         if self._started:
             self._send(("start",))
-        self._last_running = self._spawned_at = time.monotonic()
+        self._last_running = self._last_message = self._spawned_at = time.monotonic()
         self._ready.set()
 
     def _await_first(self, proc: Any, first: threading.Event) -> None:
@@ -284,8 +288,9 @@ class SimulationProcess:
                 self._scene = replace(scene, version=max(scene.version, old))
             self._snapshot = snap
             self._child_running = running
+            self._last_message = time.monotonic()
             if running:
-                self._last_running = time.monotonic()
+                self._last_running = self._last_message
             first.set()
             return
         _, ident, ok, data = message
@@ -324,13 +329,19 @@ class SimulationProcess:
                     now - self._spawned_at,
                 )
                 self.restarts = 0
-            stalled = now - self._last_running > STALL_LIMIT
-            if self._started and self._ready.is_set() and stalled:
+            # the child says its thread has not run (it ended), or says nothing
+            ended = (
+                self._last_message > self._last_running
+                and now - self._last_running > STALL_LIMIT
+            )
+            silent = now - self._last_message > SILENCE_LIMIT
+            if self._started and self._ready.is_set() and (ended or silent):
                 log.error(
-                    "the simulation thread has not run for %.1f s: restarting it",
-                    time.monotonic() - self._last_running,
+                    "the simulation thread has not run for %.1f s (%s): restarting it",
+                    now - self._last_running,
+                    "it ended" if ended else "the process is silent",
                 )
-                self._last_running = time.monotonic()  # once per stall
+                self._last_running = self._last_message = time.monotonic()  # once
                 self._proc.kill()
 
     def _restart(self) -> None:

@@ -286,6 +286,33 @@ def test_a_simulation_thread_that_ends_is_noticed_and_restarted() -> None:
         sim.stop()
 
 
+def test_a_silent_child_is_waited_for_then_replaced() -> None:
+    """A child that says nothing for a while (here: stopped with SIGSTOP, as a
+    starved process on a loaded machine would be) is not killed before
+    SILENCE_LIMIT; one that stays silent longer is killed and replaced."""
+    from server.sim.process import SILENCE_LIMIT, STALL_LIMIT
+
+    sim = SimulationProcess("standing")
+    sim.start()
+    try:
+        assert wait_for(lambda: sim.running, 60.0)
+        restarts, pid = sim.restarts, sim.pid
+        assert pid is not None
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(3 * STALL_LIMIT)  # silent three times the thread's stall limit
+        os.kill(pid, signal.SIGCONT)
+        time.sleep(1.0)
+        assert sim.pid == pid and sim.restarts == restarts and sim.running
+        os.kill(pid, signal.SIGSTOP)  # now for good
+        stopped = time.monotonic()
+        assert wait_for(lambda: sim.pid != pid, SILENCE_LIMIT + 10.0)
+        assert time.monotonic() - stopped >= SILENCE_LIMIT - 0.5
+        assert wait_for(lambda: sim.running and sim.restarts == restarts + 1, 60.0)
+        assert not process_alive(pid)
+    finally:
+        sim.stop()
+
+
 def test_a_paused_child_is_not_taken_for_a_dead_one(proc: SimulationProcess) -> None:
     """Paused, the state does not change, but the child keeps saying it runs."""
     restarts = proc.restarts
