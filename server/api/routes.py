@@ -110,6 +110,9 @@ def create_app(
             "Abi-Farraj et al., RA-L 2019). Units: m, rad, s, N, N·m."
         ),
         version="0.1.0",
+        # one docs page, Swagger UI at /docs, whole from the package; ReDoc's bundle
+        # fetches its footer logo from its CDN, which a hall without internet lacks
+        redoc_url=None,
     )
     app.state.sim = sim
     app.state.viser_port = viser_port

@@ -134,7 +134,8 @@ def test_landing_page_and_docs(running_lab: RunningLab) -> None:
     assert httpx.get(f"{running_lab.api_url}/docs").status_code == 200
     schema = httpx.get(f"{running_lab.api_url}/openapi.json").json()
     # the docs work offline: every asset they load is served here, none by a CDN
-    for docs in ("/docs", "/redoc"):
+    assert httpx.get(f"{running_lab.api_url}/redoc").status_code == 404  # not served
+    for docs in ("/docs",):
         html = httpx.get(f"{running_lab.api_url}{docs}").text
         assets = re.findall(r'(?:src|href)="([^"]+)"', html)
         assert assets and not [a for a in assets if "//" in a], (docs, assets)

@@ -2,11 +2,11 @@
 without internet (or behind a firewall) gets the same pages.
 
 A real lab process and a real Chromium record every request of the landing page,
-/docs (Swagger UI), /redoc and the 3-D view (viser's client, its websocket,
+/docs (Swagger UI) and the 3-D view (viser's client, its websocket,
 meshes, environment map): each must go to the lab's own origins (the API port and
 the viser port on 127.0.0.1, or a ``data:``/``blob:`` URL the page made itself),
-and none may fail. (/redoc still fetches ReDoc's footer logo from its CDN: a
-strict expected failure, reported, until the API's docs page hides it.)
+and none may fail. (The lab serves no /redoc: ReDoc's bundle fetches its footer
+logo from its CDN.)
 """
 
 from __future__ import annotations
@@ -102,19 +102,11 @@ def test_landing_page_loads_only_from_the_lab(lab: LabProcess, browser: Any) -> 
     assert any(u.endswith("/web/screenshot.png") for u in log.urls)
 
 
-REDOC_LOGO = pytest.mark.xfail(
-    strict=True,
-    reason="ReDoc's bundle (fastapi-offline) draws its footer logo from "
-    "cdn.redoc.ly; the docs work without it, /docs (Swagger UI) is clean",
-)
-
-
-@pytest.mark.parametrize("path", ["/docs", pytest.param("/redoc", marks=REDOC_LOGO)])
+@pytest.mark.parametrize("path", ["/docs"])
 def test_api_docs_load_only_from_the_lab(
     lab: LabProcess, browser: Any, path: str
 ) -> None:
-    if httpx.get(lab.api_url + path, timeout=10).status_code == 404:
-        pytest.skip(f"{path} is not served")
+    assert httpx.get(lab.api_url + path, timeout=10).status_code == 200
 
     def ready(page: Any) -> None:
         # the docs render the schema's routes (fetched from /openapi.json)
