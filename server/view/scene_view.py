@@ -176,15 +176,14 @@ class SceneView:
     def _build_status_panel(self) -> None:
         """The status in a panel of its own, above the controls: it never scrolls
         away while the controls are used, and the panels sit beside the 3-D view
-        instead of over it (the control panel's own status table is hidden; its
-        folder keeps the shift-drag hint and the lecture-token field)."""
+        instead of over it (the control panel's first folder keeps the shift-drag
+        hint and the lecture-token field)."""
         gui = self.server.gui
         self.status_panel = gui.add_panel()
         with self.status_panel.add_tab("Status", viser.Icon.ACTIVITY):
             self.status_html = gui.add_html("<i>starting…</i>")
         gui.main_panel.dock_right()
         self.status_panel.dock_above(gui.main_panel)
-        self.panel.status_html.visible = False
 
     @property
     def streaming(self) -> bool:
@@ -390,7 +389,7 @@ class SceneView:
         the controls that mirror the simulation."""
         snap = self.sim.snapshot
         frame = self.last_frame
-        self.panel.update_status(snap, frame)
+        self.panel.update_status(snap)
         margin = frame.margin if frame is not None else snap.controller.margin
         ratio = frame.margin_ratio if frame is not None else 0.0
         rows = status_rows(

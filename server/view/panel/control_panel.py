@@ -30,13 +30,10 @@ can mirror changes made through the API without echoing them back.
 
 from __future__ import annotations
 
-import html
 import logging
-import math
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import viser
 
 from server.control.config import MODES
@@ -52,17 +49,9 @@ from server.sim.commands import (
 )
 from server.sim.handle import SimulationHandle
 from server.sim.values import StateSnapshot
-from server.view.overlays.frame import Frame
-from server.view.overlays.geometry import hex_colour, margin_colour
 from server.view.panel.access import AccessGate
 from server.view.panel.forces import ForceControls
 from server.view.panel.scenarios import ScenarioControls
-from server.view.panel.status_text import (
-    alerts_html,
-    margin_text,
-    measured_text,
-    switch_text,
-)
 
 log = logging.getLogger(__name__)
 
@@ -74,12 +63,6 @@ GAINS = (
 """(gain name, label, min, max, step) of the gain sliders."""
 SPEED_MAX = 4.0
 """The speed slider's range is [0, this] unless the API set a higher speed."""
-STATUS_COLOURS = {
-    "standing": "#1a7f37",
-    "fallen": "#cf222e",
-    "fault": "#bc4c00",
-    "paused": "#9a6700",
-}
 
 
 class ControlPanel:
@@ -176,9 +159,10 @@ class ControlPanel:
     # -- folders --
 
     def build_status(self) -> None:
+        """The first folder: how to push, and (lecture mode) each viewer's token
+        field. The status itself has a panel of its own (server/view/scene_view.py)."""
         gui = self.server.gui
         with gui.add_folder("Status") as folder:
-            self.status_html = gui.add_html("<i>starting…</i>")
             gui.add_markdown(
                 "**Shift + drag** a link to push it · plain drag orbits the camera"
             )
@@ -281,76 +265,9 @@ class ControlPanel:
 
     # -- refresh (streaming thread) --
 
-    def update_status(self, snap: StateSnapshot, frame: Frame | None) -> None:
-        """Status block and widgets that mirror the simulation (4 Hz)."""
-        self.status_html.content = self._status_html(
-            snap, self._status_rows(snap, frame)
-        )
+    def update_status(self, snap: StateSnapshot) -> None:
+        """The widgets that mirror the simulation (4 Hz)."""
         self._mirror_widgets(snap)
-
-    def _status_rows(
-        self, snap: StateSnapshot, frame: Frame | None
-    ) -> list[tuple[str, str]]:
-        """The status table's (label, HTML value) rows."""
-        ctrl = snap.controller
-        target = snap.target_realtime_factor
-        target_text = "max" if target == 0 else f"{target:g}"
-        margin = frame.margin if frame is not None else ctrl.margin
-        ratio = frame.margin_ratio if frame is not None else 0.0
-        health = snap.health
-        if health.margin_measured is not None and margin is not None:
-            # the smaller of the commanded and the measured margins: forces the
-            # controller does not know (a saturated arm, a push) show in the second
-            if math.isfinite(float(margin)) and margin > 0:
-                ratio *= min(1.0, max(health.margin_measured, 0.0) / float(margin))
-            margin = min(float(margin), health.margin_measured)
-        if any(a.severity == "danger" for a in health.alerts):
-            ratio = min(ratio, 0.0)
-        tick = ctrl.tick_us
-        forces = ", ".join(
-            f"{f.body} {np.linalg.norm(f.force):.0f} N" for f in snap.forces
-        )
-        return [
-            ("scenario", self.scenarios.label_of(snap.scenario)),
-            ("sim time", f"{snap.time:.2f} s"),
-            ("real-time factor", f"{snap.realtime_factor:.2f} (target {target_text})"),
-            (
-                "controller",
-                f"{ctrl.mode} · QP {ctrl.qp_status or '?'}",
-            ),
-            ("tick", f"{tick:.0f} µs" if isinstance(tick, float) else "—"),
-            ("balancing on", ", ".join(ctrl.balancing or ()) or "—"),
-            ("interacting", ", ".join(ctrl.interacting or ()) or "—"),
-            ("contact switch", switch_text(ctrl.switch)),
-            (
-                "margin",
-                "— (fallen)"
-                if snap.status == "fallen"
-                else f"<span style='color:{hex_colour(margin_colour(ratio))}'>●</span> "
-                + margin_text(margin, ratio)
-                + measured_text(health),
-            ),
-            ("forces", forces or "none"),
-        ]
-
-    def _status_html(self, snap: StateSnapshot, rows: list[tuple[str, str]]) -> str:
-        """The status block: the status word, its reason, the lock note, the rows."""
-        reason = f" — {snap.fall_reason}" if snap.fall_reason else ""
-        if snap.status == "fault" and snap.controller_fault:
-            # the controller raised: safe torques are applied until it recovers
-            reason = f" — {html.escape(str(snap.controller_fault)[:120])}"
-        table = "".join(
-            f"<tr><td style='padding-right:0.8em;color:#57606a;white-space:nowrap'>"
-            f"{k}</td><td><code>{v}</code></td></tr>"
-            for k, v in rows
-        )
-        colour = STATUS_COLOURS.get(snap.status, "#57606a")
-        return (
-            f"<div style='font-size:0.85em'>"
-            f"<b style='color:{colour};font-size:1.15em'>● {snap.status.upper()}</b>"
-            f"{reason}{self._lock_note()}<table>{table}</table>"
-            f"{alerts_html(snap.health.alerts, snap.status == 'fallen')}</div>"
-        )
 
     def _mirror_widgets(self, snap: StateSnapshot) -> None:
         """Mirror API-made changes (programmatic sets do not trigger our actions)."""
@@ -375,11 +292,6 @@ class ControlPanel:
             value = float(getattr(gains, name))
             if abs(slider.value - value) > 1e-9 and slider.min <= value <= slider.max:
                 slider.value = value
-
-    def _lock_note(self) -> str:
-        if not self.gate.active:
-            return ""
-        return " <span style='color:#57606a'>· controls need the lecture token</span>"
 
     def on_connect(self, client: viser.ClientHandle) -> None:
         """A new viewer: its own token field when the controls are gated."""
