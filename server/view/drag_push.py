@@ -42,6 +42,8 @@ log = logging.getLogger(__name__)
 
 PUSH_HZ = 30.0
 """Rate at which the spring force is recomputed and sent [Hz]."""
+RETRY_PERIOD = 0.25
+"""Wait before retrying a release the simulation refused (busy) [s]."""
 MODIFIER = "shift"
 """Key that turns a drag on a link into a push (plain drag orbits)."""
 DEFAULT_STIFFNESS = 600.0
@@ -211,7 +213,16 @@ class DragPush:
                 self._released = False
             try:
                 if released:
-                    self._release()
+                    try:
+                        self._release()
+                    except BaseException:
+                        # the push must not outlive the drag: retry until it is
+                        # cleared (e.g. the command pipe was full), unless a new
+                        # grab took over (its own push replaces the force)
+                        with self._lock:
+                            if self._grab is None:
+                                self._released = True
+                        raise
                 if grab is None:
                     self._wake.wait(1.0)
                     self._wake.clear()
@@ -219,6 +230,7 @@ class DragPush:
                 self._push(grab)
             except BalanceLabError as exc:
                 log.warning("Drag push refused: %s", exc)
+                self._stop.wait(RETRY_PERIOD)
             except Exception:  # the worker must survive a bad frame
                 log.exception("Drag push failed")
             self._stop.wait(period)
