@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from server.core.access_token import validate_token
 from server.core.errors import BalanceLabError
+from server.core.log_limits import limit_client_caused_logs
 from server.robot.config import load_robot_config
 from server.scenarios.loading import DEFAULT_SCENARIO, scenario_names
 from server.sim.pacing import check_factor
@@ -44,6 +45,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         level=args.log_level.upper(),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    limit_client_caused_logs()  # a client's garbage frames must not fill the disk
     return LabConfig(
         host=args.host,
         api_port=args.api_port,
