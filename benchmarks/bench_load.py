@@ -125,6 +125,8 @@ def _api_load(url: str, rate: float, seconds: float, seed: int) -> dict[str, Any
     latencies: list[float] = []
     statuses: list[int] = []
     failures: list[str] = []
+    limited: list[str] = []
+    """Paths answered 429 (the analysis pool full: its designed answer)."""
     lock = threading.Lock()
     start = time.monotonic() + 0.1
     end = start + seconds
@@ -151,7 +153,9 @@ def _api_load(url: str, rate: float, seconds: float, seed: int) -> dict[str, Any
                 with lock:
                     latencies.append(latency)
                     statuses.append(status)
-                    if status >= 400:
+                    if status == 429:  # a bound at work (analyses): counted apart
+                        limited.append(path)
+                    elif status >= 400:
                         failures.append(f"{method} {path}: {status}")
                 next_t += interval
 
@@ -166,7 +170,9 @@ def _api_load(url: str, rate: float, seconds: float, seed: int) -> dict[str, Any
         "requests": len(statuses),
         "rate_achieved": len(statuses) / seconds,
         "http_5xx_or_failed": int(np.sum((codes >= 500) | (codes < 0))),
-        "http_4xx": int(np.sum((codes >= 400) & (codes < 500))),
+        "http_4xx": int(np.sum((codes >= 400) & (codes < 500) & (codes != 429))),
+        "http_429": len(limited),
+        "http_429_paths": sorted(set(limited)),
         "latency_median_ms": float(np.median(lat)),
         "latency_p99_ms": float(np.percentile(lat, 99)),
         "failures": failures[:10],

@@ -297,15 +297,23 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
         with lock:
             results.append((r.status_code, time.monotonic() - start, r.text))
 
-    loader = threading.Thread(target=load)
+    busy = f"{MAX_IN_FLIGHT} commands are already waiting"
     try:
-        loader.start()
-        time.sleep(0.3)  # the load is in the simulation thread
-        with ThreadPoolExecutor(24) as pool:
-            list(pool.map(pause, range(24)))
-        loader.join()
-        assert loaded and loaded[0].status_code == 200, loaded[0].text
-        busy = f"{MAX_IN_FLIGHT} commands are already waiting"
+        # the load must hold the simulation thread when the pauses arrive; on a
+        # loaded machine it may start late: then every pause just runs (200, fast)
+        # and the case is tried again with a later start
+        for delay in (0.3, 1.0, 2.0):
+            results.clear()
+            loaded.clear()
+            loader = threading.Thread(target=load)
+            loader.start()
+            time.sleep(delay)  # the load is in the simulation thread
+            with ThreadPoolExecutor(24) as pool:
+                list(pool.map(pause, range(24)))
+            loader.join()
+            assert loaded and loaded[0].status_code == 200, loaded[0].text
+            if any(code != 200 for code, _, _ in results):
+                break
         at_once = [(t, text) for code, t, text in results if busy in text]
         # the load holds one place: at most MAX_IN_FLIGHT - 1 pauses wait
         assert len(at_once) >= 24 - (MAX_IN_FLIGHT - 1), results
@@ -313,7 +321,6 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
         assert all(code in (200, 503) for code, _, _ in results), results
         assert all(t < 30.0 for _, t, _ in results), results  # nobody hangs
     finally:
-        loader.join()
         httpx.post(f"{api}/api/scenario", json={"name": "standing"}, timeout=120)
         httpx.post(f"{api}/api/resume", json={})
     assert state(lab)["status"] == "standing"

@@ -43,6 +43,8 @@ def test_twenty_viewers_and_fifty_requests_per_second() -> None:
     assert r["viewers_connected"] == 20 and r["viewers_dropped"] == 0, r
     assert r["viewer_messages_min"] > 0, "a viewer stopped receiving"
     assert r["http_5xx_or_failed"] == 0 and r["http_4xx"] == 0, r["failures"]
+    # 429 only where it is the designed answer: the analysis pool was full
+    assert all(p.startswith("/api/analysis/") for p in r["http_429_paths"]), r
     assert r["rate_achieved"] >= 0.9 * 50.0
     assert not r["fallen"]
     assert r["rss_growth_pct"] < MAX_RSS_GROWTH_PCT, r

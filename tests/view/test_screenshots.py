@@ -65,8 +65,12 @@ def api(lab: LabProcess, method: str, path: str, **kwargs: Any) -> Any:
     """One API call; a 503 (the simulation process restarting, which a loaded
     machine can cause) is retried for up to 30 s, as its message asks."""
     deadline = time.monotonic() + 30.0
+    # a script's request: the header no foreign web page can send
+    headers = {"X-Requested-With": "balance-lab-tests", **kwargs.pop("headers", {})}
     while True:
-        response = httpx.request(method, f"{lab.api_url}{path}", timeout=60.0, **kwargs)
+        response = httpx.request(
+            method, f"{lab.api_url}{path}", timeout=60.0, headers=headers, **kwargs
+        )
         if response.status_code != 503 or time.monotonic() > deadline:
             break
         time.sleep(0.5)
