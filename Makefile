@@ -15,9 +15,12 @@ ARGS ?=
 demo: $(STAMP)
 	$(PY) -m server $(ARGS)
 
+# the suite on both cores of a CI machine (pytest-xdist; a file's tests stay on one
+# worker, so its lab fixtures are shared); WORKERS=0 runs it in this process
+WORKERS ?= 2
 test: $(TEST_STAMP) chromium
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest $(ARGS)
+	$(PY) -m pytest -n $(WORKERS) --dist loadfile $(ARGS)
 
 bench: $(TEST_STAMP)
 	$(PY) -m benchmarks $(ARGS)

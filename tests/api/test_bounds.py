@@ -315,8 +315,11 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
             if any(code != 200 for code, _, _ in results):
                 break
         at_once = [(t, text) for code, t, text in results if busy in text]
-        # the load holds one place: at most MAX_IN_FLIGHT - 1 pauses wait
-        assert len(at_once) >= 24 - (MAX_IN_FLIGHT - 1), results
+        # the load holds one place: at most MAX_IN_FLIGHT - 1 pauses wait behind
+        # it (pauses that arrive after it ends run at once); the others are
+        # refused at once
+        waited = [t for _, t, text in results if busy not in text and t > 1.0]
+        assert at_once and len(waited) <= MAX_IN_FLIGHT - 1, results
         assert all(t < 2.0 for t, _ in at_once), at_once  # never queued
         assert all(code in (200, 503) for code, _, _ in results), results
         assert all(t < 30.0 for _, t, _ in results), results  # nobody hangs
