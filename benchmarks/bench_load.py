@@ -296,6 +296,9 @@ def soak(
         for name in names:  # warm-up: each model built once
             call("POST", "/api/scenario", {"name": name})
         call("POST", "/api/scenario", {"name": "standing"})
+        # and the analysis worker up (it starts in the background with the
+        # server, and is part of the server's memory from then on)
+        call("POST", "/api/analysis/equilibrium", STANCE)
         time.sleep(1.0)
         rss = [lab.rss()]
         last_time = call("GET", "/api/state").json()["time"]

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import threading
 from collections.abc import AsyncIterator, Sequence
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
@@ -47,7 +46,11 @@ from server.api.state_json import (
 )
 from server.control.config import MODES
 from server.core.access_token import TokenMiddleware
-from server.core.errors import BalanceLabError, SimulationUnavailable
+from server.core.errors import (
+    BalanceLabError,
+    LoadInProgress,
+    SimulationUnavailable,
+)
 from server.core.paths import WEB_DIR
 from server.scenarios.lessons import lessons_html
 from server.scenarios.loading import load_scenario, scenario_names
@@ -156,6 +159,10 @@ def _add_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(BalanceLabError)
     async def _on_refused(_: Request, exc: BalanceLabError) -> JSONResponse:
         return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+    @app.exception_handler(LoadInProgress)
+    async def _on_loading(_: Request, exc: LoadInProgress) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": str(exc)})
 
     @app.exception_handler(SimulationUnavailable)
     async def _on_down(_: Request, exc: SimulationUnavailable) -> JSONResponse:
@@ -343,35 +350,18 @@ def _scenario_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
                 out.append({"name": name, "error": str(exc)})
         return {"current": sim.snapshot.scenario, "scenarios": out}
 
-    loading = threading.Lock()
-    """Held while a scenario loads: one load at a time (409 for the others)."""
-    current: list[str] = []
-
     @router.post(
         "/scenario",
-        response_model=None,
         responses={409: {"description": "another scenario load is under way"}},
     )
-    def set_scenario(body: ScenarioRequest) -> dict[str, Any] | JSONResponse:
+    def set_scenario(body: ScenarioRequest) -> dict[str, Any]:
         """Load a scenario by name (never a path); resets the simulation. One load
-        at a time: while one runs (seconds) the others are answered 409 at once."""
+        at a time, from the API and the viewers alike: while one runs (seconds)
+        the others are answered 409 at once."""
         load_scenario(body.name)  # validate before touching anything
-        if not loading.acquire(blocking=False):
-            under_way = current[0] if current else "another scenario"
-            return JSONResponse(
-                status_code=409,
-                content={
-                    "detail": f"'{under_way}' is being loaded; one scenario load "
-                    "at a time: retry when it is done (GET /api/state says "
-                    "which scenario runs)"
-                },
-            )
         try:
-            current[:] = [body.name]
             sim.run(LoadScenario(body.name), timeout=60.0)
         finally:
-            current.clear()
-            loading.release()
             cache.invalidate()
         return snapshot_json(sim.snapshot, sim.running)
 

@@ -33,3 +33,8 @@ class ControlError(BalanceLabError):
 
 class SimulationUnavailable(BalanceLabError):
     """The simulation process is down (being restarted): retry (HTTP 503)."""
+
+
+class LoadInProgress(CommandError):
+    """Another scenario load is under way: one at a time (HTTP 409); retry when it
+    is done."""

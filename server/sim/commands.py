@@ -10,8 +10,13 @@ the pipe to the simulation process with the standard ``pickle``.
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+from server.core.errors import LoadInProgress
 
 if TYPE_CHECKING:  # the loop is the simulation's own; readers never import it
     from server.sim.loop import Simulation
@@ -155,3 +160,34 @@ class LoadScenario(Command[None]):
 
     def apply(self, sim: Simulation) -> None:
         sim.load_scenario(self.name)
+
+
+class OneLoadAtATime:
+    """Lets one scenario load run at a time through a handle: a second one, from
+    the API or a viewer, is refused at once (:class:`LoadInProgress`, HTTP 409)
+    instead of queueing a load of seconds behind the first. Both handles
+    (the loop and the child-process proxy) run every command through it."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.current: str | None = None
+        """The scenario being loaded, or None."""
+
+    @contextmanager
+    def guard(self, command: Command[Any]) -> Iterator[None]:
+        """Hold the load slot while ``command`` runs, if it is a load."""
+        if not isinstance(command, LoadScenario):
+            yield
+            return
+        if not self._lock.acquire(blocking=False):
+            raise LoadInProgress(
+                f"'{self.current or 'another scenario'}' is being loaded; one "
+                "scenario load at a time: retry when it is done (GET /api/state "
+                "says which scenario runs)"
+            )
+        try:
+            self.current = command.name
+            yield
+        finally:
+            self.current = None
+            self._lock.release()

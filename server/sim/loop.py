@@ -32,7 +32,7 @@ from server.robot.model_loading import RobotModels, load_models
 from server.scenarios.loading import Scenario, load_scenario
 from server.sim.balance_health import BalanceWatch, observe
 from server.sim.command_queue import CommandQueue
-from server.sim.commands import Command
+from server.sim.commands import Command, OneLoadAtATime
 from server.sim.contacts import ContactTracker, load_bearing_geoms
 from server.sim.events import EndEffectorMoves, ScenarioScript
 from server.sim.external_forces import ExternalForce, ForceSet
@@ -86,6 +86,8 @@ class Simulation:
         """Reset this many simulated seconds after a fall; None = never."""
         self.faults = FaultLog()
         self._commands = CommandQueue()
+        self.loads = OneLoadAtATime()
+        """One scenario load at a time (as SimulationProcess)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.pacer = Pacer(realtime_factor)
@@ -145,8 +147,10 @@ class Simulation:
         return description
 
     def run(self, command: Command[T], timeout: float = 5.0) -> T:
-        """Run ``command`` in the simulation thread; return its result."""
-        return self.submit(command.apply, timeout)
+        """Run ``command`` in the simulation thread; return its result. A second
+        scenario load while one runs is refused at once (LoadInProgress)."""
+        with self.loads.guard(command):
+            return self.submit(command.apply, timeout)
 
     def start(self) -> None:
         if self._thread is not None:

@@ -52,7 +52,7 @@ from typing import Any, TypeVar
 
 from server.core.errors import BalanceLabError, CommandError, SimulationUnavailable
 from server.scenarios.loading import load_scenario
-from server.sim.commands import Command
+from server.sim.commands import Command, OneLoadAtATime
 from server.sim.process_child import child_main, dumps
 from server.sim.values import ControllerView, SceneDescription, StateSnapshot
 
@@ -106,6 +106,8 @@ class SimulationProcess:
         self._ids = itertools.count()
         self._pending: dict[int, Future] = {}
         self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
+        self.loads = OneLoadAtATime()
+        """One scenario load at a time, from the API and the viewers alike."""
         self.refused_busy = 0
         """Commands refused because MAX_IN_FLIGHT were already in flight."""
         self._stopping = False
@@ -154,7 +156,12 @@ class SimulationProcess:
         return self._proc.pid
 
     def run(self, command: Command[T], timeout: float = 5.0) -> T:
-        """Run ``command`` in the child's simulation thread; its result."""
+        """Run ``command`` in the child's simulation thread; its result. A second
+        scenario load while one runs is refused at once (LoadInProgress)."""
+        with self.loads.guard(command):
+            return self._run(command, timeout)
+
+    def _run(self, command: Command[T], timeout: float) -> T:
         if not self._ready.is_set():
             raise SimulationUnavailable("the simulation process is restarting; retry")
         payload = dumps(command)

@@ -286,8 +286,8 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
     loaded: list[httpx.Response] = []
     lock = threading.Lock()
 
-    def load() -> None:
-        r = httpx.post(f"{api}/api/scenario", json={"name": "table_push"}, timeout=120)
+    def load(name: str) -> None:
+        r = httpx.post(f"{api}/api/scenario", json={"name": name}, timeout=120)
         loaded.append(r)
 
     def pause(_: int) -> None:
@@ -299,15 +299,17 @@ def test_the_command_pipe_is_bounded_and_never_blocks_a_caller(
 
     busy = f"{MAX_IN_FLIGHT} commands are already waiting"
     try:
-        # the load must hold the simulation thread when the pauses arrive; on a
-        # loaded machine it may start late: then every pause just runs (200, fast)
-        # and the case is tried again with a later start
-        for delay in (0.3, 1.0, 2.0):
+        # the load must hold the simulation thread when the pauses arrive: they
+        # are sent right behind it (a load of a model built before takes a
+        # fraction of a second); if it was done before they came, every pause
+        # just runs (200, fast) and the case is tried again
+        for attempt in range(6):
             results.clear()
             loaded.clear()
-            loader = threading.Thread(target=load)
+            name = ("table_push", "box_carry")[attempt % 2]
+            loader = threading.Thread(target=load, args=(name,))
             loader.start()
-            time.sleep(delay)  # the load is in the simulation thread
+            time.sleep(0.02)  # the load goes first
             with ThreadPoolExecutor(24) as pool:
                 list(pool.map(pause, range(24)))
             loader.join()

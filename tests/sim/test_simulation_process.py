@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -18,7 +19,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from server.api.routes import create_app
-from server.core.errors import CommandError, SimulationUnavailable
+from server.core.errors import CommandError, LoadInProgress, SimulationUnavailable
 from server.sim.commands import (
     AddForce,
     ClearForces,
@@ -341,3 +342,46 @@ def test_at_most_max_in_flight_commands_wait_for_the_child(
         results = [f.result() for f in futures]
     assert results == [0.4] * MAX_IN_FLIGHT
     assert proc.run(Answer()) == 42
+
+
+@pytest.mark.parametrize("where", ["child process", "this process"])
+def test_one_scenario_load_at_a_time_through_the_handle(
+    where: str,
+    proc: SimulationProcess,
+    models,  # noqa: ANN001
+) -> None:
+    """Whoever asks (the API, a viewer's button), a second load while one runs is
+    refused at once with LoadInProgress (the API's 409), and changes nothing; once
+    the first is done, loads run again."""
+    sim: SimulationHandle = (
+        proc if where == "child process" else Simulation(models, realtime_factor=1.0)
+    )
+    if where == "this process":
+        sim.start()
+    try:
+        first: list[BaseException | None] = []
+
+        def load() -> None:
+            try:
+                sim.run(LoadScenario("table_push"), timeout=60.0)
+                first.append(None)
+            except BaseException as exc:  # noqa: BLE001 - reported below
+                first.append(exc)
+
+        loader = threading.Thread(target=load)
+        loader.start()
+        deadline = time.monotonic() + 10
+        while not sim.loads.current and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            time.sleep(0.005)
+        start = time.monotonic()
+        with pytest.raises(LoadInProgress, match="'table_push' is being loaded"):
+            sim.run(LoadScenario("box_carry"), timeout=60.0)
+        assert time.monotonic() - start < 0.5  # at once, not after the first
+        loader.join()
+        assert first == [None]
+        assert sim.snapshot.scenario == "table_push"
+        sim.run(LoadScenario("standing"), timeout=60.0)  # free again
+        assert sim.snapshot.scenario == "standing"
+    finally:
+        if where == "this process":
+            sim.stop()
