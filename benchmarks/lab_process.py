@@ -72,18 +72,48 @@ def _alive_sum(measure: Callable[[int], float], pid: int) -> float:
     return total
 
 
+def stop_process(proc: subprocess.Popen | None, timeout: float = 15.0) -> None:
+    """SIGTERM ``proc``; after ``timeout`` SIGKILL it and the children it left
+    (a simulation process of a killed server)."""
+    if proc is None or proc.poll() is not None:
+        return
+    children = process_tree(proc.pid)[1:]
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        for pid in children:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 class LabProcess:
-    """``python -m server`` on free ports; a context manager that stops it."""
+    """``python -m server`` on free ports; a context manager that stops it.
+
+    ``host``: the ``--host`` to bind (default: the server's, 127.0.0.1);
+    ``stdin_text``: written to its standard input (``--token-stdin``). Its
+    environment is this one without ``LAB_TOKEN`` (a lab gets a token only when
+    given one), plus ``env``. Standard output and error go to files, never a pipe
+    a chatty server could fill.
+    """
 
     def __init__(
         self,
         *args: str,
         log_level: str = "warning",
         env: dict[str, str] | None = None,
+        host: str | None = None,
+        stdin_text: str | None = None,
     ) -> None:
         self.api_port = free_port()
         self.viser_port = free_port()
-        self.api_url = f"http://127.0.0.1:{self.api_port}"
+        reach = "127.0.0.1" if host in (None, "0.0.0.0") else host
+        self.api_url = f"http://{reach}:{self.api_port}"
+        self.viser_url = f"ws://{reach}:{self.viser_port}"
         self.args = [
             sys.executable,
             "-m",
@@ -94,27 +124,35 @@ class LabProcess:
             str(self.viser_port),
             "--log-level",
             log_level,
+            *(("--host", host) if host is not None else ()),
             *args,
         ]
         self.env = dict(env or {})
         """Extra environment variables (e.g. ``LAB_TOKEN``)."""
+        self.stdin_text = stdin_text
         self.proc: subprocess.Popen | None = None
-        # a file, not a pipe: a chatty server must never block on a full pipe
         self._log = tempfile.TemporaryFile()
+        self._out = tempfile.TemporaryFile()
 
-    def start(self, timeout: float = 60.0) -> LabProcess:
+    def start(self, timeout: float = 90.0) -> LabProcess:
+        inherited = {k: v for k, v in os.environ.items() if k != "LAB_TOKEN"}
         self.proc = subprocess.Popen(
             self.args,
             cwd=ROOT,
-            stdout=subprocess.DEVNULL,
+            stdout=self._out,
             stderr=self._log,
+            stdin=subprocess.PIPE if self.stdin_text is not None else None,
             env={
-                **os.environ,
+                **inherited,
                 "PYTHONUNBUFFERED": "1",
                 "MALLOC_ARENA_MAX": os.environ.get("MALLOC_ARENA_MAX", MALLOC_ARENAS),
                 **self.env,
             },
         )
+        if self.stdin_text is not None:
+            assert self.proc.stdin is not None
+            self.proc.stdin.write(self.stdin_text.encode())
+            self.proc.stdin.close()
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -151,17 +189,14 @@ class LabProcess:
         self._log.seek(0)
         return self._log.read().decode(errors="replace")
 
+    def output(self) -> str:
+        """Everything the server wrote so far: standard output, then its log."""
+        self._out.seek(0)
+        return self._out.read().decode(errors="replace") + self.log()
+
     def stop(self, timeout: float = 15.0) -> str:
         """SIGTERM, wait, kill if needed; the server's log."""
-        if self.proc is None:
-            return ""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        stop_process(self.proc, timeout)
         return self.log()
 
     def __enter__(self) -> LabProcess:

@@ -16,6 +16,7 @@ import asyncio
 import multiprocessing as mp
 import time
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -31,14 +32,12 @@ class ViewerStats:
     """Why the connection ended before the deadline (None: it lasted)."""
 
 
-def _run(port: int, count: int, seconds: float, warmup: float, out: mp.Queue) -> None:
-    """Child process: ``count`` viewers for ``seconds``; puts a list of stats."""
-    import msgspec
-    import viser
-    import websockets
+def browser_camera() -> Any:
+    """The camera message a browser sends first (viser counts a client as
+    connected after it): a 1280×800 view of the robot."""
     from viser._messages import ViewerCameraMessage
 
-    camera = ViewerCameraMessage(
+    return ViewerCameraMessage(
         wxyz=(1.0, 0.0, 0.0, 0.0),
         position=(3.0, -2.5, 2.0),
         fov=0.85,
@@ -49,7 +48,21 @@ def _run(port: int, count: int, seconds: float, warmup: float, out: mp.Queue) ->
         look_at=(0.0, 0.0, 0.6),
         up_direction=(0.0, 0.0, 1.0),
     )
-    hello = msgspec.msgpack.encode(camera.as_serializable_dict())
+
+
+def hello() -> bytes:
+    """:func:`browser_camera` as the bytes a raw client sends."""
+    import msgspec
+
+    return msgspec.msgpack.encode(browser_camera().as_serializable_dict())
+
+
+def _run(port: int, count: int, seconds: float, warmup: float, out: mp.Queue) -> None:
+    """Child process: ``count`` viewers for ``seconds``; puts a list of stats."""
+    import viser
+    import websockets
+
+    greeting = hello()
 
     async def viewer() -> ViewerStats:
         connected, messages, size, dropped = False, 0, 0, None
@@ -63,7 +76,7 @@ def _run(port: int, count: int, seconds: float, warmup: float, out: mp.Queue) ->
                 compression=None,
                 open_timeout=30,
             ) as ws:
-                await ws.send(hello)
+                await ws.send(greeting)
                 connected = True
                 while (left := deadline - time.monotonic()) > 0:
                     try:

@@ -1,9 +1,6 @@
-"""Real processes for the deployment tests: labs (``python -m server``), nginx and
-Caddy running the files of deploy/, and a raw websocket viewer of viser.
-
-The labs' standard output and error go to files (never a pipe a chatty server could
-fill); standard input is a pipe only for ``--token-stdin``. Every process is
-stopped by its own pid (SIGTERM, then SIGKILL).
+"""Real processes for the deployment tests: nginx and Caddy running the files of
+deploy/ in front of labs (benchmarks/lab_process.LabProcess), and a raw websocket
+viewer of viser. Every process is stopped by its own pid (SIGTERM, then SIGKILL).
 """
 
 from __future__ import annotations
@@ -12,15 +9,14 @@ import asyncio
 import os
 import re
 import shutil
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import httpx
 
-from benchmarks.lab_process import free_port, process_tree
+from benchmarks.lab_process import LabProcess, free_port, stop_process
+from benchmarks.viewer_clients import hello
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
@@ -58,100 +54,6 @@ def wait_until_up(url: str, timeout: float, proc: subprocess.Popen, log: Path) -
     )
 
 
-def stop_process(proc: subprocess.Popen | None, timeout: float = 20.0) -> None:
-    """SIGTERM ``proc`` (and, after ``timeout``, SIGKILL it and its children)."""
-    if proc is None or proc.poll() is not None:
-        return
-    children = process_tree(proc.pid)[1:]
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    for pid in children:  # a simulation process left behind by a killed server
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-
-
-class Lab:
-    """``python -m server --host host`` on free ports with ``args``; its standard
-    output and error in ``workdir``, ``stdin_text`` written to its standard input."""
-
-    def __init__(
-        self,
-        workdir: Path,
-        *args: str,
-        env: dict[str, str] | None = None,
-        stdin_text: str | None = None,
-        host: str = "127.0.0.1",
-    ) -> None:
-        self.api_port, self.viser_port = free_port(), free_port()
-        reach = "127.0.0.1" if host in ("127.0.0.1", "0.0.0.0") else host
-        self.api_url = f"http://{reach}:{self.api_port}"
-        self.viser_url = f"ws://{reach}:{self.viser_port}"
-        self.workdir = workdir
-        workdir.mkdir(parents=True, exist_ok=True)
-        self.stdout_path = workdir / "stdout.log"
-        self.stderr_path = workdir / "stderr.log"
-        self.args = [
-            sys.executable,
-            "-m",
-            "server",
-            "--api-port",
-            str(self.api_port),
-            "--viser-port",
-            str(self.viser_port),
-            "--host",
-            host,
-            *args,
-        ]
-        self.env = clean_environment(**(env or {}))
-        self.stdin_text = stdin_text
-        self.proc: subprocess.Popen | None = None
-
-    def start(self, timeout: float = 90.0) -> Lab:
-        with self.stdout_path.open("wb") as out, self.stderr_path.open("wb") as err:
-            self.proc = subprocess.Popen(
-                self.args,
-                cwd=ROOT,
-                env=self.env,
-                stdout=out,
-                stderr=err,
-                stdin=subprocess.PIPE if self.stdin_text is not None else None,
-            )
-        if self.stdin_text is not None:
-            assert self.proc.stdin is not None
-            self.proc.stdin.write(self.stdin_text.encode())
-            self.proc.stdin.close()
-        wait_until_up(
-            f"{self.api_url}/api/health", timeout, self.proc, self.stderr_path
-        )
-        return self
-
-    @property
-    def pid(self) -> int:
-        assert self.proc is not None
-        return self.proc.pid
-
-    def logs(self) -> str:
-        """Everything the lab wrote to its standard output and error so far."""
-        return self.stdout_path.read_text(
-            errors="replace"
-        ) + self.stderr_path.read_text(errors="replace")
-
-    def stop(self) -> None:
-        stop_process(self.proc)
-
-    def __enter__(self) -> Lab:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-
 def fill_template(text: str, values: dict[str, str]) -> str:
     """``text`` with every ``${NAME}`` replaced by ``values[NAME]`` — as envsubst with
     a list of names does; a name the test does not know is an error."""
@@ -176,7 +78,7 @@ def binary(name: str) -> str | None:
 class Proxy:
     """nginx or Caddy on a free port in front of two labs, from deploy/'s files."""
 
-    def __init__(self, kind: str, workdir: Path, labs: dict[str, Lab]) -> None:
+    def __init__(self, kind: str, workdir: Path, labs: dict[str, LabProcess]) -> None:
         self.kind = kind
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
@@ -265,25 +167,6 @@ class Proxy:
         stop_process(self.proc)
 
 
-def viser_hello() -> bytes:
-    """The camera message a browser sends first (viser counts the client after it)."""
-    import msgspec
-    from viser._messages import ViewerCameraMessage
-
-    camera = ViewerCameraMessage(
-        wxyz=(1.0, 0.0, 0.0, 0.0),
-        position=(3.0, -2.5, 2.0),
-        fov=0.85,
-        near=0.01,
-        far=100.0,
-        image_height=600,
-        image_width=800,
-        look_at=(0.0, 0.0, 0.6),
-        up_direction=(0.0, 0.0, 1.0),
-    )
-    return msgspec.msgpack.encode(camera.as_serializable_dict())
-
-
 def viser_stream(url: str, seconds: float) -> list[tuple[float, bytes]]:
     """Every message a raw viser websocket client at ``url`` (ws://...) receives in
     ``seconds``, with the subprotocol a browser sends (``viser-v<version>``), each
@@ -300,7 +183,7 @@ def viser_stream(url: str, seconds: float) -> list[tuple[float, bytes]]:
             compression=None,
             open_timeout=30,
         ) as ws:
-            await ws.send(viser_hello())
+            await ws.send(hello())
             start = time.monotonic()
             deadline = start + seconds
             while (left := deadline - time.monotonic()) > 0:

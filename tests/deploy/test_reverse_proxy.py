@@ -21,8 +21,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from benchmarks.lab_process import LabProcess
 from tests.browser import chromium_browser
-from tests.deploy.processes import Lab, Proxy, binary, viser_stream
+from tests.deploy.processes import Proxy, binary, viser_stream
 
 PROXIES = ("nginx", "caddy")
 
@@ -30,7 +31,7 @@ PROXIES = ("nginx", "caddy")
 @dataclass
 class Deployment:
     proxy: Proxy
-    labs: dict[str, Lab]
+    labs: dict[str, LabProcess]
     tokens: dict[str, str]
 
 
@@ -46,22 +47,22 @@ def deployment(
     token_file = work / "s01.token"
     token_file.write_text(tokens["s01"] + "\n")
     token_file.chmod(0o600)
-    common = ("--view-url", "view/", "--log-level", "info")
+    common = ("--view-url", "view/")
     labs = {
-        "s01": Lab(
-            work / "s01",
+        "s01": LabProcess(
             "--root-path",
             "/s01",
             *common,
             "--token-file",
             str(token_file),
+            log_level="info",
         ),
-        "s02": Lab(
-            work / "s02",
+        "s02": LabProcess(
             "--root-path",
             "/s02",
             *common,
             "--token-stdin",
+            log_level="info",
             stdin_text=tokens["s02"] + "\n",
         ),
     }
@@ -200,7 +201,7 @@ def test_proxy_logs_show_no_errors_and_no_token(deployment: Deployment) -> None:
     ]
     assert not bad, bad[:5]
     texts = {"proxy": logs} | {
-        name: lab.logs() for name, lab in deployment.labs.items()
+        name: lab.output() for name, lab in deployment.labs.items()
     }
     for token in deployment.tokens.values():
         assert not [where for where, text in texts.items() if token in text]

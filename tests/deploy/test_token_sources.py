@@ -20,8 +20,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from benchmarks.lab_process import process_tree
-from tests.deploy.processes import ROOT, Lab, clean_environment, viser_stream
+from benchmarks.lab_process import LabProcess, process_tree
+from tests.deploy.processes import ROOT, clean_environment, viser_stream
 
 WARNING_WORDS = ("WITHOUT a lecture token", "ANYONE ON THE NETWORK", "drive the robot")
 
@@ -103,17 +103,15 @@ def lan_address() -> str | None:
 
 
 @pytest.mark.parametrize("host", ["0.0.0.0", "lan", "127.0.0.1"])
-def test_listening_beyond_loopback_without_a_token_warns(
-    host: str, tmp_path: Path
-) -> None:
+def test_listening_beyond_loopback_without_a_token_warns(host: str) -> None:
     if host == "lan":
         address = lan_address()
         if address is None:
             pytest.skip("this machine has no network address besides the loopback")
         host = address
-    with Lab(tmp_path, host=host) as lab:
+    with LabProcess(log_level="info", host=host) as lab:
         assert httpx.get(f"{lab.api_url}/api/state", timeout=10).status_code == 200
-        stderr = lab.stderr_path.read_text()
+        stderr = lab.log()
     if host == "127.0.0.1":
         assert not any(word in stderr for word in WARNING_WORDS), stderr[-2000:]
         return
@@ -139,7 +137,7 @@ def test_a_token_from_a_file_appears_nowhere(tmp_path: Path) -> None:
     token_file = tmp_path / "token"
     token_file.write_text(token + "\n")
     token_file.chmod(0o600)
-    lab = Lab(tmp_path / "lab", "--token-file", str(token_file), host="0.0.0.0")
+    lab = LabProcess("--token-file", str(token_file), log_level="info", host="0.0.0.0")
     seen: dict[str, bytes] = {}
     with lab:
         api = lab.api_url
@@ -163,7 +161,7 @@ def test_a_token_from_a_file_appears_nowhere(tmp_path: Path) -> None:
         processes = process_texts(lab.pid)
         assert len(processes) >= 4, processes.keys()  # the server and its simulation
         seen.update(processes)
-    logs = lab.logs()
+    logs = lab.output()
     assert "Balance lab up" in logs  # the log is the lab's (info level)
     assert not any(word in logs for word in WARNING_WORDS)  # 0.0.0.0, with a token
     seen["stdout + stderr"] = logs.encode()
@@ -171,11 +169,9 @@ def test_a_token_from_a_file_appears_nowhere(tmp_path: Path) -> None:
     assert not leaks, f"the token appears in {leaks}"
 
 
-def test_a_token_in_the_environment_does_not_reach_the_simulation(
-    tmp_path: Path,
-) -> None:
+def test_a_token_in_the_environment_does_not_reach_the_simulation() -> None:
     token = secrets.token_urlsafe(18)
-    with Lab(tmp_path, env={"LAB_TOKEN": token}) as lab:
+    with LabProcess(log_level="info", env={"LAB_TOKEN": token}) as lab:
         ok = httpx.post(f"{lab.api_url}/api/pause", headers={"X-Lab-Token": token})
         assert ok.status_code == 200, ok.text  # the token was taken from LAB_TOKEN
         children = process_tree(lab.pid)[1:]

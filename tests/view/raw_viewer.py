@@ -18,20 +18,10 @@ from typing import Any
 import msgspec
 import viser
 import zstandard
-from viser._messages import GuiUpdateMessage, Message, ViewerCameraMessage
+from viser._messages import GuiUpdateMessage, Message
 from websockets.sync.client import ClientConnection, connect
 
-CAMERA = ViewerCameraMessage(
-    wxyz=(1.0, 0.0, 0.0, 0.0),
-    position=(3.0, -2.5, 2.0),
-    fov=0.85,
-    near=0.01,
-    far=100.0,
-    image_height=800,
-    image_width=1280,
-    look_at=(0.0, 0.0, 0.6),
-    up_direction=(0.0, 0.0, 1.0),
-)
+from benchmarks.viewer_clients import browser_camera
 
 
 def open_socket(port: int, origin: str | None = None) -> ClientConnection:
@@ -47,14 +37,20 @@ def open_socket(port: int, origin: str | None = None) -> ClientConnection:
     )
 
 
-def decode(frame: bytes) -> list[dict[str, Any]]:
-    """The messages of one server frame."""
+def decode_batch(frame: bytes) -> dict[str, Any]:
+    """One server frame: two little-endian uint64 sizes, then a zstd-compressed
+    msgpack ``{"messages": [...], "timestampSec": ...}`` (then raw buffers)."""
     inner = int.from_bytes(frame[0:8], "little")
     size = int.from_bytes(frame[8:16], "little")
     payload = zstandard.ZstdDecompressor().decompress(
         frame[16 : 16 + size], max_output_size=inner
     )
-    return list(msgspec.msgpack.decode(payload)["messages"])
+    return dict(msgspec.msgpack.decode(payload))
+
+
+def decode(frame: bytes) -> list[dict[str, Any]]:
+    """The messages of one server frame."""
+    return list(decode_batch(frame)["messages"])
 
 
 class RawViewer:
@@ -66,7 +62,7 @@ class RawViewer:
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
-        self.send(CAMERA)
+        self.send(browser_camera())
         # the server's state as of now: the scene and panel backlog is replayed
         # up to viser's end-of-replay marker
         self.wait_for(lambda m: m.get("type") == "ReplayDoneMessage", timeout=60.0)

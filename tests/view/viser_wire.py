@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import msgspec
-import zstandard
+
+from tests.view.raw_viewer import decode_batch
 
 
 @dataclass
@@ -41,12 +42,7 @@ class WireRecorder:
     def _on_received(self, payload: bytes | str) -> None:
         if isinstance(payload, str) or len(payload) < 16:
             return
-        size = int.from_bytes(payload[:8], "little")
-        compressed = int.from_bytes(payload[8:16], "little")
-        inner = zstandard.ZstdDecompressor().decompress(
-            payload[16 : 16 + compressed], max_output_size=size
-        )
-        batch = msgspec.msgpack.decode(inner)
+        batch = decode_batch(payload)
         sent_at = float(batch.get("timestampSec", 0.0))
         with self._lock:
             self.received.extend((sent_at, m) for m in batch.get("messages", ()))
