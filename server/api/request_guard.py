@@ -32,56 +32,29 @@ Public API: :class:`HostGuard`, :class:`SimpleRequestGuard`, :func:`allowed_host
 
 from __future__ import annotations
 
-import ipaddress
 import json
 from collections.abc import Iterable
 from typing import Any
 
 from server.core.access_token import OPEN_METHODS, TOKEN_HEADER, ASGIApp
+from server.core.hosts import (
+    LOCAL_HOSTS,
+    host_of,
+    is_ip,
+    normalized_host,
+)
 
-LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
-"""Names a local lab always answers to."""
-WILDCARD_HOSTS = ("0.0.0.0", "::", "")
-"""Bind hosts meaning every interface: any IP address is then one of ours."""
 CUSTOM_HEADERS = ("x-requested-with", TOKEN_HEADER.lower(), "authorization")
 """Headers that no cross-site simple request can carry: any one of them marks a
 state-changing request as sent by a script of the user's own."""
 REQUESTED_WITH = "X-Requested-With"
 
 
-def normalized_host(name: str) -> str:
-    """A host name as compared: lower case, no trailing dot, IPv6 without
-    brackets."""
-    host = name.strip().lower().rstrip(".")
-    if host.startswith("[") and host.endswith("]"):
-        host = host[1:-1]
-    return host
-
-
 def allowed_hosts(bind_host: str, extra: Iterable[str] = ()) -> frozenset[str]:
     """The names of :class:`HostGuard`: loopback, the bind host, ``extra``."""
-    names = {normalized_host(n) for n in (*LOOPBACK_NAMES, bind_host, *extra)}
+    names = {normalized_host(n) for n in (*LOCAL_HOSTS, bind_host, *extra)}
     names.discard("")
     return frozenset(names)
-
-
-def _host_of(header: str) -> str:
-    """The name part of a Host header (``[::1]:8000`` → ``::1``)."""
-    text = header.strip()
-    if text.startswith("["):
-        end = text.find("]")
-        return normalized_host(text[1:end]) if end > 0 else normalized_host(text)
-    if text.count(":") == 1:
-        text = text.split(":", 1)[0]
-    return normalized_host(text)
-
-
-def _is_ip(host: str) -> bool:
-    try:
-        ipaddress.ip_address(host)
-    except ValueError:
-        return False
-    return True
 
 
 async def _answer(send: Any, status: int, detail: str) -> None:
@@ -121,8 +94,8 @@ class HostGuard:
     def accepts(self, header: str | None) -> bool:
         if header is None:
             return False
-        host = _host_of(header)
-        return host in self.names or (self.any_ip and _is_ip(host))
+        host = host_of(header)
+        return host in self.names or (self.any_ip and is_ip(host))
 
     async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
         if scope["type"] != "http":

@@ -33,12 +33,7 @@ from server.api.models import (
     SimulationSettings,
     SwitchRequest,
 )
-from server.api.request_guard import (
-    WILDCARD_HOSTS,
-    HostGuard,
-    SimpleRequestGuard,
-    allowed_hosts,
-)
+from server.api.request_guard import HostGuard, SimpleRequestGuard, allowed_hosts
 from server.api.state_json import (
     ContactsCache,
     jsonable,
@@ -51,6 +46,7 @@ from server.core.errors import (
     LoadInProgress,
     SimulationUnavailable,
 )
+from server.core.hosts import WILDCARD_HOSTS
 from server.core.paths import WEB_DIR
 from server.scenarios.lessons import lessons_html
 from server.scenarios.loading import load_scenario, scenario_names

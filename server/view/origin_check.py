@@ -28,7 +28,6 @@ refuses to start (fail closed).
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import threading
 from collections.abc import Iterable
@@ -39,13 +38,10 @@ from urllib.parse import urlsplit
 import viser
 
 from server.core.errors import BalanceLabError
+from server.core.hosts import LOCAL_HOSTS, WILDCARD_HOSTS, host_of, is_ip
 
 log = logging.getLogger(__name__)
 
-LOCAL_HOSTS = ("localhost", "127.0.0.1", "::1")
-"""Host names every lab serves (the local machine)."""
-WILDCARD_HOSTS = ("", "0.0.0.0", "::")
-"""Bind addresses that are not host names a browser would use."""
 
 _PATCH_LOCK = threading.Lock()
 """One ViserServer construction with the patched ``serve`` at a time."""
@@ -65,8 +61,8 @@ def normalise_allowed_origin(text: str) -> str:
     if not raw or any(c.isspace() for c in raw) or len(raw) > 253:
         raise bad
     if "://" not in raw:
-        host = _host_of(raw)
-        if host is None or any(c in raw for c in "/?#@"):
+        host = host_of(raw)
+        if not host or any(c in raw for c in "/?#@"):
             raise bad
         return host
     try:
@@ -91,8 +87,8 @@ class OriginPolicy:
 
     def __init__(self, bind_host: str, extra: Iterable[str] = ()) -> None:
         hosts = set(LOCAL_HOSTS)
-        bind = _host_of(bind_host)
-        if bind is not None and bind not in WILDCARD_HOSTS:
+        bind = host_of(bind_host)
+        if bind not in WILDCARD_HOSTS:
             hosts.add(bind)
         origins: set[str] = set()
         for entry in extra:
@@ -117,7 +113,7 @@ class OriginPolicy:
             return True
         if _origin_text(parts.scheme, host, port) in self.origins:
             return True
-        return _is_ip(host) and host == _host_of(host_header or "")
+        return is_ip(host) and host == host_of(host_header or "")
 
 
 def start_viser(host: str, port: int, policy: OriginPolicy) -> viser.ViserServer:
@@ -168,27 +164,6 @@ def _checking(policy: OriginPolicy, inner: Any) -> Any:
         return None if inner is None else inner(connection, request)
 
     return process_request
-
-
-def _host_of(text: str) -> str | None:
-    """The lower-case host of ``host``, ``host:port``, ``[v6]`` or ``[v6]:port``."""
-    text = text.strip().lower()
-    if not text:
-        return None
-    if _is_ip(text):  # a bare IPv6 address has colons of its own
-        return text
-    try:
-        return urlsplit("//" + text).hostname
-    except ValueError:
-        return None
-
-
-def _is_ip(host: str) -> bool:
-    try:
-        ipaddress.ip_address(host)
-    except ValueError:
-        return False
-    return True
 
 
 def _origin_text(scheme: str, host: str, port: int | None) -> str:
