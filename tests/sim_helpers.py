@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from server.robot.model_loading import RobotModels
+from server.robot.model_loading import RobotModels, load_models
+from server.scenarios.loading import load_scenario
 from server.sim.loop import Simulation
 
 HANDS = ("left_hand", "right_hand")
@@ -73,3 +74,17 @@ def holds_hand_force(
         if sim.snapshot.status != "standing":
             return False
     return True
+
+
+def scenario_sim(name: str) -> Simulation:
+    """Scenario ``name`` headless and unpaced (not started: drive it with step)."""
+    spec = load_scenario(name)
+    return Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
+
+
+def run_for(sim: Simulation, seconds: float) -> None:
+    """Step ``seconds`` of simulated time; the robot must stand all along."""
+    end = sim.data.time + seconds
+    while sim.data.time < end - 1e-9:
+        sim.step(500)
+        assert sim.snapshot.status == "standing", sim.snapshot.fall_reason

@@ -27,22 +27,11 @@ from server.sim.commands import (
 )
 from server.sim.loop import Simulation
 from server.stability.wrenches import zmp_of_wrenches
+from tests.sim_helpers import run_for, scenario_sim
 
 HANDS = ("left_hand", "right_hand")
 TABLE_PRESET = -80.0
 """The panel's "80 N table push": −40 N in x on each hand [N]."""
-
-
-def scenario_sim(name: str) -> Simulation:
-    spec = load_scenario(name)
-    return Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
-
-
-def run_for(sim: Simulation, seconds: float) -> None:
-    end = sim.data.time + seconds
-    while sim.data.time < end - 1e-9:
-        sim.step(500)
-        assert sim.snapshot.status == "standing", sim.snapshot.fall_reason
 
 
 def quoted(text: str, pattern: str) -> tuple[float, ...]:

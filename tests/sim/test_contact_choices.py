@@ -16,29 +16,16 @@ import numpy as np
 import pytest
 
 from server.core.errors import CommandError
-from server.robot.model_loading import load_models
-from server.scenarios.loading import load_scenario
 from server.sim.commands import GetContactState, SwitchContacts
 from server.sim.contacts import MAX_OFFERED, carries_load
 from server.sim.loop import Simulation
 from server.sim.values import ContactState
+from tests.sim_helpers import run_for, scenario_sim
 
 STAND = 20.0
 """Simulated seconds the robot must stand after coming back [s]."""
 SPOT_TOLERANCE = 0.02
 """A foot put back down lands this close to where it left the floor [m]."""
-
-
-def scenario_sim(name: str) -> Simulation:
-    spec = load_scenario(name)
-    return Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
-
-
-def run_for(sim: Simulation, seconds: float) -> None:
-    end = sim.data.time + seconds
-    while sim.data.time < end - 1e-9:
-        sim.step(500)
-        assert sim.snapshot.status == "standing", sim.snapshot.fall_reason
 
 
 def offered(sim: Simulation) -> ContactState:

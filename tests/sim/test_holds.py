@@ -12,17 +12,11 @@ from __future__ import annotations
 
 import pytest
 
-from server.robot.model_loading import load_models
-from server.scenarios.loading import load_scenario
 from server.sim.loop import Simulation
+from tests.sim_helpers import scenario_sim
 
 HOLD = 60.0
 """Simulated seconds every case must stand [s]."""
-
-
-def scenario_sim(name: str) -> Simulation:
-    spec = load_scenario(name)
-    return Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
 
 
 def run_until(sim: Simulation, t_end: float) -> list[tuple[float, str, tuple]]:

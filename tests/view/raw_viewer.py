@@ -120,6 +120,17 @@ class RawViewer:
                 raise AssertionError(f"no matching message within {timeout} s")
             time.sleep(0.05)
 
+    def wait_for_value(
+        self, uuid: str, value: Any, after: int = 0, timeout: float = 15.0
+    ) -> dict[str, Any]:
+        """The first update (from index ``after``) that sets ``uuid`` to exactly
+        ``value`` and nothing else."""
+        return self.wait_for(
+            lambda m: m.get("uuid") == uuid and m.get("updates") == {"value": value},
+            timeout,
+            after,
+        )
+
     def element(self, label: str, kind: str | None = None) -> dict[str, Any]:
         """The creation message of the GUI element labelled ``label``."""
         return self.wait_for(

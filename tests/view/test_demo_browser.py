@@ -18,19 +18,17 @@ from __future__ import annotations
 import io
 import math
 import os
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
 import pytest
 from PIL import Image
 
 from server.sim.commands import LoadScenario
-from tests.browser import ARTIFACTS, chromium_browser
+from tests.browser import ARTIFACTS, api, chromium_browser, poll, wait_for
 from tests.conftest import RunningLab
 
 pytestmark = pytest.mark.browser
@@ -43,35 +41,6 @@ VIEWPORT = {"width": 1280, "height": 800}
 SMALL_VIEWPORT = {"width": 800, "height": 520}
 """The other tests run smaller: SwiftShader's cost grows with the pixel count."""
 TINY_VIEWPORT = {"width": 480, "height": 320}
-
-
-def poll(predicate: Callable[[], Any], timeout: float) -> Any:
-    """``predicate()``'s first truthy value within ``timeout`` [s], else None."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    return None
-
-
-def wait_for(predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-    """``predicate()``'s first truthy value; fails the test at ``timeout`` [s]."""
-    value = poll(predicate, timeout)
-    if not value:
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-    return value
-
-
-def api(lab: RunningLab, method: str, path: str, **kwargs: Any) -> dict:
-    # a script's request: the header no foreign web page can send
-    headers = {"X-Requested-With": "balance-lab-tests", **kwargs.pop("headers", {})}
-    response = httpx.request(
-        method, f"{lab.api_url}{path}", timeout=10.0, headers=headers, **kwargs
-    )
-    assert response.status_code == 200, response.text
-    return response.json()
 
 
 def crop(png: bytes, box: dict[str, float]) -> bytes:

@@ -216,10 +216,7 @@ def test_token_holder_changes_a_control_for_everyone(
     fx = holder.uuid("Fx [N]")
     seen = watcher.mark()
     holder.update(fx, value=30.0)
-    watcher.wait_for(
-        lambda m: m.get("uuid") == fx and m.get("updates") == {"value": 30.0},
-        after=seen,
-    )
+    watcher.wait_for_value(fx, 30.0, after=seen)
     wait_until(lambda: [f["force"] for f in gui_forces(lab)] == [[30.0, 0.0, 0.0]])
     assert late_value(lab, "Fx [N]") == 30.0
 
@@ -294,10 +291,8 @@ def test_sliders_show_the_forces_that_act_after_reset_and_load(
         if response is not None:
             response.raise_for_status()
         wait_until(lambda: gui_forces(lab) == [])
-        watcher.wait_for(  # the sliders follow what acts: nothing
-            lambda m: m.get("uuid") == fx and m.get("updates") == {"value": 0.0},
-            after=seen,
-        )
+        # the sliders follow what acts: nothing
+        watcher.wait_for_value(fx, 0.0, after=seen)
         assert late_value(lab, "Fx [N]") == 0.0
 
 
@@ -310,10 +305,7 @@ def test_speed_slider_shows_a_speed_set_by_the_api(
     simulation = f"{lab.api_url}/api/simulation"
     try:
         httpx.post(simulation, headers=AUTH, json={"realtime_factor": 10}, timeout=10)
-        watcher.wait_for(
-            lambda m: m.get("uuid") == speed and m.get("updates") == {"value": 10.0},
-            after=seen,
-        )
+        watcher.wait_for_value(speed, 10.0, after=seen)
         assert late_props(lab, (speed,))[speed]["max"] == 10.0
     finally:
         httpx.post(simulation, headers=AUTH, json={"realtime_factor": 1}, timeout=10)
@@ -329,14 +321,8 @@ def test_a_force_that_ends_by_itself_zeroes_the_sliders(
     holder.update(holder.uuid("Duration [s]"), value=0.5)
     seen = watcher.mark()
     holder.update(fx, value=25.0)
-    watcher.wait_for(
-        lambda m: m.get("uuid") == fx and m.get("updates") == {"value": 25.0},
-        after=seen,
-    )
-    watcher.wait_for(
-        lambda m: m.get("uuid") == fx and m.get("updates") == {"value": 0.0},
-        after=seen,
-    )
+    watcher.wait_for_value(fx, 25.0, after=seen)
+    watcher.wait_for_value(fx, 0.0, after=seen)
     assert gui_forces(lab) == []
     holder.update(holder.uuid("Duration [s]"), value=0.0)
 

@@ -23,19 +23,18 @@ from __future__ import annotations
 
 import io
 import math
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx
 import numpy as np
 import pytest
 import tomllib
 from PIL import Image
 
 from benchmarks.lab_process import LabProcess
-from tests.browser import ARTIFACTS, chromium_browser
+from tests.browser import ARTIFACTS, chromium_browser, wait_for
+from tests.browser import api as browser_api
 from tests.view.viser_wire import WireRecorder
 
 pytestmark = pytest.mark.browser
@@ -64,28 +63,9 @@ overlays); sky and floor are greys."""
 def api(lab: LabProcess, method: str, path: str, **kwargs: Any) -> Any:
     """One API call; a 503 (the simulation process restarting, which a loaded
     machine can cause) is retried for up to 30 s, as its message asks."""
-    deadline = time.monotonic() + 30.0
-    # a script's request: the header no foreign web page can send
-    headers = {"X-Requested-With": "balance-lab-tests", **kwargs.pop("headers", {})}
-    while True:
-        response = httpx.request(
-            method, f"{lab.api_url}{path}", timeout=60.0, headers=headers, **kwargs
-        )
-        if response.status_code != 503 or time.monotonic() > deadline:
-            break
-        time.sleep(0.5)
-    assert response.status_code == 200, f"{method} {path}: {response.text}"
-    return response.json()
-
-
-def wait_for(predicate: Any, timeout: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+    return browser_api(
+        lab, method, path, timeout=60.0, retry_unavailable=30.0, **kwargs
+    )
 
 
 VIEW_CANVAS_JS = """
