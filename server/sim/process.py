@@ -108,8 +108,6 @@ class SimulationProcess:
         self._in_flight = threading.BoundedSemaphore(MAX_IN_FLIGHT)
         self.loads = OneLoadAtATime()
         """One scenario load at a time, from the API and the viewers alike."""
-        self.refused_busy = 0
-        """Commands refused because MAX_IN_FLIGHT were already in flight."""
         self._stopping = False
         self._started = False
         self._ready = threading.Event()
@@ -166,7 +164,6 @@ class SimulationProcess:
             raise SimulationUnavailable("the simulation process is restarting; retry")
         payload = dumps(command)
         if not self._in_flight.acquire(blocking=False):
-            self.refused_busy += 1
             raise SimulationUnavailable(
                 f"the simulation is busy: {MAX_IN_FLIGHT} commands are already "
                 f"waiting for it; {type(command).__name__} was not run; retry"

@@ -160,8 +160,6 @@ class GuiGuard:
         self._lock = threading.Lock()
         self._warned: set[tuple[int, str]] = set()
         """(client id, what) already logged: one warning per viewer and kind."""
-        self.refused = 0
-        """Client messages refused so far (diagnostics)."""
 
     # -- installation --
 
@@ -304,22 +302,18 @@ class GuiGuard:
                     "(clients may only set values)",
                 )
             if "value" not in updates:
-                self._count()
                 return
             value = updates["value"]
             client = self._client(client_id)
             if client is None:  # no hello yet: viser would apply without callbacks
-                self._count()
                 return
             label = str(getattr(handle._impl.props, "label", "control"))
             if self._locked(client_id, uuid, shared):
-                self._count()
                 self._revert(client, handle)
                 _notify(client, f"{label}: locked", "Type the lecture token first.")
                 return
             problem = check_value(handle, value)
             if problem is not None:
-                self._count()
                 self._revert(client, handle)
                 _notify(client, f"{label}: {_short(value)} refused", problem)
                 log.debug(
@@ -336,7 +330,6 @@ class GuiGuard:
         async def on_hold(client_id: int, message: Any) -> None:
             uuid = getattr(message, "uuid", None)
             if not isinstance(uuid, str) or not self._may(client_id, uuid, shared):
-                self._count()
                 return
             await _call(original, client_id, message)
 
@@ -352,8 +345,7 @@ class GuiGuard:
             )
             locked = shared and self.gate.active and not self.gate.allowed(client_id)
             if not isinstance(form, viser.GuiFormHandle) or locked:
-                self._count()  # no such form (the lab has none), or locked
-                return
+                return  # no such form (the lab has none), or locked
             await _call(original, client_id, message)
 
         return on_form
@@ -371,7 +363,6 @@ class GuiGuard:
             ):
                 # viser would store an upload into any input (a slider's value
                 # would become a file): only upload buttons take files
-                self._count()
                 self._warn(client_id, "upload", "sent a file to a non-upload control")
                 return
             await _call(original, client_id, message)
@@ -382,10 +373,8 @@ class GuiGuard:
         async def on_command(client_id: int, message: Any) -> None:
             uuid = getattr(message, "uuid", None)
             if not isinstance(uuid, str) or uuid not in gui._command_handle_from_uuid:
-                self._count()
                 return
             if shared and self.gate.active and not self.gate.allowed(client_id):
-                self._count()
                 return
             await _call(original, client_id, message)
 
@@ -393,7 +382,6 @@ class GuiGuard:
 
     def _drop_share(self, cls_name: str) -> Handler:
         def drop(client_id: int, message: Any) -> None:
-            self._count()
             self._warn(
                 client_id,
                 cls_name,
@@ -404,7 +392,6 @@ class GuiGuard:
 
     def _refuse_all(self, cls_name: str) -> Handler:
         def refuse(client_id: int, message: Any) -> None:
-            self._count()
             self._warn(
                 client_id,
                 f"closed:{cls_name}",
@@ -454,10 +441,6 @@ class GuiGuard:
             )
         except AttributeError:
             log.error("cannot revert a viewer's control (viser internals changed)")
-
-    def _count(self) -> None:
-        with self._lock:
-            self.refused += 1
 
     def _warn(self, client_id: int, kind: str, text: str) -> None:
         """Log ``text`` as a warning once per viewer and kind (later: debug)."""

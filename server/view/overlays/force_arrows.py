@@ -39,6 +39,8 @@ from server.view.overlays.nodes import (
     segments_or_empty,
 )
 
+PUSH_STYLE = {"shaft_radius": 0.014, "head_radius": 0.032, "head_length": 0.07}
+"""Arrows of the pushes (live and ended): thicker than ARROW_STYLE."""
 MAX_LABELS = 6
 """External-force labels kept in the scene (one per force)."""
 MAX_ARROW_LENGTH = 1.5
@@ -124,17 +126,13 @@ class ForceArrows:
             "/overlays/external_forces/arrows",
             EMPTY_SEGMENTS,
             colors=c["external"],
-            shaft_radius=0.014,
-            head_radius=0.032,
-            head_length=0.07,
+            **PUSH_STYLE,
         )
-        self.fading = scene.add_arrows(
+        self.fading = scene.add_arrows(  # an ended push, drawn as the live ones
             "/overlays/external_forces/ended",
             EMPTY_SEGMENTS,
             colors=c["external"],
-            shaft_radius=0.014,
-            head_radius=0.032,
-            head_length=0.07,
+            **PUSH_STYLE,
         )
         self._fade_colour = c["external"]
         self.labels = [
