@@ -95,9 +95,12 @@ def test_nan_state_resets_instead_of_streaming_garbage(
         getattr(s.data, field)[s.map.root_qadr + 2 if field == "qpos" else 0] = np.nan
 
     sim.submit(poison)
-    assert wait_for(lambda: sim.snapshot.last_fault is not None)
+    # the controller may see the NaN state first (a controller fault in the same
+    # tick); the physics check then resets
+    assert wait_for(
+        lambda: (f := sim.snapshot.last_fault) is not None and f.kind == "physics"
+    )
     fault = sim.snapshot.last_fault
-    assert fault.kind == "physics"
     assert ("BADQVEL" if field == "qvel" else "BADQPOS") in fault.message
     # reset to the start pose (not MuJoCo's own reset to the model's zero pose)
     assert wait_for(lambda: sim.snapshot.time > 0.2)
