@@ -11,12 +11,13 @@ what gives way (``health.alerts``, server/sim/balance_health.py).
 * every scenario left running ``--after`` s after its script ends;
 * contact_switching, then the left foot alone, then the right hand onto the wall.
 
-    python -m benchmarks bench_holds [--hold 60] [--quick]
+    python -m benchmarks bench_holds [--hold 60] [--quick] [--gains JSON]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from collections.abc import Callable
 
@@ -36,6 +37,9 @@ DIRECTIONS = {
 
 NOSLIP: list[int | None] = [None]
 """``--noslip``: MuJoCo's noslip iterations for every run (None: the scene's)."""
+GAINS: dict[str, float] = {}
+"""``--gains``: controller gains changed for every run (e.g. the measured-wrench
+law and the yield: ``{"measured_interaction": 1, "arm_yield_force": 100}``)."""
 
 
 def new_sim(scenario: str = "standing", mode: str | None = None) -> Simulation:
@@ -44,8 +48,8 @@ def new_sim(scenario: str = "standing", mode: str | None = None) -> Simulation:
     if NOSLIP[0] is not None:
         models.mj_model.opt.noslip_iterations = NOSLIP[0]
     sim = Simulation(models, 0.0, spec)
-    if mode is not None:
-        sim.configure_controller(mode, {})
+    if mode is not None or GAINS:
+        sim.configure_controller(mode, dict(GAINS))
     return sim
 
 
@@ -116,17 +120,19 @@ def event_row(label: str, sim: Simulation, until: float) -> str:
 
 def case_rows(args: argparse.Namespace) -> list[str]:
     rows = []
-    for label, force, point in (
-        ("torso −30 N (x) at the link origin", (-30.0, 0.0, 0.0), None),
-        ("torso +50 N (y) at the link origin", (0.0, 50.0, 0.0), None),
-        ("torso 37 N (y) 0.2 m off the origin", (0.0, 37.0, 0.0), (0.2, 0.0, 0.0)),
-        ("right hand −60 N (x)", (-60.0, 0.0, 0.0), None),
-        ("right hand −100 N (x)", (-100.0, 0.0, 0.0), None),
+    for label, force, point, ramp in (
+        ("torso −30 N (x) at the link origin", (-30.0, 0.0, 0.0), None, 0.0),
+        ("torso +50 N (y) at the link origin", (0.0, 50.0, 0.0), None, 0.0),
+        ("torso 37 N (y) 0.2 m off the origin", (0.0, 37.0, 0.0), (0.2, 0, 0), 0.0),
+        ("right hand −60 N (x)", (-60.0, 0.0, 0.0), None, 0.0),
+        ("right hand −80 N (x)", (-80.0, 0.0, 0.0), None, 0.0),
+        ("right hand −100 N (x)", (-100.0, 0.0, 0.0), None, 0.0),
+        ("right hand −100 N (x), ramped over 10 s", (-100.0, 0.0, 0.0), None, 10.0),
     ):
         sim = new_sim()
         sim.step(300)
         body = "right_hand" if "hand" in label else "torso"
-        sim.add_force(body, force, point, source="bench")
+        sim.add_force(body, force, point, source="bench", ramp=ramp)
         rows.append(event_row(label, sim, args.hold))
     names = ["table_push"] if args.quick else scenario_names()
     for name in names:
@@ -157,8 +163,12 @@ def main() -> None:
     parser.add_argument(
         "--noslip", type=int, default=None, help="MuJoCo noslip iterations (compare)"
     )
+    parser.add_argument(
+        "--gains", type=json.loads, default={}, help="controller gains, JSON object"
+    )
     args = parser.parse_args()
     NOSLIP[0] = args.noslip
+    GAINS.update(args.gains)
     start = time.monotonic()
     if args.only != "hands":
         print("| case (giwc) | result | first alert | wall time |")

@@ -95,6 +95,9 @@ class BalanceController(ContactConfiguration):
         self._w_des = np.zeros(6)
         self._fallback_target: FloatArray | None = None
         """Outside the GIWC: where the CoM is pulled, kept until it is back inside."""
+        self.limb_joints = limb_joints(dynamics, tuple(self.ee))
+        """End-effector -> indices (into τ) of the joints of its own limb."""
+        self._at_limit = self.effort_limits * (1.0 - 1e-9)
 
     def reset(
         self, q: FloatArray, balancing: Sequence[str], interacting: Sequence[str]
@@ -104,6 +107,7 @@ class BalanceController(ContactConfiguration):
         self.q_ref[:] = q[7:]
         self.com_desired[:] = self.dyn.com
         self.rot_desired[:] = self.dyn.base_rotation()
+        self.compliances.reset()
         for name in self.ee:
             self.ee[name].target_position = self.dyn.frame_position(name).copy()
             self.ee[name].target_rotation = self.dyn.frame_rotation(name).copy()
@@ -164,6 +168,15 @@ class BalanceController(ContactConfiguration):
             v[6:],
             self.gains,
         )
+        max_force = self.gains.arm_yield_force
+        if max_force > 0:  # a saturated interaction limb's compliance yields
+            tau, at_limit, limbs = self.tau, self._at_limit, self.limb_joints
+            for name in self._interacting:
+                idx = limbs[name]
+                saturated = bool((np.abs(tau[idx]) >= at_limit[idx]).any())
+                self.compliances.yield_step(
+                    name, saturated, dyn.frame_position(name), max_force
+                )
         t4 = time.perf_counter()
         self._last = (result, h, feasible, (t0, t1, t2, t3, t4))
         self._last_contacts = qp_contacts
@@ -349,6 +362,24 @@ class BalanceController(ContactConfiguration):
         if self._info is None:
             self._info = self.diagnostics().as_json()
         return self._info
+
+
+def limb_joints(dyn: RobotDynamics, names: Sequence[str]) -> dict[str, np.ndarray]:
+    """For each end-effector frame, the indices (into τ, Pinocchio joint order)
+    of the joints on its path from the base that no other end-effector's path
+    shares: a hand's arm (not the torso), a foot's leg."""
+    model = dyn.model
+    paths = {}
+    for name in names:
+        joint = model.frames[model.getFrameId(name)].parentJoint
+        paths[name] = {j for j in model.supports[joint] if model.joints[j].nv == 1}
+    out = {}
+    for name, path in paths.items():
+        shared = set().union(*(p for n, p in paths.items() if n != name))
+        out[name] = np.array(
+            sorted(model.joints[j].idx_v - 6 for j in path - shared), dtype=np.intp
+        )
+    return out
 
 
 def _read_only(array: FloatArray) -> FloatArray:

@@ -68,6 +68,19 @@ class BalanceGains:
     """Joint damping added to all joints [N·m·s/rad]."""
     max_com_force_xy: float = 400.0
     """Saturation of the horizontal CoM force [N]."""
+    measured_interaction: float = 0.0
+    """β in [0, 1]: for an interaction limb that gives way (``arm_yield_force``)
+    and touches nothing, the wrench the balancing law (eq. 5, 9) uses is
+    (1 − β)(−F_cmd) + β F_meas, F_meas its F/T reading (low-pass filtered); every
+    other keeps −F_cmd (server/control/interaction_compliance.py says why). 0
+    (default) is the paper; 1 is what really acts on a limb that gave way."""
+    arm_yield_force: float = 0.0
+    """[N] A free interaction limb whose joints sit at their effort limits while
+    its spring asks for more than this gives way: its compliance's target follows
+    the end-effector as long as it stays saturated (the limb goes limp instead
+    of asking for torque it has not got, which would act on the whole body
+    through eq. 7). 100 N is above TALOS's arms (about 85–90 N backwards at one
+    hand). 0 (default): never yields (the paper)."""
 
     def updated(self, changes: dict[str, float]) -> BalanceGains:
         """A copy with ``changes`` applied; unknown names or bad values raise."""
@@ -87,6 +100,11 @@ class BalanceGains:
                 raise ControlError(
                     f"Gain '{name}' must be a number in [0, 1e5], got {value!r}"
                 )
+        share = changes.get("measured_interaction", 0.0)
+        if not 0 <= share <= 1:
+            raise ControlError(
+                f"Gain 'measured_interaction' must be in [0, 1], got {share!r}"
+            )
         return replace(self, **{k: float(v) for k, v in changes.items()})
 
 

@@ -88,6 +88,10 @@ class ContactConfiguration:
     def interacting(self, names: Sequence[str]) -> None:
         self._interacting = tuple(names)
         self._int_rows = tuple(self.dyn.index[n] for n in self._interacting)
+        # a limb that stops interacting forgets its F/T filter and its yield
+        for store in (self.compliances.filtered, self.compliances.offsets):
+            for name in [n for n in store if n not in self._interacting]:
+                del store[name]
 
     def make_contacts(
         self,

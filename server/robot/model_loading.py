@@ -180,7 +180,8 @@ def build_mujoco_spec(
 
 
 def _add_end_effector_sites(robot: mujoco.MjSpec, config: RobotConfig) -> None:
-    """A site per end-effector frame, and force/torque sensors at the soles."""
+    """A site per end-effector frame, each with a force/torque sensor (the feet's
+    ankle sensors; the hands' wrist sensors, which TALOS has too)."""
     for ee in config.end_effectors:
         body = robot.body(ee.link)
         if body is None:
@@ -195,8 +196,6 @@ def _add_end_effector_sites(robot: mujoco.MjSpec, config: RobotConfig) -> None:
             size=[max(hx, 0.01), max(hy, 0.01), 0.001],
             rgba=[0.2, 0.6, 1.0, 0.0],
         )
-        if ee.kind != "foot":
-            continue
         for quantity, kind in (
             ("force", mujoco.mjtSensor.mjSENS_FORCE),
             ("torque", mujoco.mjtSensor.mjSENS_TORQUE),
@@ -209,11 +208,35 @@ def _add_end_effector_sites(robot: mujoco.MjSpec, config: RobotConfig) -> None:
             )
 
 
+PASSIVE_JOINTS = ("gripper",)
+"""Joints (names containing these) that MuJoCo holds with a passive spring-damper
+instead of the controller: the grippers. Their fingers weigh 0.03–0.17 kg; the
+controller's posture and joint damping (6 N·m·s/rad, computed from the last
+tick's velocity) on that inertia alternated ±1 N·m every tick (500 Hz chatter),
+which shook the wrist F/T reading by ±10 N. MuJoCo integrates joint damping
+implicitly, which is stable at any value."""
+PASSIVE_STIFFNESS = 5.0
+"""[N·m/rad] towards the start pose (the simulation sets the spring's rest angle
+at each reset)."""
+PASSIVE_DAMPING = 0.2
+"""[N·m·s/rad]"""
+
+
+def is_passive(joint_name: str) -> bool:
+    """Whether MuJoCo holds this joint (its motor gets no torque), see
+    :data:`PASSIVE_JOINTS`."""
+    return any(word in joint_name for word in PASSIVE_JOINTS)
+
+
 def _add_motors(robot: mujoco.MjSpec) -> None:
-    """A torque motor per hinge joint, limited to the URDF's effort limit."""
+    """A torque motor per hinge joint, limited to the URDF's effort limit; the
+    passive joints' spring-damper."""
     for joint in robot.joints:
         if joint.type != mujoco.mjtJoint.mjJNT_HINGE:
             continue
+        if is_passive(joint.name):
+            joint.stiffness = [PASSIVE_STIFFNESS, 0.0, 0.0]
+            joint.damping = [PASSIVE_DAMPING, 0.0, 0.0]
         effort = float(joint.actfrcrange[1]) if joint.actfrclimited else 0.0
         act = robot.add_actuator(name=joint.name, target=joint.name)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT

@@ -17,7 +17,9 @@ compares what the controller believes with what the simulation measures, every
 * which joints sit at their effort limits, and since when;
 * how long the QP has been relaxed (the balancing wrench outside what the
   contacts can carry);
-* how far each balancing foot slid or turned since its contact was made.
+* how far each balancing foot slid or turned since its contact was made;
+* how far a saturated interaction limb's compliance has yielded (the spring let
+  the hand go rather than drag the robot after it).
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ than UNKNOWN_FORCE_TIME are reported (a short impact is not)."""
 UNKNOWN_FORCE_TIME = 0.5
 LAG_NOTICE = 0.05
 """An interaction end-effector this far from its target [m] is reported."""
+YIELD_NOTICE = 0.03
+"""A compliance target that has yielded this far [m] is reported."""
 SLIP_NOTICE = 0.005
 """A balancing foot that slid more than this [m] since it was placed…"""
 TURN_NOTICE_DEG = 2.0
@@ -90,11 +94,13 @@ class BalanceWatch:
         measured: dict[str, FloatArray],
         soles: dict[str, tuple[FloatArray, FloatArray]],
         lags: dict[str, float] | None = None,
+        yields: dict[str, float] | None = None,
     ) -> BalanceHealth:
         """``commanded``: the QP's contact wrenches (at the contact points);
         ``measured``: the feet's ground wrenches (at the sole sites); ``soles``:
         each foot's sole site (position, rotation) now; ``lags``: how far each
-        interaction end-effector is from its compliance target [m]."""
+        interaction end-effector is from its compliance target [m]; ``yields``:
+        how far each compliance's target has yielded [m]."""
         alerts: list[Alert] = []
         saturated = self._saturation(now, tau, alerts)
         self._relaxed(now, qp_status, alerts)
@@ -102,7 +108,21 @@ class BalanceWatch:
             now, contacts, giwc, commanded, measured, soles, alerts
         )
         self._slip(now, contacts, soles, alerts)
+        for name, moved in (yields or {}).items():
+            if moved >= YIELD_NOTICE:
+                alerts.append(
+                    Alert(
+                        "limb_yield",
+                        f"{name.replace('_', ' ')}: its limb cannot hold this force "
+                        f"and gives way (let go by {100 * moved:.0f} cm so far); "
+                        "the balance counts the force its F/T sensor feels",
+                        now,
+                        "warning",
+                    )
+                )
         for name, lag in (lags or {}).items():
+            if moved_by(yields, name) >= YIELD_NOTICE:
+                continue  # the yield says it, in other words
             if lag >= LAG_NOTICE:
                 alerts.append(
                     Alert(
@@ -281,6 +301,11 @@ def limb_of(joint: str) -> str:
     return joint
 
 
+def moved_by(yields: dict[str, float] | None, name: str) -> float:
+    """How far ``name``'s compliance has yielded [m] (0 if not)."""
+    return (yields or {}).get(name, 0.0)
+
+
 def joint_number(joint: str) -> str:
     """``arm_right_4_joint`` -> "4 (arm_right_4_joint)"."""
     digits = [part for part in joint.split("_") if part.isdigit()]
@@ -308,5 +333,9 @@ def observe(watch: BalanceWatch, sim: Simulation) -> BalanceHealth:
                 )
             )
             for name in ctrl.interacting
+        },
+        {
+            name: float(np.linalg.norm(offset))
+            for name, offset in ctrl.compliances.offsets.items()
         },
     )

@@ -118,8 +118,12 @@ class Simulation:
             moves=self.moves,
         )
         self.monitor = RobotMonitor(
-            s.model, s.data, s.feet, s.robot_geom, s.foot_geom, s.map.root_qadr
+            *(s.model, s.data, s.feet, tuple(s.controller.ee)),
+            *(s.robot_geom, s.foot_geom, s.map.root_qadr),
         )
+        # the controller's F/T readings of its interaction end-effectors
+        s.controller.compliances.sensor = self.monitor.external_wrench
+        s.controller.compliances.dt = self.dt
         self.forces = ForceSet(s.model, s.robot_bodies, s.body_aliases)
         self.watch = BalanceWatch(s.map.joint_names, s.effort_limits)
         # parts of the scene that headless runs and tests read
@@ -341,6 +345,12 @@ class Simulation:
         self.contacts.advance(self.step_count, self.dt)
         self.moves.advance(d.time)
         s.read_state()
+        if self.step_count % FALL_CHECK_PERIOD == 0:
+            # which interaction end-effectors touch the environment (their F/T
+            # reading then stays out of the balancing law)
+            self.balance_controller.compliances.touching = frozenset(
+                self.contacts.in_contact(self.step_count)
+            )
         self.guard.torques(s.q, s.v, s.tau, d.time)
         s.write_torques()
         self.forces.apply(d)

@@ -1,4 +1,5 @@
-"""What the simulation measures about the robot: falls and the feet's F/T sensors."""
+"""What the simulation measures about the robot: falls and the F/T sensors of the
+end-effectors (ankles and wrists)."""
 
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ class RobotMonitor:
         model: mujoco.MjModel,
         data: mujoco.MjData,
         feet: Sequence[str],
+        end_effectors: Sequence[str],
         robot_geom: np.ndarray,
         foot_geom: np.ndarray,
         root_qadr: int,
@@ -43,15 +45,18 @@ class RobotMonitor:
         self._floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self.gravity = float(-model.opt.gravity[2])
         """[m/s²], the model's own (models/scene.xml)."""
-        self._feet = {}
-        for foot in feet:
-            site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, foot)
-            self._feet[foot] = (
+        self._sensors: dict[str, tuple[int, int, int, int]] = {}
+        """End-effector -> (site, force sensor address, torque sensor address,
+        the sensor's body)."""
+        for name in end_effectors:
+            site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+            self._sensors[name] = (
                 site,
-                model.sensor(f"{foot}_force").adr[0],
-                model.sensor(f"{foot}_torque").adr[0],
+                model.sensor(f"{name}_force").adr[0],
+                model.sensor(f"{name}_torque").adr[0],
                 model.site_bodyid[site],
             )
+        self._feet = {foot: self._sensors[foot] for foot in feet}
         self.start_height = 0.0
         self.fall_reason: str | None = None
         self.fall_time = 0.0
@@ -110,24 +115,34 @@ class RobotMonitor:
         }
 
     def foot_wrenches(self) -> dict[str, FloatArray]:
-        """Ground wrench on each foot at its sole frame, world axes, from F/T data.
+        """Ground wrench on each foot at its sole frame, world axes, from F/T data."""
+        out = {}
+        for foot in self._feet:
+            wrench = np.empty(6)
+            self.external_wrench(foot, wrench)
+            out[foot] = frozen_copy(wrench)
+        return out
+
+    def external_wrench(self, name: str, out: FloatArray) -> None:
+        """Write into ``out`` (6,) the wrench the environment exerts on the
+        end-effector ``name`` (its link and what hangs below it: a foot, a gripper
+        with its fingers), at its frame, world axes [N, N·m], from its F/T sensor.
 
         MuJoCo's force/torque sensor gives the wrench the parent link exerts on the
-        foot's subtree, in the site frame. In statics the ground wrench on the foot
-        is minus that, minus the foot's own weight (moment taken at the sole).
+        sensor body's subtree, in the site frame. In statics the wrench of
+        everything else on the subtree is minus that, minus the subtree's own
+        weight (0, 0, −w) at its CoM c, whose moment about the site p is
+        (c − p) × (0, 0, −w) = w (−(c_y − p_y), c_x − p_x, 0). The subtree's
+        inertial forces are not removed (its links weigh 1–2 kg).
         """
         m, d = self.model, self.data
-        out = {}
-        for foot, (site, fadr, tadr, body) in self._feet.items():
-            rot = d.site_xmat[site].reshape(3, 3)
-            force = -rot @ d.sensordata[fadr : fadr + 3]
-            moment = -rot @ d.sensordata[tadr : tadr + 3]
-            # Remove the foot's weight (0, 0, -w) acting at its CoM c: moment
-            # about the sole p is (c - p) x (0, 0, -w) = w (-(c_y - p_y), c_x - p_x, 0).
-            weight = m.body_subtreemass[body] * self.gravity
-            lever = d.subtree_com[body] - d.site_xpos[site]
-            force[2] += weight
-            moment[0] -= weight * lever[1]
-            moment[1] += weight * lever[0]
-            out[foot] = frozen_copy(np.concatenate([force, moment]))
-        return out
+        site, fadr, tadr, body = self._sensors[name]
+        rot = d.site_xmat[site].reshape(3, 3)
+        np.dot(rot, d.sensordata[fadr : fadr + 3], out=out[:3])
+        np.dot(rot, d.sensordata[tadr : tadr + 3], out=out[3:])
+        np.negative(out, out=out)
+        weight = m.body_subtreemass[body] * self.gravity
+        lever = d.subtree_com[body] - d.site_xpos[site]
+        out[2] += weight
+        out[3] += weight * lever[1]
+        out[4] -= weight * lever[0]

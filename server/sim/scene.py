@@ -10,7 +10,7 @@ import numpy as np
 from server.control.balance_controller import BalanceController, EndEffector
 from server.core.errors import CommandError
 from server.robot.dynamics import RobotDynamics
-from server.robot.model_loading import RobotModels, start_configuration
+from server.robot.model_loading import RobotModels, is_passive, start_configuration
 from server.robot.state_mapping import StateMap
 from server.scenarios.loading import Scenario
 from server.sim.external_forces import robot_body_names
@@ -56,6 +56,16 @@ class Scene:
         self.q = np.zeros(self.map.nq)
         self.v = np.zeros(self.map.nv)
         self.tau = np.zeros(self.map.n_joints)
+        self._passive = np.array(
+            [i for i, n in enumerate(self.map.joint_names) if is_passive(n)],
+            dtype=np.intp,
+        )
+        """Joints MuJoCo holds itself (the grippers): their motors get 0."""
+        self._passive_mj = [
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, n)
+            for n in self.map.joint_names
+            if is_passive(n)
+        ]
         self.warnings = self.data.warning.number  # a live view, zeroed on reset
 
     def _index_geoms(self) -> None:
@@ -105,6 +115,9 @@ class Scene:
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         self.map.write_mj(self.q0, None, d.qpos, d.qvel)
+        # the passive joints' springs hold the start pose (the grippers as posed)
+        for j in self._passive_mj:
+            m.qpos_spring[m.jnt_qposadr[j]] = d.qpos[m.jnt_qposadr[j]]
         mujoco.mj_forward(m, d)
         self.attachments.reset(d)
 
@@ -115,7 +128,8 @@ class Scene:
         self.map.v_pin(d.qpos, d.qvel, self.v)
 
     def write_torques(self) -> None:
-        """``tau`` into MuJoCo's actuator controls."""
+        """``tau`` into MuJoCo's actuator controls (0 for the passive joints)."""
+        self.tau[self._passive] = 0.0
         self.map.ctrl_from_tau(self.tau, self.data.ctrl)
 
     def describe(self, version: int) -> SceneDescription:

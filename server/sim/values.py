@@ -38,7 +38,14 @@ Severity = Literal["warning", "danger"]
 class Alert:
     """One thing about to give way, for the status panel and ``GET /api/state``."""
 
-    kind: Literal["joint_limit", "qp_relaxed", "unknown_force", "foot_slip", "hand_lag"]
+    kind: Literal[
+        "joint_limit",
+        "qp_relaxed",
+        "unknown_force",
+        "foot_slip",
+        "hand_lag",
+        "limb_yield",
+    ]
     message: str
     """In words a student understands, with the figures."""
     since: float

@@ -15,6 +15,7 @@ import pinocchio as pin
 import piqp
 import pytest
 
+from server.control.interaction_compliance import SENSOR_TIME_CONSTANT, SHARE_RATE
 from server.control.torque_mapping import PROJECTOR_PERIOD
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
 from server.core.constants import STANDARD_GRAVITY
@@ -27,27 +28,46 @@ WRENCH_TOLERANCE = 1e-9  # [N, N·m]
 QP_TOLERANCE = 1e-4  # [N, N·m] two interior-point solves at eps_abs 1e-8 on ~1e3 N
 
 
-def plain_tick(ctrl, q: np.ndarray, v: np.ndarray) -> dict[str, np.ndarray]:
-    """F_int, F_c, w_des and τ of one tick from the equations (after compute)."""
+def plain_tick(
+    ctrl, q: np.ndarray, v: np.ndarray, before: dict
+) -> dict[str, np.ndarray]:
+    """F_int, F_c, w_des and τ of one tick from the equations (after compute);
+    ``before``: the compliances' yield offsets and F/T filters before the tick,
+    and each end-effector's F/T reading of the tick."""
     g, dyn = ctrl.gains, ctrl.dyn
     com, com_vel = dyn.com.copy(), dyn.com_velocity.copy()
     f_int = []
     w_int_at_com = np.zeros(6)
+    dt = ctrl.compliances.dt
+    alpha = dt / (SENSOR_TIME_CONSTANT + dt)
+    beta = g.measured_interaction
+    step = SHARE_RATE * dt
     for name in ctrl.interacting:
         ee = ctrl.ee[name]
+        target = ee.target_position + before["offsets"].get(name, np.zeros(3))
         p = dyn.frame_position(name)
         twist = dyn.frame_jacobian(name) @ v
         rot_err = pin.log3(ee.target_rotation @ dyn.frame_rotation(name).T)
         f_cmd = np.concatenate(
             [
-                g.hand_stiffness * (ee.target_position - p)
-                - g.hand_damping * twist[:3],
+                g.hand_stiffness * (target - p) - g.hand_damping * twist[:3],
                 g.hand_rot_stiffness * rot_err - g.hand_rot_damping * twist[3:],
             ]
         )
-        f = -f_cmd  # on the robot
+        f = -f_cmd  # on the robot, for eq. (7)
         f_int.append(f)
-        w_int_at_com += np.concatenate([f[:3], f[3:] + np.cross(p - com, f[:3])])
+        # the law's: (1 − b)(−F_cmd) + b (filtered F/T reading), b moving
+        # towards β while the limb gives way and touches nothing, else to 0
+        yielding = name in before["offsets"] and name not in ctrl.compliances.touching
+        goal = beta if yielding else 0.0
+        b = before["shares"].get(name, goal)
+        b += np.clip(goal - b, -step, step)
+        reading = before["readings"][name]
+        last = before["filtered"].get(name, reading)
+        f_law = (1 - b) * f + b * (last + alpha * (reading - last))
+        w_int_at_com += np.concatenate(
+            [f_law[:3], f_law[3:] + np.cross(p - com, f_law[:3])]
+        )
     pot = ctrl.potential
     _, grad, feasible = pot.evaluate(com[:2])
     assert feasible and ctrl.mode == "giwc" and ctrl.switch is None
@@ -87,6 +107,10 @@ def sim(request) -> Simulation:
     spec = load_scenario("contact_switching")
     sim = Simulation(load_models(spec.variant, spec.objects), 0.0, spec)
     ctrl = sim.balance_controller
+    # the measured-wrench law and the yield on, so that the oracle covers them
+    sim.configure_controller(
+        None, {"measured_interaction": 1.0, "arm_yield_force": 100.0}
+    )
     if request.param == "2 contacts":
         sim.step(2000)  # the right hand moving to the wall: compliance forces
     else:
@@ -102,11 +126,23 @@ def test_tick_matches_the_equations(sim: Simulation) -> None:
     sim.map.q_pin(sim.data.qpos, q)
     sim.map.v_pin(sim.data.qpos, sim.data.qvel, v)
     ctrl.torque_map.ticks_since_projector = PROJECTOR_PERIOD  # P of this state
+    comp = ctrl.compliances
+    readings = {}
+    for name in ctrl.interacting:
+        readings[name] = np.zeros(6)
+        sim.monitor.external_wrench(name, readings[name])
+    before = {
+        "offsets": {n: o.copy() for n, o in comp.offsets.items()},
+        "filtered": {n: f.copy() for n, f in comp.filtered.items()},
+        "readings": readings,
+        "shares": dict(comp.shares),
+    }
     tau = ctrl.compute(q, v).copy()
     assert ctrl.info()["qp_status"] == "ok"
-    plain = plain_tick(ctrl, q, v)
+    plain = plain_tick(ctrl, q, v, before)
     k = len(ctrl.interacting)
     assert k >= 1
+    assert ctrl.gains.measured_interaction > 0 and comp.sensor is not None
     assert (
         np.abs(ctrl.compliances.wrenches[:k] - plain["f_int"]).max() < WRENCH_TOLERANCE
     )
