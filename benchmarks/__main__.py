@@ -6,7 +6,8 @@ Rows: the controller tick (median, p99; dynamics / potential / QP / glue) with 2
 and 10 websocket viewers (benchmarks/bench_viewers.py); the GIWC per contact
 configuration by the controller's route, the project's exact route and the naive
 exact route (benchmarks/bench_giwc.py); ``POST /api/analysis/equilibrium`` latency;
-the API round-trip latency under load (benchmarks/bench_load.py). The machine (CPU
+the API round-trip latency under load (benchmarks/bench_load.py); suspended idle
+labs: their CPU, memory and wake time (benchmarks/bench_idle.py). The machine (CPU
 model, cores, load average before and after) is printed with the table.
 
     python -m benchmarks [--quick | --long] [--only controller viewers ...]
@@ -33,7 +34,7 @@ import numpy as np
 
 from benchmarks.timing import TABLE_HEADER, ms_row, text_row
 
-SECTIONS = ("controller", "viewers", "giwc", "equilibrium", "load")
+SECTIONS = ("controller", "viewers", "giwc", "equilibrium", "load", "idle")
 VIEWER_COUNTS = (1, 5, 10)
 EQUILIBRIUM_REQUESTS = 60
 """Sequential ``POST /api/analysis/equilibrium`` requests timed."""
@@ -148,12 +149,26 @@ def load_rows(args: argparse.Namespace) -> list[str]:
     return rows
 
 
+def idle_rows(args: argparse.Namespace) -> list[str]:
+    """Suspended labs (benchmarks/bench_idle.py): CPU, RSS, wake latency."""
+    from benchmarks.bench_idle import measure_idle, summary
+
+    r = measure_idle(3, 10.0 if args.quick else 60.0 if args.long else 20.0)
+    names = ("idle lab: CPU", "idle lab: awake for comparison", "idle lab: RSS")
+    names += ("idle lab: wake",)
+    return [
+        text_row(name, "", "", line)
+        for name, line in zip(names, summary(r), strict=True)
+    ]
+
+
 ROWS = {
     "controller": controller_rows,
     "viewers": viewer_rows,
     "giwc": giwc_rows,
     "equilibrium": equilibrium_rows,
     "load": load_rows,
+    "idle": idle_rows,
 }
 
 

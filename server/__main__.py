@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 from server.core.access_token import validate_token
 from server.core.errors import BalanceLabError
+from server.core.idle import DEFAULT_IDLE_SUSPEND
 from server.core.log_limits import limit_client_caused_logs
 from server.robot.config import load_robot_config
 from server.scenarios.loading import DEFAULT_SCENARIO, scenario_names
@@ -60,6 +61,7 @@ def parse_args(argv: list[str] | None = None) -> LabConfig:
         sim_process=not args.in_process,
         allowed_hosts=tuple(args.allowed_host),
         allowed_origins=tuple(args.allowed_origin),
+        idle_suspend=args.idle_suspend,
     )
 
 
@@ -157,6 +159,17 @@ def _add_classroom_arguments(parser: argparse.ArgumentParser) -> None:
         help="URL prefix a reverse proxy serves the API under, e.g. /s01",
     )
     parser.add_argument(
+        "--idle-suspend",
+        type=float,
+        default=DEFAULT_IDLE_SUSPEND,
+        metavar="SECONDS",
+        help=(
+            "suspend the simulation after this many seconds without a viewer or an "
+            "API request (GET /api/health does not count); the next one resumes "
+            f"it where it stopped; 0 = never (default {DEFAULT_IDLE_SUSPEND:g})"
+        ),
+    )
+    parser.add_argument(
         "--view-url",
         default=None,
         metavar="URL",
@@ -205,6 +218,11 @@ def _validate(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None
         parser.error(f"--{exc}".replace("realtime_factor", "realtime-factor", 1))
     if args.auto_reset is not None and not (0 <= args.auto_reset <= 3600):
         parser.error("--auto-reset must be a delay in [0, 3600] s")
+    if not (args.idle_suspend == 0 or 1 <= args.idle_suspend <= 86400):
+        parser.error(
+            f"--idle-suspend must be 0 (never) or a delay in [1, 86400] s, "
+            f"got {args.idle_suspend:g}"
+        )
     args.token = _read_token(parser, args)
     _validate_origins(parser, args.allowed_origin)
 

@@ -24,6 +24,7 @@ from fastapi_offline import FastAPIOffline
 from server.api.analysis import make_pool
 from server.api.analysis import router as analysis_router
 from server.api.body_limit import MAX_BODY_BYTES, BodySizeLimit
+from server.api.idle_use import IdleUse
 from server.api.models import (
     ControllerSettings,
     EmptyBody,
@@ -47,6 +48,7 @@ from server.core.errors import (
     SimulationUnavailable,
 )
 from server.core.hosts import WILDCARD_HOSTS
+from server.core.idle import IdleSuspend
 from server.core.paths import WEB_DIR
 from server.scenarios.lessons import lessons_html
 from server.scenarios.loading import load_scenario, scenario_names
@@ -82,6 +84,7 @@ def create_app(
     view_url: str | None = None,
     host: str = "127.0.0.1",
     extra_hosts: Sequence[str] = (),
+    idle: IdleSuspend | None = None,
 ) -> FastAPI:
     """The FastAPI app bound to one running simulation.
 
@@ -90,6 +93,8 @@ def create_app(
     behind a reverse proxy); None = this host at ``viser_port``.
     ``host``, ``extra_hosts``: the bind host and the ``--allowed-host`` names, the
     Host headers accepted besides loopback (server/api/request_guard.py).
+    ``idle``: the lab's idle suspension (server/core/idle.py); requests but
+    ``GET /api/health`` count as use; None = the lab never suspends.
     """
     # the docs' Swagger UI and ReDoc from the package, not a CDN: a lecture hall
     # without internet still gets /docs (and behind a proxy, under its prefix)
@@ -119,7 +124,7 @@ def create_app(
 
     _add_error_handlers(app)
     cache = ContactsCache(sim)
-    app.include_router(_simulation_router(sim, cache))
+    app.include_router(_simulation_router(sim, cache, idle))
     app.include_router(_controller_router(sim, cache))
     app.include_router(_scenario_router(sim, cache))
     app.include_router(analysis_router)
@@ -130,6 +135,8 @@ def create_app(
     app.add_middleware(BodySizeLimit, limit=MAX_BODY_BYTES)
     app.add_middleware(SimpleRequestGuard)
     app.add_middleware(TokenMiddleware, get_token=lambda: token)
+    if idle is not None:  # after the Host check: a refused request is no use
+        app.add_middleware(IdleUse, idle=idle)
     app.add_middleware(
         HostGuard,
         names=allowed_hosts(host, extra_hosts),
@@ -184,7 +191,25 @@ def _errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     ]
 
 
-def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter:
+def idle_json(idle: IdleSuspend | None) -> dict[str, Any]:
+    """The idle suspension's part of ``/api/state`` and ``/api/health``."""
+    if idle is None:
+        return {
+            "suspended": False,
+            "suspended_reason": None,
+            "idle": {"idle_suspend_after": None},
+        }
+    status = idle.status()
+    return {
+        "suspended": status.pop("suspended"),
+        "suspended_reason": status.pop("suspended_reason"),
+        "idle": status,
+    }
+
+
+def _simulation_router(
+    sim: SimulationHandle, cache: ContactsCache, idle: IdleSuspend | None = None
+) -> APIRouter:
     router = APIRouter(prefix="/api", tags=["simulation"])
 
     submit = _submitter(sim, cache)
@@ -194,18 +219,24 @@ def _simulation_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
         return snapshot_json(sim.snapshot, sim.running)
 
     @router.get("/health", response_model=None)
-    def health() -> dict[str, str] | JSONResponse:
+    def health() -> dict[str, Any] | JSONResponse:
         """Liveness: ``{"status": "ok"}`` while the simulation runs, else 503
         ``{"status": "stopped"}`` (e.g. its process is being restarted), so a
-        container health check or a load balancer sees it."""
+        container health check or a load balancer sees it. ``suspended``: the
+        lab sleeps for lack of use (ok all the same); this request does not
+        count as use, so it never wakes the lab. ``time``: simulated time [s]
+        (it stands still while the lab is suspended or paused)."""
+        answer = {"time": sim.snapshot.time, **idle_json(idle)}
         if sim.running:
-            return {"status": "ok"}
-        return JSONResponse(status_code=503, content={"status": "stopped"})
+            return {"status": "ok", **answer}
+        return JSONResponse(status_code=503, content={"status": "stopped", **answer})
 
     @router.get("/state")
     def state() -> dict[str, Any]:
-        """The newest simulation state."""
-        return snapshot_json(sim.snapshot, sim.running)
+        """The newest simulation state. A request counts as use: it wakes a
+        suspended lab first, so the answer says ``suspended: false`` and
+        ``idle.last_wake`` tells what woke it after how long."""
+        return {**snapshot_json(sim.snapshot, sim.running), **idle_json(idle)}
 
     @router.post("/reset")
     def reset(body: EmptyBody | None = Body(default=None)) -> dict[str, Any]:

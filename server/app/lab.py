@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from server.api.routes import create_app
 from server.core.access_token import validate_token
+from server.core.idle import IdleSuspend
 from server.sim.handle import SimulationHandle
 from server.sim.process import SimulationProcess
 from server.view.origin_check import OriginPolicy, normalise_allowed_origin, start_viser
@@ -57,6 +58,10 @@ class LabConfig:
     (server/view/origin_check.py): host names (``lab.example.org``) or full origins
     (``https://lab.example.org``), e.g. a reverse proxy's."""
 
+    idle_suspend: float = 0.0
+    """Suspend the lab after this many seconds without a viewer or an API request
+    (server/core/idle.py); 0 = never (the command line's default is 300)."""
+
     def __post_init__(self) -> None:
         if self.token is not None:
             validate_token(self.token)
@@ -76,6 +81,7 @@ class BalanceLab:
             OriginPolicy(config.host, config.allowed_origins),
         )
         self.view = SceneView(self.viser, self.sim, token=config.token)
+        self.idle = self._idle(config)
         self.app = create_app(
             self.sim,
             viser_port=config.viser_port,
@@ -83,11 +89,35 @@ class BalanceLab:
             view_url=config.view_url,
             host=config.host,
             extra_hosts=config.allowed_hosts,
+            idle=self.idle,
         )
+
+    def _idle(self, config: LabConfig) -> IdleSuspend | None:
+        """The idle suspension, woken by viewers and requests (None: never)."""
+        if not config.idle_suspend > 0:
+            return None
+        idle = IdleSuspend(
+            config.idle_suspend,
+            self._suspend,
+            self._resume,
+            lambda: len(self.viser.get_clients()),
+        )
+        self.viser.on_client_connect(lambda _: idle.use("a viewer connecting"))
+        return idle
+
+    def _suspend(self) -> None:
+        self.view.suspend()
+        self.sim.suspend()
+
+    def _resume(self, what: str, slept: float) -> None:
+        self.sim.resume()
+        self.view.resume(wake_note(slept, self.sim.snapshot.time))
 
     def start(self) -> None:
         self.sim.start()
         self.view.start()
+        if self.idle is not None:
+            self.idle.start()
         log.info(
             "Balance lab up: 3-D view http://%s:%d  API http://%s:%d/docs (%s)",
             self.config.host,
@@ -100,10 +130,23 @@ class BalanceLab:
         )
 
     def stop(self) -> None:
+        if self.idle is not None:
+            self.idle.stop()
         self.view.stop()
         self.sim.stop()
         self.viser.stop()
         log.info("Balance lab stopped")
+
+
+def wake_note(slept: float, sim_time: float) -> str:
+    """What the status panel tells a viewer arriving at a lab that slept."""
+    minutes = slept / 60.0
+    took = f"{minutes:.0f} min" if minutes >= 1.5 else f"{slept:.0f} s"
+    return (
+        f"Welcome back: this lab slept for {took} while nobody used it, to save "
+        f"the computer's power. It woke up when you came; the robot goes on "
+        f"exactly where it stopped (simulated time {sim_time:.1f} s)."
+    )
 
 
 def _simulation(config: LabConfig) -> SimulationHandle:

@@ -47,4 +47,17 @@ class SimulationHandle(Protocol):
 
     def start(self) -> None: ...
 
+    @property
+    def suspended(self) -> bool:
+        """The loop is suspended (an idle lab): it neither steps nor publishes."""
+        ...
+
+    def suspend(self) -> None:
+        """Stop stepping and publishing, keeping the state (server/core/idle.py)."""
+        ...
+
+    def resume(self) -> None:
+        """Go on from the state :meth:`suspend` kept."""
+        ...
+
     def stop(self, timeout: float = 5.0) -> None: ...

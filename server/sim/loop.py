@@ -58,6 +58,9 @@ PUBLISH_PERIOD = 0.005
 30 Hz, API clients poll at most ~50 Hz). A snapshot costs ~60 µs, ~185 µs with the
 candidate potentials of a three-contact stance (measured): at every tick it was as
 much as the controller itself. Commands still publish the state they made at once."""
+SUSPENDED_POLL = 0.25
+"""A suspended loop (an idle lab, server/core/idle.py) wakes this often [s] to run
+commands that came in anyway; :meth:`Simulation.resume` wakes it at once."""
 
 
 def _check_settings(realtime_factor: float, auto_reset: float | None) -> None:
@@ -92,6 +95,10 @@ class Simulation:
         self._thread: threading.Thread | None = None
         self.pacer = Pacer(realtime_factor)
         self.paused = False
+        self.suspended = False
+        """The loop neither steps nor publishes (an idle lab): see :meth:`suspend`."""
+        self._awake = threading.Event()
+        self._awake.set()
         self._last_publish = 0.0
         self.scene_version = 0
         """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
@@ -163,6 +170,7 @@ class Simulation:
 
     def stop(self, timeout: float = 3.0) -> None:
         self._stop.set()
+        self._awake.set()
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
@@ -170,6 +178,17 @@ class Simulation:
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    def suspend(self) -> None:
+        """Stop stepping and publishing until :meth:`resume` (an idle lab): the
+        state stays exactly as it is; simulated time stands still."""
+        self.suspended = True
+        self._awake.clear()
+
+    def resume(self) -> None:
+        """Go on from the state :meth:`suspend` left, paced from now."""
+        self.suspended = False
+        self._awake.set()
 
     def submit(self, command: Callable[[Simulation], T], timeout: float = 5.0) -> T:
         """Run ``command(sim)`` in the simulation thread; return its result.
@@ -322,6 +341,11 @@ class Simulation:
 
     def _iteration(self) -> None:
         """Commands, then a tick (unless paused), then pacing."""
+        if self.suspended:  # idle: wake for commands now and then, else sleep
+            self._awake.wait(SUSPENDED_POLL)
+            self._drain_commands()
+            self._reanchor()  # the wall clock ran on: pace from here
+            return
         self._drain_commands()
         if self.paused:
             self.pacer.measure(self.data.time)

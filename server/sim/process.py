@@ -32,6 +32,9 @@ Pinocchio: what it draws comes from the child as data
   new one starts, fail at once with :class:`~server.core.errors.SimulationUnavailable`
   (HTTP 503); the child drops a command whose caller has stopped waiting, so a
   retried request never runs twice.
+* ``suspend()`` / ``resume()`` (an idle lab, server/core/idle.py) stop and restart
+  the child's loop and its forwarding; the watchdog does not count the silence of
+  a suspended child. A child restarted meanwhile starts suspended.
 * The child ignores SIGINT and SIGTERM (a terminal or a service manager signals
   the whole process group): the parent stops it, and it exits by itself when the
   parent's end of the pipe closes, however the parent died.
@@ -117,6 +120,7 @@ class SimulationProcess:
         self._view: ControllerView | None = None
         self._scene: SceneDescription | None = None
         self._child_running = False
+        self._suspended = False
         self._last_running = self._last_message = time.monotonic()
         """When the child last reported its simulation thread running."""
         with self._life:
@@ -184,6 +188,22 @@ class SimulationProcess:
         self._started = True
         self._send(("start",))
 
+    @property
+    def suspended(self) -> bool:
+        """The child neither steps nor publishes (:meth:`suspend`)."""
+        return self._suspended
+
+    def suspend(self) -> None:
+        """Stop the child's loop and its state forwarding until :meth:`resume`."""
+        self._suspended = True
+        self._send(("suspend",))
+
+    def resume(self) -> None:
+        """Let the child go on from where it stopped."""
+        self._last_running = self._last_message = time.monotonic()
+        self._suspended = False
+        self._send(("resume",))
+
     def stop(self, timeout: float = 5.0) -> None:
         self._stopping = True  # a restart under way gives up (see _spawn)
         with self._life:
@@ -242,6 +262,8 @@ class SimulationProcess:
         self._await_first(proc, first)
         if self._started:
             self._send(("start",))
+        if self._suspended:
+            self._send(("suspend",))
         self._last_running = self._last_message = self._spawned_at = time.monotonic()
         self._ready.set()
 
@@ -339,6 +361,8 @@ class SimulationProcess:
                 and now - self._last_running > STALL_LIMIT
             )
             silent = now - self._last_message > SILENCE_LIMIT
+            if self._suspended:  # a suspended child is silent on purpose
+                continue
             if self._started and self._ready.is_set() and (ended or silent):
                 log.error(
                     "the simulation thread has not run for %.1f s (%s): restarting it",

@@ -51,6 +51,9 @@ class _Child:
         self.conn, self.sim = conn, sim
         self.lock = threading.RLock()
         self.stop = threading.Event()
+        self.awake = threading.Event()
+        """Cleared while the simulation is suspended: nothing is forwarded."""
+        self.awake.set()
         self.sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
         self.scene_version = -1
         self.last_sent = 0.0
@@ -83,6 +86,7 @@ class _Child:
 
     def forwarder(self) -> None:
         while not self.stop.wait(FORWARD_PERIOD):
+            self.awake.wait()  # suspended: no snapshots, no heartbeats
             try:
                 self.forward()
             except (OSError, EOFError):  # the parent is gone
@@ -132,13 +136,26 @@ class _Child:
                 if message[0] == "start":
                     self.sim.start()
                     continue
+                if message[0] in ("suspend", "resume"):  # an idle lab
+                    self.suspend(message[0] == "suspend")
+                    continue
                 try:
                     self.run(*message[1:])
                 except (OSError, EOFError):
                     break
         finally:
             self.stop.set()
+            self.awake.set()
             self.sim.stop()
+
+    def suspend(self, suspended: bool) -> None:
+        """Suspend (or resume) the loop and the forwarding of its state."""
+        if suspended:
+            self.awake.clear()
+            self.sim.suspend()
+        else:
+            self.sim.resume()
+            self.awake.set()
 
 
 PROCESS_NAME = "lab-simulation"

@@ -24,6 +24,7 @@ only through its handle (server/sim/handle.py) and never imports MuJoCo.
 
 from __future__ import annotations
 
+import html
 import logging
 import threading
 import time
@@ -94,6 +95,8 @@ beside the docked panels (636 px wide at 1024×768)."""
 CAMERA_FOV = 0.85
 """Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
 Vec3 = tuple[float, float, float]
+WAKE_NOTE_SECONDS = 60.0
+"""How long the status panel says the lab had been asleep after it woke [s]."""
 SCENARIO_CAMERAS: dict[str, tuple[Vec3, Vec3]] = {
     "foot_push": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
     "contact_switching": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
@@ -128,6 +131,11 @@ class SceneView:
         self._scene_version = -1
         self._build_bodies()
         self._stop = threading.Event()
+        self._awake = threading.Event()
+        """Cleared while the lab is suspended (idle): nothing is streamed."""
+        self._awake.set()
+        self._wake_note: tuple[str, float] | None = None
+        """(what the status panel says about the last sleep, until when)."""
         self._thread: threading.Thread | None = None
         self.frames_sent = 0
         self.last_frame: Frame | None = None
@@ -326,8 +334,27 @@ class SceneView:
         )
         self._thread.start()
 
+    def suspend(self) -> None:
+        """Stop streaming and polling (an idle lab: no viewer is connected)."""
+        self._awake.clear()
+        self.panel.scenarios.awake.clear()
+
+    def resume(self, note: str | None = None) -> None:
+        """Stream again; ``note`` (plain text) shows in the status panel for
+        :data:`WAKE_NOTE_SECONDS`."""
+        if note:
+            self._wake_note = (note, time.monotonic() + WAKE_NOTE_SECONDS)
+        self.panel.scenarios.awake.set()
+        self._awake.set()
+
+    @property
+    def suspended(self) -> bool:
+        """The stream is suspended (:meth:`suspend`)."""
+        return not self._awake.is_set()
+
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        self._awake.set()
         self.drag.stop(timeout)
         self.panel.scenarios.stop(timeout)
         if self._thread is not None:
@@ -345,6 +372,10 @@ class SceneView:
         }
         next_frame = time.monotonic()
         while not self._stop.is_set():
+            if not self._awake.is_set():  # an idle lab: wait for a viewer
+                self._awake.wait()
+                next_frame = time.monotonic()
+                continue
             start = time.monotonic()
             rate = stream_rate(len(self.server.get_clients()))
             period = 1.0 / rate
@@ -400,6 +431,12 @@ class SceneView:
             if self.panel.gate.active
             else ""
         )
+        wake = self._wake_note
+        if wake is not None and time.monotonic() < wake[1]:
+            note += (
+                "<div style='color:#0969da;margin:0.2em 0'>"
+                f"{html.escape(wake[0])}</div>"
+            )
         self.status_html.content = status_html(snap, rows, note)
 
     def push_frame(self) -> None:

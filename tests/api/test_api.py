@@ -19,7 +19,7 @@ def get_state(lab: RunningLab) -> dict:
 
 def test_health(running_lab: RunningLab) -> None:
     response = httpx.get(f"{running_lab.api_url}/api/health")
-    assert response.status_code == 200 and response.json() == {"status": "ok"}
+    assert response.status_code == 200 and response.json()["status"] == "ok"
 
 
 def test_state_has_documented_fields(running_lab: RunningLab) -> None:

@@ -229,7 +229,7 @@ def test_a_dead_child_is_restarted_on_its_scenario(proc: SimulationProcess) -> N
     assert down.status_code == 503 and "retry" in down.json()["detail"]
     assert api.get("/api/health").status_code == 503
     assert wait_for(lambda: proc.restarts == restarts + 1 and proc.running, 60.0)
-    assert api.get("/api/health").json() == {"status": "ok"}
+    assert api.get("/api/health").json()["status"] == "ok"
     assert proc.pid != old and proc.snapshot.scenario == "table_push"
     t0 = proc.snapshot.time
     assert wait_for(lambda: proc.snapshot.time > t0 + 0.3)
@@ -281,7 +281,7 @@ def test_a_simulation_thread_that_ends_is_noticed_and_restarted() -> None:
         # then the parent kills the silent child and starts a new one
         assert wait_for(lambda: sim.restarts == restarts + 1 and sim.running, 60.0)
         assert sim.pid != pid and process_alive(sim.pid)
-        assert api.get("/api/health").json() == {"status": "ok"}
+        assert api.get("/api/health").json()["status"] == "ok"
         assert api.get("/api/state").json()["status"] == "standing"
     finally:
         sim.stop()

@@ -107,6 +107,9 @@ class ScenarioControls:
         self.last_contacts: dict[str, Any] | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self.awake = threading.Event()
+        """Cleared while the lab is suspended (idle): the poll waits."""
+        self.awake.set()
         self._thread: threading.Thread | None = None
         self._move: tuple[str, np.ndarray] | None = None
         self._move_text = ""
@@ -231,12 +234,14 @@ class ScenarioControls:
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        self.awake.set()
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
 
     def _run(self) -> None:
         while not self._stop.wait(1.0 / POLL_HZ):
+            self.awake.wait()  # an idle lab: no contact-state commands
             try:
                 self.panel.gate.refresh()
             except Exception:
