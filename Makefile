@@ -10,7 +10,7 @@ STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 ARGS ?=
 
-.PHONY: demo test bench lint chromium install install-test clean
+.PHONY: demo test bench lint chromium hub-proxy install install-test clean
 
 demo: $(STAMP)
 	$(PY) -m server $(ARGS)
@@ -18,7 +18,7 @@ demo: $(STAMP)
 # the suite on both cores of a CI machine (pytest-xdist; a file's tests stay on one
 # worker, so its lab fixtures are shared); WORKERS=0 runs it in this process
 WORKERS ?= 2
-test: $(TEST_STAMP) chromium
+test: $(TEST_STAMP) chromium hub-proxy
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -n $(WORKERS) --dist loadfile $(ARGS)
 
@@ -57,6 +57,16 @@ chromium:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing >/dev/null; }
+
+# JupyterHub's proxy, configurable-http-proxy (npm: Node comes with Debian's nodejs),
+# for tests/deploy/test_jupyterhub.py; installed only when it is missing.
+CHP_VERSION := 5.3.0
+hub-proxy:
+	@command -v configurable-http-proxy >/dev/null 2>&1 || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  command -v npm >/dev/null 2>&1 || { $$SUDO apt-get update -qq && \
+	    DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq nodejs npm >/dev/null; }; \
+	  $$SUDO npm install -g --silent configurable-http-proxy@$(CHP_VERSION); }
 
 clean:
 	rm -rf $(VENV) .pytest_cache test-artifacts *.egg-info

@@ -37,6 +37,9 @@ IDLE = 3.0
 """The measured labs' ``--idle-suspend`` [s]."""
 SETTLE = 3.0
 """Seconds after suspension (or start, for the awake lab) before measuring [s]."""
+QUIET = 0.01
+"""The window starts once the suspended labs' analysis workers (which import
+SciPy and the GIWC code at start, at a lower priority) use less than this [cores]."""
 MIB = 1024 * 1024
 
 
@@ -92,6 +95,15 @@ def measure_window(labs: list[LabProcess], seconds: float) -> list[dict[str, flo
     return out
 
 
+def _wait_for_quiet_workers(labs: list[LabProcess], timeout: float = 120.0) -> None:
+    """Wait until the labs' other processes (analysis workers) have started."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        rows = measure_window(labs, 2.0)
+        if max(r["cpu_other"] for r in rows) < QUIET:
+            return
+
+
 def wake_latency(lab: LabProcess, how: str) -> float:
     """Seconds from the waking use until simulated time moves again."""
     t0 = health(lab)["time"]
@@ -145,6 +157,7 @@ def measure_idle(n: int = 3, seconds: float = 20.0) -> dict[str, Any]:
         for lab in asleep:
             wait_for(lab, suspended=True)
         time.sleep(SETTLE)
+        _wait_for_quiet_workers(asleep)
         load0 = os.getloadavg()[0]
         rows = measure_window([*asleep, awake], seconds)
         still = all(health(lab)["suspended"] for lab in asleep)

@@ -167,10 +167,13 @@ class Proxy:
         stop_process(self.proc)
 
 
-def viser_stream(url: str, seconds: float) -> list[tuple[float, bytes]]:
+def viser_stream(
+    url: str, seconds: float, headers: dict[str, str] | None = None
+) -> list[tuple[float, bytes]]:
     """Every message a raw viser websocket client at ``url`` (ws://...) receives in
     ``seconds``, with the subprotocol a browser sends (``viser-v<version>``), each
-    with its arrival time since the connection opened [s]."""
+    with its arrival time since the connection opened [s]; ``headers``: extra
+    handshake headers (a hub's session cookie)."""
     import viser
     import websockets
 
@@ -182,6 +185,7 @@ def viser_stream(url: str, seconds: float) -> list[tuple[float, bytes]]:
             max_size=None,
             compression=None,
             open_timeout=30,
+            additional_headers=headers,
         ) as ws:
             await ws.send(hello())
             start = time.monotonic()
