@@ -44,8 +44,9 @@ singleuser:
   memory:
     # a lab's RSS: 593 MiB suspended (server 142 + simulation 330 + two analysis
     # workers 121: bench_idle), 515-550 MiB for server + simulation after a 300 s
-    # soak of every action (README Tests); the Jupyter server and JupyterLab add
-    # about 100-150 MiB; an equilibrium analysis may take more for a moment
+    # soak of every action (README Tests); the Jupyter server with JupyterLab
+    # and jupyter-server-proxy 92 MiB (measured idle); an equilibrium analysis
+    # may take more for a moment
     guarantee: 1G
     limit: 2G
   storage:

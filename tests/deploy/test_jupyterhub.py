@@ -186,3 +186,19 @@ def test_view_loads_in_chromium_through_the_hub(classroom: Class) -> None:
         page.get_by_text("STANDING").first.wait_for(timeout=120_000)  # websocket
         page.close()
     assert not failed, failed
+
+
+@pytest.mark.browser
+def test_jupyterlab_shows_the_balance_lab_launcher(classroom: Class) -> None:
+    """The student's JupyterLab (the hub's default URL here) shows the tile."""
+    hub = classroom.hub
+    with chromium_browser() as browser:
+        page = browser.new_page(viewport={"width": 1024, "height": 768})
+        page.goto(f"{hub.url}/hub/login?next={quote('/user/alice/lab')}")
+        page.fill("input[name=username]", "alice")
+        page.fill("input[name=password]", PASSWORD)
+        page.click("input[type=submit], button[type=submit]")
+        page.wait_for_url(f"{hub.url}/user/alice/lab*", timeout=90_000)
+        tile = page.locator(".jp-LauncherCard", has_text="Balance lab")
+        tile.first.wait_for(timeout=120_000)
+        page.close()
