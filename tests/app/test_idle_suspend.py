@@ -166,3 +166,17 @@ def test_idle_suspend_out_of_range_is_refused():
         )
         assert result.returncode == 2, (bad, result.stderr[-500:])
         assert "0 (never) or a delay in [1, 86400] s" in result.stderr
+
+
+def test_in_process_simulation_suspends_and_resumes_too():
+    """--in-process: the loop in the server's own process suspends the same way."""
+    with LabProcess("--in-process", "--idle-suspend", str(IDLE)) as lab:
+        asleep = wait_suspended(lab)
+        time.sleep(1.0)
+        assert health(lab)["time"] == asleep["time"]
+        state = httpx.get(f"{lab.api_url}/api/state", timeout=10.0).json()
+        assert not state["suspended"]
+        assert asleep["time"] <= state["time"] < asleep["time"] + 0.5
+        later = health(lab)["time"]
+        time.sleep(1.0)
+        assert health(lab)["time"] > later
