@@ -57,6 +57,8 @@ OVERLAY_HZ = 15.0
 """Overlay refresh rate [Hz] (≈ 20 small messages per refresh and viewer)."""
 STATUS_HZ = 4.0
 """Status panel refresh rate [Hz]."""
+WAKE_NOTE_SECONDS = 60.0
+"""How long the status panel says the lab had been asleep after it woke [s]."""
 VIEWER_FRAME_BUDGET = 240.0
 """Viewer-frames per second the stream may send in all [1/s]. viser serializes and
 sends every frame to every viewer in this process, next to the simulation (one
@@ -95,8 +97,6 @@ beside the docked panels (636 px wide at 1024×768)."""
 CAMERA_FOV = 0.85
 """Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
 Vec3 = tuple[float, float, float]
-WAKE_NOTE_SECONDS = 60.0
-"""How long the status panel says the lab had been asleep after it woke [s]."""
 SCENARIO_CAMERAS: dict[str, tuple[Vec3, Vec3]] = {
     "foot_push": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
     "contact_switching": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
