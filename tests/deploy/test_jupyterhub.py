@@ -127,15 +127,16 @@ def _cookie_header(client: httpx.Client) -> str:
 
 
 def test_view_websocket_streams_through_the_hub(classroom: Class) -> None:
-    alice = classroom.students["alice"]
     base = classroom.hub.url.replace("http://", "ws://")
-    messages = viser_stream(
-        base + alice.view_path.rstrip("/"),
-        seconds=6.0,
-        headers={"Cookie": _cookie_header(alice.client)},
-    )
-    assert sum(len(m) for _, m in messages) > 100_000, len(messages)
-    assert len([t for t, _ in messages if t > 2.0]) >= 3  # the live stream
+    for student in classroom.students.values():
+        messages = viser_stream(
+            base + student.view_path.rstrip("/"),
+            seconds=5.0,
+            headers={"Cookie": _cookie_header(student.client)},
+        )
+        # the scene backlog, then the live stream
+        assert sum(len(m) for _, m in messages) > 100_000, len(messages)
+        assert len([t for t, _ in messages if t > 2.0]) >= 3, student.name
 
 
 def test_a_student_cannot_reach_another_students_lab(classroom: Class) -> None:
@@ -145,9 +146,11 @@ def test_a_student_cannot_reach_another_students_lab(classroom: Class) -> None:
         answer = alice.get(path)
         assert answer.status_code == 403, (path, answer.status_code)
         assert '"joints"' not in answer.text
+    bob_state = f"/user/bob/{LAB}/api/state"
+    before = bob.client.get(bob_state).json()["time"]
     refused = alice.post(f"/user/bob/{LAB}/api/reset", json={})
-    assert refused.status_code in (302, 403, 405) or refused.status_code >= 400
-    assert refused.status_code != 200
+    assert refused.status_code == 403, refused.status_code
+    assert bob.client.get(bob_state).json()["time"] >= before  # not reset
     # bob's websocket with alice's cookies: the hub refuses the handshake
     base = classroom.hub.url.replace("http://", "ws://")
     with pytest.raises(Exception, match="403|302|rejected|InvalidStatus"):
