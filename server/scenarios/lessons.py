@@ -131,7 +131,7 @@ EXERCISES: tuple[Lesson, ...] = (
    is pulled backwards): the blue CoM region and the level sets slide forward, and
    the CoM follows them (about 5 cm); TALOS holds it for minutes. Around −100 N the
    right elbow and wrist sit at their torque limits, the pull twists the feet on
-   the floor, and the robot falls after about 11 s. The status block lists
+   the floor, and the robot falls after about 14 s. The status block lists
    what gives way (*About to give way*) seconds before the fall.
 3. Shift-drag the torso gently sideways (40–60 N). The controller does not know
    this push (it only knows the forces its hand compliances feel), so the CoM
