@@ -215,10 +215,10 @@ controller's posture and joint damping (6 N·m·s/rad, computed from the last
 tick's velocity) on that inertia alternated ±1 N·m every tick (500 Hz chatter),
 which shook the wrist F/T reading by ±10 N. MuJoCo integrates joint damping
 implicitly, which is stable at any value."""
-PASSIVE_STIFFNESS = 5.0
+PASSIVE_STIFFNESS = 40.0
 """[N·m/rad] towards the start pose (the simulation sets the spring's rest angle
-at each reset)."""
-PASSIVE_DAMPING = 0.2
+at each reset): the controller's posture stiffness, which held them before."""
+PASSIVE_DAMPING = 0.5
 """[N·m·s/rad]"""
 
 

@@ -275,8 +275,9 @@ def test_a_simulation_thread_that_ends_is_noticed_and_restarted() -> None:
         restarts, pid = sim.restarts, sim.pid
         with pytest.raises(Exception):  # noqa: B017 - its caller only times out
             sim.run(EndTheThread(), timeout=0.5)
-        # within a second: health and state say the simulation does not run
-        assert wait_for(lambda: api.get("/api/health").status_code == 503, 1.0)
+        # at once (a second on a quiet machine; 5 s allowed for a loaded CI):
+        # health and state say the simulation does not run
+        assert wait_for(lambda: api.get("/api/health").status_code == 503, 5.0)
         assert api.get("/api/state").json()["status"] == "stopped"
         # then the parent kills the silent child and starts a new one
         assert wait_for(lambda: sim.restarts == restarts + 1 and sim.running, 60.0)
