@@ -84,3 +84,27 @@ def running_lab() -> Iterator[RunningLab]:
     lab.start()
     yield lab
     lab.stop()
+
+
+LONGEST_FIRST = (
+    "tests/view/test_screenshots.py",
+    "tests/view/test_demo_browser.py",
+    "tests/sim/test_holds.py",
+    "tests/app/test_load.py",
+    "tests/deploy/test_reverse_proxy.py",
+    "tests/control/test_balance_controller.py",
+    "tests/api/test_bounds.py",
+    "tests/deploy/test_jupyterhub.py",
+    "tests/sim/test_contact_choices.py",
+    "tests/sim/test_simulation_process.py",
+)
+"""Files that take a worker a minute or more (``--durations``), handed out first:
+with ``--dist loadfile`` the two workers take whole files in collection order, and
+one of these started last kept a single worker busy for minutes at the end."""
+
+
+def pytest_collection_modifyitems(
+    session: pytest.Session, config: pytest.Config, items: list[pytest.Item]
+) -> None:
+    rank = {path: k for k, path in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
