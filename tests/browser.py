@@ -91,3 +91,15 @@ def api(
         time.sleep(0.5)
     assert response.status_code == 200, f"{method} {path}: {response.text}"
     return response.json()
+
+
+def record_failures(page: Any) -> list[str]:
+    """A list that collects every failed request and every response ≥ 400 of
+    ``page`` (playwright), as "url: why"."""
+    failed: list[str] = []
+    page.on("requestfailed", lambda r: failed.append(f"{r.url}: {r.failure}"))
+    page.on(
+        "response",
+        lambda r: r.status >= 400 and failed.append(f"{r.url}: HTTP {r.status}"),
+    )
+    return failed

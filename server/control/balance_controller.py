@@ -175,7 +175,11 @@ class BalanceController(ContactConfiguration):
                 idx = limbs[name]
                 saturated = bool((np.abs(tau[idx]) >= at_limit[idx]).any())
                 self.compliances.yield_step(
-                    name, saturated, dyn.frame_position(name), max_force
+                    name,
+                    saturated,
+                    dyn.frame_position(name),
+                    self.ee[name].target_position,
+                    max_force,
                 )
         t4 = time.perf_counter()
         self._last = (result, h, feasible, (t0, t1, t2, t3, t4))

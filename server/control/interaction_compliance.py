@@ -101,8 +101,6 @@ class InteractionCompliances:
         """End-effectors touching the environment (set by the simulation)."""
         self.shares: dict[str, float] = {}
         """End-effector -> the share of its F/T reading in the law now."""
-        self._targets: dict[str, np.ndarray] = {}
-        """Each end-effector's own target in the last compute (before its yield)."""
 
     def reset(self) -> None:
         """Forget the filters and the yields (a reset or a new configuration)."""
@@ -111,7 +109,12 @@ class InteractionCompliances:
         self.shares.clear()
 
     def yield_step(
-        self, name: str, saturated: bool, position: np.ndarray, max_force: float
+        self,
+        name: str,
+        saturated: bool,
+        position: np.ndarray,
+        target: np.ndarray,
+        max_force: float,
     ) -> None:
         """One tick of the yield of ``name``'s target.
 
@@ -123,18 +126,15 @@ class InteractionCompliances:
         cannot hold. Once it is no longer saturated the target slides back, ten
         times slower; the yield ends when it is back (within 1 mm)."""
         offset = self.offsets.get(name)
-        target = self._targets.get(name)
-        free = saturated and name not in self.touching and target is not None
+        free = saturated and name not in self.touching
         if offset is None:
             stiffness = self._gain_floats[0]
             if not free or max_force <= 0 or stiffness <= 0:
                 return
-            assert target is not None
             if float(np.linalg.norm(position - target)) * stiffness <= max_force:
                 return
             offset = self.offsets[name] = np.zeros(3)
         if free:
-            assert target is not None
             offset += min(1.0, YIELD_RATE * self.dt) * (position - target - offset)
         else:
             offset *= 1.0 - min(1.0, RETURN_SHARE * YIELD_RATE * self.dt)
@@ -171,7 +171,6 @@ class InteractionCompliances:
         share_step = SHARE_RATE * self.dt
         shares, touching = self.shares, self.touching
         offsets, law = self.offsets, self.law_wrenches
-        self._targets.clear()
         rot_error = self._rot_error
         twists = dyn.twists
         wrenches = self.wrenches
@@ -184,7 +183,6 @@ class InteractionCompliances:
             offset = offsets.get(name)
             if offset is not None:
                 target = target + offset
-            self._targets[name] = ee.target_position
             tx, ty, tz = target.tolist()
             np.dot(ee.target_rotation, dyn.frame_rotation(name).T, out=rot_error)
             ex, ey, ez = pin.log3(rot_error).tolist()

@@ -108,7 +108,8 @@ class BalanceWatch:
             now, contacts, giwc, commanded, measured, soles, alerts
         )
         self._slip(now, contacts, soles, alerts)
-        for name, moved in (yields or {}).items():
+        yields = yields or {}
+        for name, moved in yields.items():
             if moved >= YIELD_NOTICE:
                 alerts.append(
                     Alert(
@@ -121,7 +122,7 @@ class BalanceWatch:
                     )
                 )
         for name, lag in (lags or {}).items():
-            if moved_by(yields, name) >= YIELD_NOTICE:
+            if yields.get(name, 0.0) >= YIELD_NOTICE:
                 continue  # the yield says it, in other words
             if lag >= LAG_NOTICE:
                 alerts.append(
@@ -299,11 +300,6 @@ def limb_of(joint: str) -> str:
         if joint.startswith(prefix + "_"):
             return word
     return joint
-
-
-def moved_by(yields: dict[str, float] | None, name: str) -> float:
-    """How far ``name``'s compliance has yielded [m] (0 if not)."""
-    return (yields or {}).get(name, 0.0)
 
 
 def joint_number(joint: str) -> str:

@@ -369,9 +369,12 @@ class Simulation:
         self.contacts.advance(self.step_count, self.dt)
         self.moves.advance(d.time)
         s.read_state()
-        if self.step_count % FALL_CHECK_PERIOD == 0:
-            # which interaction end-effectors touch the environment (their F/T
-            # reading then stays out of the balancing law)
+        if self.step_count % FALL_CHECK_PERIOD == 0 and (
+            (gains := self.balance_controller.gains).measured_interaction
+            or gains.arm_yield_force
+        ):
+            # which interaction end-effectors touch the environment (neither
+            # option acts on them); the scan is skipped while both are off
             self.balance_controller.compliances.touching = frozenset(
                 self.contacts.in_contact(self.step_count)
             )

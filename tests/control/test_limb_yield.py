@@ -49,38 +49,37 @@ def test_a_limb_that_gives_way_goes_limp_then_comes_back() -> None:
     comp = compliances()
     target = np.array([0.3, -0.4, 0.8])
     hand = np.array([0.1, -0.4, 0.9])  # 0.224 m × 600 N/m = 134 N > 100 N
-    comp._targets["right_hand"] = target
     ticks = 100
     for _ in range(ticks):
-        comp.yield_step("right_hand", True, hand, 100.0)
+        comp.yield_step("right_hand", True, hand, target, 100.0)
     # x_d + offset → hand, a first-order slide: 1 − (1 − rate dt)^ticks of the way
     share = 1.0 - (1.0 - YIELD_RATE * comp.dt) ** ticks
     np.testing.assert_allclose(comp.offsets["right_hand"], share * (hand - target))
     moved = comp.offsets["right_hand"].copy()
     for _ in range(ticks):  # no longer saturated: back, ten times slower
-        comp.yield_step("right_hand", False, hand, 100.0)
+        comp.yield_step("right_hand", False, hand, target, 100.0)
     back = (1.0 - RETURN_SHARE * YIELD_RATE * comp.dt) ** ticks
     np.testing.assert_allclose(comp.offsets["right_hand"], back * moved)
     for _ in range(10_000):  # ... until it is back: the yield ends
-        comp.yield_step("right_hand", False, hand, 100.0)
+        comp.yield_step("right_hand", False, hand, target, 100.0)
     assert "right_hand" not in comp.offsets
 
 
 def test_a_limb_that_holds_at_its_limit_keeps_its_target() -> None:
     """Saturated, but the spring asks for less than the bound: it holds."""
     comp = compliances()
-    comp._targets["right_hand"] = np.zeros(3)
     for _ in range(100):  # 0.15 m × 600 N/m = 90 N < 100 N
-        comp.yield_step("right_hand", True, np.array([0.15, 0.0, 0.0]), 100.0)
+        comp.yield_step(
+            "right_hand", True, np.array([0.15, 0.0, 0.0]), np.zeros(3), 100.0
+        )
     assert "right_hand" not in comp.offsets
 
 
 def test_a_limb_touching_a_surface_does_not_yield() -> None:
     comp = compliances()
-    comp._targets["left_hand"] = np.zeros(3)
     comp.touching = frozenset({"left_hand"})
     for _ in range(50):
-        comp.yield_step("left_hand", True, np.ones(3), 100.0)
+        comp.yield_step("left_hand", True, np.ones(3), np.zeros(3), 100.0)
     assert "left_hand" not in comp.offsets
 
 

@@ -17,7 +17,7 @@ from urllib.parse import quote
 import httpx
 import pytest
 
-from tests.browser import chromium_browser
+from tests.browser import chromium_browser, record_failures
 from tests.deploy.hub import PASSWORD, Hub, hub_proxy_binary
 from tests.deploy.processes import viser_stream
 
@@ -168,16 +168,11 @@ def test_a_student_cannot_reach_another_students_lab(classroom: Class) -> None:
 
 @pytest.mark.browser
 def test_view_loads_in_chromium_through_the_hub(classroom: Class) -> None:
-    failed: list[str] = []
     hub = classroom.hub
     view = classroom.students["bob"].view_path
     with chromium_browser() as browser:
         page = browser.new_page(viewport={"width": 800, "height": 600})
-        page.on("requestfailed", lambda r: failed.append(f"{r.url}: {r.failure}"))
-        page.on(
-            "response",
-            lambda r: r.status >= 400 and failed.append(f"{r.url}: HTTP {r.status}"),
-        )
+        failed = record_failures(page)
         # the hub's login form, then straight on to the 3-D view (?next=)
         login = f"{hub.url}/hub/login?next={quote(view)}"
         page.goto(login, wait_until="load", timeout=60_000)

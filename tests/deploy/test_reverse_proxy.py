@@ -22,7 +22,7 @@ import pytest
 from PIL import Image
 
 from benchmarks.lab_process import LabProcess
-from tests.browser import chromium_browser
+from tests.browser import chromium_browser, record_failures
 from tests.deploy.processes import Proxy, binary, viser_stream
 
 PROXIES = ("nginx", "caddy")
@@ -150,15 +150,10 @@ def test_view_renders_in_chromium_through_the_proxy(
 ) -> None:
     """The page loads (no request fails or gets an error status), its canvas is
     there, and the status shows the lab's state: it came over the websocket."""
-    failed: list[str] = []
     url = f"{deployment.proxy.url}/s01/view/"
     with chromium_browser() as browser:
         page = browser.new_page(viewport={"width": 640, "height": 400})
-        page.on("requestfailed", lambda r: failed.append(f"{r.url}: {r.failure}"))
-        page.on(
-            "response",
-            lambda r: r.status >= 400 and failed.append(f"{r.url}: HTTP {r.status}"),
-        )
+        failed = record_failures(page)
         page.goto(url, wait_until="load", timeout=90_000)
         page.locator("canvas").first.wait_for(state="attached", timeout=90_000)
         try:

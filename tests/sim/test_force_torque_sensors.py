@@ -33,15 +33,13 @@ def contact_wrench(sim, name: str) -> np.ndarray:
 def test_the_feet_read_the_ground_contact_forces() -> None:
     sim = scenario_sim("standing")
     sim.step(500)
-    reading = np.zeros(6)
+    feet = sim.monitor.foot_wrenches()
     for foot in sim.feet:
-        sim.monitor.external_wrench(foot, reading)
         truth = contact_wrench(sim, foot)
         assert truth[2] > 300.0  # each foot carries about half the robot
         # the weight of the foot is removed, moment included (≈ 0.33 N·m about y)
-        assert np.abs(reading[:3] - truth[:3]).max() < 0.5, (reading, truth)
-        assert np.abs(reading[3:] - truth[3:]).max() < 0.05, (reading, truth)
-        np.testing.assert_allclose(sim.monitor.foot_wrenches()[foot], reading)
+        assert np.abs(feet[foot][:3] - truth[:3]).max() < 0.5, (feet[foot], truth)
+        assert np.abs(feet[foot][3:] - truth[3:]).max() < 0.05, (feet[foot], truth)
 
 
 def test_a_hand_reads_the_force_applied_to_it() -> None:
