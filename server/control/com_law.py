@@ -89,7 +89,8 @@ def upright_wrench(
     rot_hip: FloatArray,
     omega_hip_base: FloatArray,
 ) -> tuple[float, float, float, float]:
-    """(f_z [N], moment (3) [N·m]): the CoM height and hip orientation impedances.
+    """(f_z [N], moment (3) [N·m]): the CoM height and hip orientation impedances
+    (roll and pitch with ``orientation_*``, yaw with the softer ``yaw_*``).
 
     ``rot_hip`` (3, 3) world-from-hip, ``omega_hip_base`` (3,) its angular velocity
     in the hip frame (Pinocchio's free-flyer convention); the rotation error is
@@ -101,7 +102,8 @@ def upright_wrench(
     ex, ey, ez = pin.log3(np.dot(rot_desired, rot_hip.T)).tolist()
     wx, wy, wz = np.dot(rot_hip, omega_hip_base).tolist()  # world axes
     ko, do = g.orientation_stiffness, g.orientation_damping
-    return (fz, ko * ex - do * wx, ko * ey - do * wy, ko * ez - do * wz)
+    mz = g.yaw_stiffness * ez - g.yaw_damping * wz
+    return (fz, ko * ex - do * wx, ko * ey - do * wy, mz)
 
 
 def gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:

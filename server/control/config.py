@@ -49,8 +49,16 @@ class BalanceGains:
     com_damping_z: float = 800.0
     """[N·s/m]"""
     orientation_stiffness: float = 600.0
-    """Hip orientation spring [N·m/rad]."""
+    """Hip orientation spring about the horizontal axes (roll, pitch) [N·m/rad]."""
     orientation_damping: float = 80.0
+    """[N·m·s/rad]"""
+    yaw_stiffness: float = 120.0
+    """Hip orientation spring about the vertical axis [N·m/rad]. Softer than roll
+    and pitch: what the soles can carry about z is small (a few tens of N·m once
+    the CoP nears a sole's edge), and a stiff yaw spring, meeting a pull that
+    turns the robot, asks them for hundreds and spins them round (README,
+    "Balance that lasts"). Turning on the spot does not tip the robot over."""
+    yaw_damping: float = 16.0
     """[N·m·s/rad]"""
     hand_stiffness: float = 600.0
     """Interaction end-effector translational stiffness [N/m]."""
@@ -68,19 +76,21 @@ class BalanceGains:
     """Joint damping added to all joints [N·m·s/rad]."""
     max_com_force_xy: float = 400.0
     """Saturation of the horizontal CoM force [N]."""
-    measured_interaction: float = 0.0
+    measured_interaction: float = 1.0
     """β in [0, 1]: for an interaction limb that gives way (``arm_yield_force``)
     and touches nothing, the wrench the balancing law (eq. 5, 9) uses is
     (1 − β)(−F_cmd) + β F_meas, F_meas its F/T reading (low-pass filtered); every
-    other keeps −F_cmd (server/control/interaction_compliance.py says why). 0
-    (default) is the paper; 1 is what really acts on a limb that gave way."""
-    arm_yield_force: float = 0.0
+    other keeps −F_cmd (server/control/interaction_compliance.py says why). 1
+    (default): what really acts on a limb that gave way; 0: the paper's −F_cmd
+    always. Limbs within their effort limits never give way, so until one does
+    the default is the paper's law."""
+    arm_yield_force: float = 100.0
     """[N] A free interaction limb whose joints sit at their effort limits while
     its spring asks for more than this gives way: its compliance's target follows
     the end-effector as long as it stays saturated (the limb goes limp instead
     of asking for torque it has not got, which would act on the whole body
-    through eq. 7). 100 N is above TALOS's arms (about 85–90 N backwards at one
-    hand). 0 (default): never yields (the paper)."""
+    through eq. 7). 100 N (default) is above TALOS's arms (about 85–90 N
+    backwards at one hand). 0: never yields (the paper)."""
 
     def updated(self, changes: dict[str, float]) -> BalanceGains:
         """A copy with ``changes`` applied; unknown names or bad values raise."""
@@ -118,9 +128,18 @@ class ContactParameters:
     """f_z,min [N] (50 N in the paper)."""
     max_normal_force: float | None = None
     """Upper load bound [N] (e.g. 100 N for a supporting hand), or none."""
+    sole_share: tuple[float, float] = (1.0, 1.0)
+    """Shares of the sole's half-length and half-width the controller uses (the
+    CoP is kept inside this rectangle; the rest is a safety margin)."""
 
 
-FOOT_CONTACT = ContactParameters(friction=0.7, min_normal_force=50.0)
+# A 10 % sole margin (1.05 cm of the half-length, 0.65 cm of the half-width): a
+# CoP asked for right at the heel's edge rocks the soft MuJoCo foot onto it, and a
+# foot on its edge carries little yaw moment: −100 N at once on one hand spun the
+# soles round and TALOS fell (README, "Balance that lasts").
+FOOT_CONTACT = ContactParameters(
+    friction=0.7, min_normal_force=50.0, sole_share=(0.9, 0.9)
+)
 # TALOS's arms (elbow 17.9 N·m, wrists 3-6.6 N·m) saturate well before the paper's
 # 100 N hand threshold: a supporting hand is capped at 60 N, with friction 0.5.
 HAND_CONTACT = ContactParameters(

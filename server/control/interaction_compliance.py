@@ -9,9 +9,10 @@ wrench ON the robot in eq. (5) and (9) is ``F_int = −F_cmd``, commanded, not m
 That holds while the limb can exert F_cmd. When its joints saturate (a hand pulled
 harder than its elbow can resist), the environment's real wrench is larger and the
 commanded one keeps growing with the spring's stretch; balancing on it tips the
-robot over. Two options (gains ``measured_interaction`` β and ``arm_yield_force``;
-both 0, the paper's controller, by default — measured, they trade one fall for
-another, README "Balance that lasts"):
+robot over. Two gains (``measured_interaction`` β, default 1, and
+``arm_yield_force``, default 100 N; both 0 is the paper's controller, which falls
+under −100 N on one hand — README "Balance that lasts") handle that case; a limb
+within its limits never gives way, so until one does the law is the paper's:
 
 * while a limb gives way (below) and touches nothing, the balancing law uses
   ``(1 − β)(−F_cmd) + β F_meas``, F_meas its F/T reading (the wrench of the

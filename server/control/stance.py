@@ -62,7 +62,12 @@ def contact_models(
                 name=name,
                 position=position,
                 rotation=rotation,
-                half_extents=end_effectors[name].half_extents,
+                half_extents=tuple(
+                    h * share
+                    for h, share in zip(
+                        end_effectors[name].half_extents, params.sole_share, strict=True
+                    )
+                ),
                 friction=params.friction,
                 min_normal_force=params.min_normal_force,
                 max_normal_force=params.max_normal_force,

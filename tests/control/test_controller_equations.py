@@ -82,8 +82,10 @@ def plain_tick(
                 g.com_stiffness_z * (ctrl.com_desired[2] - com[2])
                 - g.com_damping_z * com_vel[2]
             ],
-            g.orientation_stiffness * pin.log3(ctrl.rot_desired @ rot_hip.T)
-            - g.orientation_damping * (rot_hip @ v[3:6]),
+            np.array([g.orientation_stiffness] * 2 + [g.yaw_stiffness])
+            * pin.log3(ctrl.rot_desired @ rot_hip.T)
+            - np.array([g.orientation_damping] * 2 + [g.yaw_damping])
+            * (rot_hip @ v[3:6]),
         ]
     )
     w_des = f_c - w_int_at_com + np.array([0, 0, ctrl.mass * ctrl.gravity, 0, 0, 0])
