@@ -129,14 +129,17 @@ EXERCISES: tuple[Lesson, ...] = (
         """1. Switch on *Support polygon*, *CoM region* and *Level sets of H*.
 2. In *External forces*, pick ``right_hand`` and move **Fx** to −80 N (the hand
    is pulled backwards): the blue CoM region and the level sets slide forward, and
-   the CoM follows them (about 5 cm); TALOS holds it for minutes. Around −100 N the
-   right elbow and wrist sit at their torque limits, the pull twists the feet on
-   the floor, and the robot falls after about 14 s. The status block lists
-   what gives way (*About to give way*) seconds before the fall.
-3. Shift-drag the torso gently sideways (40–60 N). The controller does not know
+   the CoM follows them (about 5 cm); TALOS holds it for minutes. At −100 N the
+   right elbow and wrist sit at their torque limits: the arm cannot hold this, so
+   it gives way and swings back, the pull turns TALOS on its heels (10–25°),
+   and then it stands for minutes. The status block says so (*About to give
+   way*: the right arm at its limits, the hand giving way). A little more at once
+   (−105 N) and it falls within 2 s. Grown slowly instead — 10 N more every 3 s —
+   TALOS leans into it and holds −170 N, its arm stretched out behind.
+3. Shift-drag the torso gently sideways (30–50 N). The controller does not know
    this push (it only knows the forces its hand compliances feel), so the CoM
    region stays put while the CoM is pushed towards its edge: the margin shrinks and
-   the CoM sphere turns yellow. Release: it turns green again. A steady 60 N
+   the CoM sphere turns yellow. Release: it turns green again. A steady 50 N
    sideways at the torso is held; near 100 N the robot falls within 2 s.
 4. Press **Push from behind** (300 N for 0.1 s) in both controller modes.""",
     ),

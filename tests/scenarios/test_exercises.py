@@ -206,6 +206,76 @@ def test_standing_exercise_hand_pull_com_shift() -> None:
     assert shift == pytest.approx(follows / 100, abs=0.01)
 
 
+def foot_yaw_deg(sim: Simulation, foot: str) -> float:
+    rot = sim.dynamics.frame_rotation(foot)
+    return float(np.degrees(np.arctan2(rot[1, 0], rot[0, 0])))
+
+
+@pytest.mark.slow
+def test_standing_exercise_the_arm_gives_way() -> None:
+    """Step 2: −100 N at once: the arm gives way (reported), TALOS turns "10–25°"
+    on its heels (the right sole; runs differ in the details of the first second)
+    and stands; −105 N at once falls "within 2 s"."""
+    text = exercise_for("standing").text
+    pull = quoted(text, r"At −(\d+) N the\s+right elbow")[0]
+    least, most = quoted(text, r"on its heels \((\d+)–(\d+)°\)")
+    more, within = quoted(text, r"\(−(\d+) N\) and it falls within (\d+) s")
+    sim = scenario_sim("standing")
+    run_for(sim, 0.3)
+    yaw0 = foot_yaw_deg(sim, "right_foot")
+    sim.run(AddForce("right_hand", (-pull, 0.0, 0.0), source="gui:right_hand"))
+    said = set()
+    for _ in range(10):
+        run_for(sim, 1.0)
+        said |= {a.kind for a in sim.snapshot.health.alerts}
+    turned = abs(foot_yaw_deg(sim, "right_foot") - yaw0)
+    print(
+        f"standing, −{pull:.0f} N at once: {sim.snapshot.status}, turned {turned:.1f}°"
+    )
+    assert sim.snapshot.status == "standing"
+    assert {"joint_limit", "limb_yield"} <= said, said
+    assert least - 2.0 <= turned <= most + 2.0, turned
+
+    sim = scenario_sim("standing")
+    run_for(sim, 0.3)
+    start = sim.data.time
+    sim.run(AddForce("right_hand", (-more, 0.0, 0.0), source="gui:right_hand"))
+    while sim.data.time < start + within and sim.snapshot.status != "fallen":
+        sim.step(100)
+    print(
+        f"standing, −{more:.0f} N at once: {sim.snapshot.status} after "
+        f"{sim.data.time - start:.2f} s"
+    )
+    assert sim.snapshot.status == "fallen"
+
+
+@pytest.mark.slow
+def test_standing_exercise_grown_slowly() -> None:
+    """Step 2: "10 N more every 3 s" up to −170 N is held (a minute at the top
+    would add 30 s of test; 10 s at −170 N, 64 s in all)."""
+    text = exercise_for("standing").text
+    step, every = quoted(text, r"(\d+) N more every (\d+) s")
+    top = quoted(text, r"holds −(\d+) N, its arm")[0]
+    sim = scenario_sim("standing")
+    run_for(sim, 0.3)
+    force = 0.0
+    while force < top:
+        force = min(top, force + step)
+        sim.run(
+            AddForce(
+                "right_hand",
+                (-force, 0.0, 0.0),
+                source="gui:right_hand",
+                replaces=("gui:right_hand",),
+            )
+        )
+        run_for(sim, every)
+        assert sim.snapshot.status == "standing", (force, sim.data.time)
+    run_for(sim, 10.0)
+    print(f"standing, −{top:.0f} N in {step:.0f} N steps: {sim.snapshot.status}")
+    assert sim.snapshot.status == "standing"
+
+
 @pytest.mark.slow
 def test_foot_push_exercise_after_the_script() -> None:
     text = exercise_for("foot_push").text
@@ -238,7 +308,7 @@ def test_foot_push_exercise_after_the_script() -> None:
 
 @pytest.mark.slow
 def test_standing_exercise_sideways_push_limit() -> None:
-    """Step 3: "A steady 60 N sideways at the torso is held (tests/sim/test_holds.py,
+    """Step 3: "A steady 50 N sideways at the torso is held (tests/sim/test_holds.py,
     a minute); near 100 N the robot falls within 2 s"."""
     text = exercise_for("standing").text
     near, within = quoted(text, r"near (\d+) N the robot falls within (\d+) s")
