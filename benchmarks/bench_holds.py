@@ -7,11 +7,13 @@ what gives way (``health.alerts``, server/sim/balance_health.py).
 * steady hand forces, standing: the largest force held for ``--hold`` s, per
   direction, on one hand and split over both, in ``giwc`` and ``com_compliance``
   (bisection at ``--resolution`` N);
-* torso pushes at the link origin and at an offset point;
+* torso pushes at the link origin and at an offset point, and the hand pulls the
+  lessons name, for ``--case-hold`` simulated seconds;
 * every scenario left running ``--after`` s after its script ends;
 * contact_switching, then the left foot alone, then the right hand onto the wall.
 
-    python -m benchmarks bench_holds [--hold 60] [--quick] [--gains JSON]
+    python -m benchmarks bench_holds [--hold 60] [--case-hold 120] [--quick]
+                                     [--gains JSON]
 """
 
 from __future__ import annotations
@@ -133,7 +135,7 @@ def case_rows(args: argparse.Namespace) -> list[str]:
         sim.step(300)
         body = "right_hand" if "hand" in label else "torso"
         sim.add_force(body, force, point, source="bench", ramp=ramp)
-        rows.append(event_row(label, sim, args.hold))
+        rows.append(event_row(label, sim, args.case_hold))
     names = ["table_push"] if args.quick else scenario_names()
     for name in names:
         sim = new_sim(name)
@@ -146,15 +148,21 @@ def case_rows(args: argparse.Namespace) -> list[str]:
     sim.start_contact_switch(["left_foot"])
     run(sim, 40.0)
     sim.move_end_effector("right_hand", (0.13, -0.625, 0.80), 2.0)
+    until = 42.0 + args.case_hold  # the hand's move takes 2 s
     rows.append(
-        event_row("contact_switching → left foot → hand onto the wall", sim, 100.0)
+        event_row("contact_switching → left foot → hand onto the wall", sim, until)
     )
     return rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(prog="bench_holds", description=__doc__)
-    parser.add_argument("--hold", type=float, default=60.0, help="[s] per case")
+    parser.add_argument(
+        "--hold", type=float, default=60.0, help="[s] per hand force (the table)"
+    )
+    parser.add_argument(
+        "--case-hold", type=float, default=120.0, help="[s] per push case"
+    )
     parser.add_argument("--after", type=float, default=120.0, help="[s] after scripts")
     parser.add_argument("--top", type=float, default=200.0, help="[N] largest tried")
     parser.add_argument("--resolution", type=float, default=20.0, help="[N]")
