@@ -90,6 +90,7 @@ LONGEST_FIRST = (
     "tests/view/test_screenshots.py",
     "tests/view/test_demo_browser.py",
     "tests/sim/test_holds.py",
+    "tests/scenarios/test_exercises.py",
     "tests/app/test_load.py",
     "tests/deploy/test_reverse_proxy.py",
     "tests/control/test_balance_controller.py",

@@ -61,6 +61,9 @@ much as the controller itself. Commands still publish the state they made at onc
 SUSPENDED_POLL = 0.25
 """A suspended loop (an idle lab, server/core/idle.py) wakes this often [s] to run
 commands that came in anyway; :meth:`Simulation.resume` wakes it at once."""
+PARK_TIMEOUT = 1.0
+""":meth:`Simulation.suspend` waits at most this long [s] for the loop to stop (a
+command under way, e.g. a scenario load, may take that long)."""
 
 
 def _check_settings(realtime_factor: float, auto_reset: float | None) -> None:
@@ -99,6 +102,8 @@ class Simulation:
         """The loop neither steps nor publishes (an idle lab): see :meth:`suspend`."""
         self._awake = threading.Event()
         self._awake.set()
+        self._parked = threading.Event()
+        """Set by the loop thread once it sits in the suspended branch."""
         self._last_publish = 0.0
         self.scene_version = 0
         """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
@@ -185,9 +190,22 @@ class Simulation:
 
     def suspend(self) -> None:
         """Stop stepping and publishing until :meth:`resume` (an idle lab): the
-        state stays exactly as it is; simulated time stands still."""
+        state stays exactly as it is; simulated time stands still.
+
+        Called from another thread, it returns once the loop has stopped: a tick
+        under way when it is called still ends and publishes, and the state and
+        time read after this returns are the ones kept (measured: without the
+        wait, the time read right after advanced by one more tick)."""
+        self._parked.clear()
         self.suspended = True
         self._awake.clear()
+        thread = self._thread
+        if (
+            thread is not None
+            and thread.is_alive()
+            and thread is not threading.current_thread()
+        ):
+            self._parked.wait(PARK_TIMEOUT)
 
     def resume(self) -> None:
         """Go on from the state :meth:`suspend` left, paced from now."""
@@ -346,6 +364,7 @@ class Simulation:
     def _iteration(self) -> None:
         """Commands, then a tick (unless paused), then pacing."""
         if self.suspended:  # idle: wake for commands now and then, else sleep
+            self._parked.set()
             self._awake.wait(SUSPENDED_POLL)
             self._drain_commands()
             self._reanchor()  # the wall clock ran on: pace from here
