@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections import defaultdict
 
 import matplotlib
 
@@ -39,58 +40,52 @@ def main() -> None:
     ctrl, mon = sim.balance_controller, sim.monitor
     feet = ("left_foot", "right_foot")
     yaw0 = {f: yaw_deg(ctrl.dyn.frame_rotation(f)) for f in feet}
-    half_length = dict(zip(feet, (0.105, 0.105), strict=True))
+    at_limit = ctrl.effort_limits * (1.0 - 1e-9)  # as the controller counts them
+    hand_row = ctrl.interacting.index("right_hand")
     sim.add_force("right_hand", (args.force, 0.0, 0.0), source="plot", ramp=args.ramp)
-    rows: list[list[float]] = []
+    log: dict[str, list[float]] = defaultdict(list)
     fell = None
     hand = np.zeros(6)
     while sim.data.time < args.hold:
         sim.step(20)
-        t = sim.data.time
+        log["t"].append(sim.data.time)
         wrenches = mon.foot_wrenches()
-        row = [t]
         for f in feet:
             rot = ctrl.dyn.frame_rotation(f)
-            w = wrenches[f]
-            force, moment = rot.T @ w[:3], rot.T @ w[3:]
+            force, moment = rot.T @ wrenches[f][:3], rot.T @ wrenches[f][3:]
             cop_x = -moment[1] / force[2] if force[2] > 20.0 else math.nan
-            row += [yaw_deg(rot) - yaw0[f], cop_x / half_length[f]]
+            log[f"{f} yaw"].append(yaw_deg(rot) - yaw0[f])
+            log[f"{f} cop"].append(cop_x / ctrl.ee[f].half_extents[0])
         mon.external_wrench("right_hand", hand)
-        names = ctrl.interacting
-        law = getattr(ctrl.compliances, "law_wrenches", ctrl.compliances.wrenches)
-        i = names.index("right_hand")
-        sat = np.abs(ctrl.tau) >= ctrl._at_limit
-        row += [
-            1.0 if ctrl.last_qp_status == "relaxed" else 0.0,
-            float(sat.sum()),
-            *ctrl.dyn.frame_position("right_hand"),
-            hand[0],
-            law[i, 0],
-            ctrl.dyn.com[0],
-        ]
-        rows.append(row)
+        log["relaxed"].append(ctrl.last_qp_status == "relaxed")
+        log["at limit"].append(float((np.abs(ctrl.tau) >= at_limit).sum()))
+        x, _, z = ctrl.dyn.frame_position("right_hand")
+        log["hand x"].append(x)
+        log["hand z"].append(z)
+        log["measured"].append(hand[0])
+        log["law"].append(ctrl.compliances.law_wrenches[hand_row, 0])
+        log["com x"].append(ctrl.dyn.com[0])
         if sim.snapshot.status == "fallen":
-            fell = t
+            fell = sim.data.time
             break
-    a = np.array(rows)
-    t = a[:, 0]
+    t = np.array(log["t"])
     fig, ax = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
-    ax[0].plot(t, a[:, 1], label="left sole yaw")
-    ax[0].plot(t, a[:, 3], label="right sole yaw")
+    ax[0].plot(t, log["left_foot yaw"], label="left sole yaw")
+    ax[0].plot(t, log["right_foot yaw"], label="right sole yaw")
     ax[0].set_ylabel("[deg]")
-    ax[1].plot(t, a[:, 2], label="left CoP x / half-length")
-    ax[1].plot(t, a[:, 4], label="right CoP x / half-length")
+    ax[1].plot(t, log["left_foot cop"], label="left CoP x / half-length")
+    ax[1].plot(t, log["right_foot cop"], label="right CoP x / half-length")
     ax[1].axhline(-1.0, color="k", lw=0.8, ls="--", label="heel edge")
     ax[1].fill_between(
-        t, -1.2, 1.2, where=a[:, 5] > 0, color="r", alpha=0.12, label="QP relaxed"
+        t, -1.2, 1.2, where=log["relaxed"], color="r", alpha=0.12, label="QP relaxed"
     )
     ax[1].set_ylim(-1.2, 1.2)
-    ax[2].plot(t, a[:, 10], label="measured x force on the hand [N]")
-    ax[2].plot(t, a[:, 11], label="F_int x the law counts [N]")
-    ax[2].plot(t, 10 * a[:, 6], label="joints at their limits (×10)")
-    ax[3].plot(t, a[:, 7], label="hand x [m]")
-    ax[3].plot(t, a[:, 9], label="hand z [m]")
-    ax[3].plot(t, a[:, 12], label="CoM x [m]")
+    ax[2].plot(t, log["measured"], label="measured x force on the hand [N]")
+    ax[2].plot(t, log["law"], label="F_int x the law counts [N]")
+    ax[2].plot(t, 10 * np.array(log["at limit"]), label="joints at their limits (×10)")
+    ax[3].plot(t, log["hand x"], label="hand x [m]")
+    ax[3].plot(t, log["hand z"], label="hand z [m]")
+    ax[3].plot(t, log["com x"], label="CoM x [m]")
     ax[3].set_xlabel("simulated time [s]")
     for x in ax:
         x.grid(alpha=0.3)
