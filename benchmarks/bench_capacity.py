@@ -1,18 +1,26 @@
-"""How many simulations one machine runs at real time (one per container).
+"""How many labs one machine runs at real time (one ``python -m server`` each).
 
-For N = 1, 2, 3, … it starts N independent ``python -m server`` processes (the
-unit a container runs: viser + API and its simulation process, target real-time
-factor 1, the ``standing`` scenario, no viewer connected), lets them settle, then
-samples each one's ``realtime_factor`` through ``GET /api/state`` every 0.5 s and
-the CPU time of its process tree from /proc. A simulation "keeps real time" when
-its median factor is ≥ 0.98 (the lab's own 0.5 s window jitters by about ±2 %).
+For each N of ``--counts`` it starts N independent ``python -m server`` processes
+(the unit a container runs: viser + API and its simulation process, target
+real-time factor 1, the ``standing`` scenario, ``--idle-suspend 0``), lets them
+settle, then samples each one's ``realtime_factor`` through ``GET /api/state``
+every 0.5 s and the CPU time of its processes from /proc: the server, its
+simulation process and the rest (analysis workers), separately. A lab "keeps
+real time" when its median factor is ≥ 0.98 (the lab's own 0.5 s window jitters
+by about ±2 %).
 
-The CPU one simulation needs per simulated second (its CPU seconds per wall
-second divided by its real-time factor) predicts the capacity of a quiet machine
-— cores / that — even when the machine measured on is shared, which this table
-also reports (load average: what else ran).
+``--viewers 1`` connects one websocket viewer to each lab (all of them in one
+client process, whose CPU is reported on its own: a student's browser runs on the
+student's machine). ``--baseline DIR`` runs every row also with the checkout in
+DIR (e.g. ``git worktree add /tmp/old <commit>``), alternating, so the two
+layouts are compared in the same run on the same machine.
 
-Run: ``python -m benchmarks bench_capacity`` (``--max-n 4 --seconds 20``).
+The CPU one lab needs per simulated second (its CPU seconds per wall second
+divided by its real-time factor) is reported per process; ``cores / total``
+estimates the capacity of a quiet machine.
+
+Run: ``python -m benchmarks bench_capacity`` (``--counts 1,4,8 --seconds 20
+--viewers 0 --baseline DIR``).
 """
 
 from __future__ import annotations
@@ -20,84 +28,140 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 from typing import Any
 
 import httpx
 import numpy as np
 
-from benchmarks.lab_process import LabProcess
+from benchmarks.lab_process import ROOT, LabProcess, cpu_seconds
+from benchmarks.viewer_clients import ViewerProcess
 
 SETTLE = 5.0
-"""Seconds after all N servers are up before sampling [s]."""
+"""Seconds after all N servers are up (and their viewers connected) before
+sampling [s]."""
 SAMPLE_PERIOD = 0.5
 """[s]"""
 REAL_TIME = 0.98
 """Median real-time factor that counts as keeping real time."""
+ROLES = ("server", "simulation", "other")
 
 
-def measure_capacity(n: int, seconds: float = 20.0) -> dict[str, Any]:
-    """N servers side by side: per-server median real-time factor and CPU share."""
-    labs = [LabProcess() for _ in range(n)]
+def measure_capacity(
+    n: int, seconds: float = 20.0, root: Path = ROOT, viewers: int = 0
+) -> dict[str, Any]:
+    """N labs side by side: per-lab median real-time factor and CPU by process."""
+    labs = [LabProcess("--idle-suspend", "0", root=root) for _ in range(n)]
+    clients: list[ViewerProcess] = []
     try:
         for lab in labs:
             lab.start()
+        if viewers:
+            ports = [lab.viser_port for lab in labs]
+            clients.append(ViewerProcess(ports, viewers, seconds + SETTLE + 10, 2.0))
+            clients[0].start()
         time.sleep(SETTLE)
-        clients = [httpx.Client(base_url=lab.api_url, timeout=10.0) for lab in labs]
+        http = [httpx.Client(base_url=lab.api_url, timeout=10.0) for lab in labs]
         samples: list[list[float]] = [[] for _ in labs]
-        cpu0 = [lab.cpu() for lab in labs]
+        cpu0 = [lab.cpu_by_role() for lab in labs]
+        viewer_cpu0 = _viewer_cpu(clients)
         wall0 = time.monotonic()
         load0 = os.getloadavg()[0]
         while time.monotonic() - wall0 < seconds:
             time.sleep(SAMPLE_PERIOD)
-            for i, client in enumerate(clients):
+            for i, client in enumerate(http):
                 samples[i].append(client.get("/api/state").json()["realtime_factor"])
         wall = time.monotonic() - wall0
-        cpu = [(lab.cpu() - c0) / wall for lab, c0 in zip(labs, cpu0, strict=True)]
-        for client in clients:
+        cpu1 = [lab.cpu_by_role() for lab in labs]
+        viewer_cpu = (_viewer_cpu(clients) - viewer_cpu0) / wall
+        for client in http:
             client.close()
     finally:
         for lab in labs:
             lab.stop()
+        for viewer in clients:
+            try:
+                viewer.results(timeout=30.0)
+            except Exception:  # the labs are gone: the viewers' end is moot
+                pass
     medians = [float(np.median(s[1:])) for s in samples]
-    # CPU per simulated second: what one real-time simulation needs on its own
-    per_sim_second = [c / m for c, m in zip(cpu, medians, strict=True) if m > 0.05]
+    # CPU per simulated second, by process: what one real-time lab needs alone
+    per_sim_second = {
+        role: float(
+            np.mean(
+                [
+                    (c1[role] - c0[role]) / wall / m
+                    for c0, c1, m in zip(cpu0, cpu1, medians, strict=True)
+                    if m > 0.05
+                ]
+                or [np.nan]
+            )
+        )
+        for role in ROLES
+    }
     return {
         "n": n,
+        "viewers": viewers,
         "rtf_medians": medians,
         "rtf_worst": min(medians),
         "real_time": sum(m >= REAL_TIME for m in medians),
-        "cpu_share_each": float(np.mean(cpu)),
-        "cpu_per_sim_second": float(np.mean(per_sim_second or [np.nan])),
+        "cpu_per_sim_second": per_sim_second,
+        "cpu_total_per_sim_second": float(sum(per_sim_second.values())),
+        "viewer_clients_cpu": viewer_cpu,
         "load_average": load0,
     }
 
 
+def _viewer_cpu(clients: list[ViewerProcess]) -> float:
+    total = 0.0
+    for client in clients:
+        if client.pid is not None:
+            try:
+                total += cpu_seconds(client.pid)
+            except OSError:
+                pass
+    return total
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(prog="bench_capacity", description=__doc__)
-    parser.add_argument("--max-n", type=int, default=4)
+    parser.add_argument("--counts", default="1,2,3,4", help="N, comma-separated")
     parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--viewers", type=int, default=0, help="viewers per lab")
+    parser.add_argument(
+        "--baseline", type=Path, default=None, help="another checkout to compare"
+    )
     args = parser.parse_args()
+    counts = [int(c) for c in args.counts.split(",") if c.strip()]
+    layouts = [("this checkout", ROOT)]
+    if args.baseline is not None:
+        layouts.insert(0, (f"baseline {args.baseline}", args.baseline.resolve()))
     cores = os.cpu_count() or 1
     print(
-        f"{cores} CPUs, load average {os.getloadavg()[0]:.2f} before; each server at "
-        f"target real-time factor 1, no viewer; {args.seconds:.0f} s windows.\n"
+        f"{cores} CPUs, load average {os.getloadavg()[0]:.2f} before; each lab at "
+        f"target real-time factor 1, {args.viewers} viewer(s) each; "
+        f"{args.seconds:.0f} s windows.\n"
     )
     print(
-        "| servers N | median RTF per server | worst | at real time | "
-        "CPU per server [cores] | CPU per simulated s [core·s/s] | load avg | "
-        "quiet-machine estimate [servers] |\n"
-        "|---:|---|---:|---:|---:|---:|---:|---:|"
+        "| layout | labs N | median RTF per lab (min–max) | at real time | "
+        "CPU per simulated s: server / simulation / other [core·s/s] | total | "
+        "viewer clients [cores] | load avg | quiet-machine estimate [labs] |\n"
+        "|---|---:|---|---:|---|---:|---:|---:|---:|"
     )
-    for n in range(1, args.max_n + 1):
-        r = measure_capacity(n, args.seconds)
-        per = ", ".join(f"{m:.2f}" for m in r["rtf_medians"])
-        estimate = cores / r["cpu_per_sim_second"]
-        print(
-            f"| {n} | {per} | {r['rtf_worst']:.2f} | {r['real_time']}/{n} | "
-            f"{r['cpu_share_each']:.2f} | {r['cpu_per_sim_second']:.2f} | "
-            f"{r['load_average']:.1f} | {estimate:.1f} |",
-            flush=True,
-        )
+    for n in counts:
+        for name, root in layouts:
+            r = measure_capacity(n, args.seconds, root, args.viewers)
+            m = r["rtf_medians"]
+            per = r["cpu_per_sim_second"]
+            total = r["cpu_total_per_sim_second"]
+            print(
+                f"| {name} | {n} | {np.median(m):.3f} ({min(m):.2f}–{max(m):.2f}) | "
+                f"{r['real_time']}/{n} | "
+                + " / ".join(f"{per[k]:.3f}" for k in ROLES)
+                + f" | {total:.3f} | {r['viewer_clients_cpu']:.2f} | "
+                f"{r['load_average']:.1f} | {cores / total:.1f} |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

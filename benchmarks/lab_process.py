@@ -98,7 +98,8 @@ class LabProcess:
     ``stdin_text``: written to its standard input (``--token-stdin``). Its
     environment is this one without ``LAB_TOKEN`` (a lab gets a token only when
     given one), plus ``env``. Standard output and error go to files, never a pipe
-    a chatty server could fill.
+    a chatty server could fill. ``root``: the checkout whose server runs (another
+    one, e.g. a ``git worktree`` of an older commit, compares layouts in one run).
     """
 
     def __init__(
@@ -108,6 +109,7 @@ class LabProcess:
         env: dict[str, str] | None = None,
         host: str | None = None,
         stdin_text: str | None = None,
+        root: Path = ROOT,
     ) -> None:
         self.api_port = free_port()
         self.viser_port = free_port()
@@ -130,15 +132,21 @@ class LabProcess:
         self.env = dict(env or {})
         """Extra environment variables (e.g. ``LAB_TOKEN``)."""
         self.stdin_text = stdin_text
+        self.root = Path(root)
         self.proc: subprocess.Popen | None = None
         self._log = tempfile.TemporaryFile()
         self._out = tempfile.TemporaryFile()
 
     def start(self, timeout: float = 90.0) -> LabProcess:
         inherited = {k: v for k, v in os.environ.items() if k != "LAB_TOKEN"}
+        if self.root != ROOT:  # its own code first
+            path = os.pathsep.join(
+                filter(None, (str(self.root), os.environ.get("PYTHONPATH")))
+            )
+            inherited["PYTHONPATH"] = path
         self.proc = subprocess.Popen(
             self.args,
-            cwd=ROOT,
+            cwd=self.root,
             stdout=self._out,
             stderr=self._log,
             stdin=subprocess.PIPE if self.stdin_text is not None else None,
@@ -180,6 +188,27 @@ class LabProcess:
     def cpu(self) -> float:
         """CPU time of the server and its simulation process [s]."""
         return _alive_sum(cpu_seconds, self.pid)
+
+    def cpu_by_role(self) -> dict[str, float]:
+        """CPU time [s] of the server (``server``), its simulation process
+        (``simulation``, comm lab-simulation) and the rest of its tree (analysis
+        workers), each alive now."""
+        out = {"server": 0.0, "simulation": 0.0, "other": 0.0}
+        for pid in process_tree(self.pid):
+            try:
+                comm = Path(f"/proc/{pid}/comm").read_text().strip()
+                cpu = cpu_seconds(pid)
+            except OSError:  # ended meanwhile
+                continue
+            role = (
+                "server"
+                if pid == self.pid
+                else "simulation"
+                if comm == "lab-simulation"
+                else "other"
+            )
+            out[role] += cpu
+        return out
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None

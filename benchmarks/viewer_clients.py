@@ -57,14 +57,17 @@ def hello() -> bytes:
     return msgspec.msgpack.encode(browser_camera().as_serializable_dict())
 
 
-def _run(port: int, count: int, seconds: float, warmup: float, out: mp.Queue) -> None:
-    """Child process: ``count`` viewers for ``seconds``; puts a list of stats."""
+def _run(
+    port: int | list[int], count: int, seconds: float, warmup: float, out: mp.Queue
+) -> None:
+    """Child process: ``count`` viewers of each port for ``seconds``; puts a list
+    of stats."""
     import viser
     import websockets
 
     greeting = hello()
 
-    async def viewer() -> ViewerStats:
+    async def viewer(port: int) -> ViewerStats:
         connected, messages, size, dropped = False, 0, 0, None
         start = time.monotonic()
         deadline = start + seconds
@@ -91,15 +94,21 @@ def _run(port: int, count: int, seconds: float, warmup: float, out: mp.Queue) ->
         return ViewerStats(connected, messages, size, dropped)
 
     async def run() -> list[ViewerStats]:
-        return list(await asyncio.gather(*(viewer() for _ in range(count))))
+        ports = port if isinstance(port, list) else [port]
+        return list(
+            await asyncio.gather(*(viewer(p) for p in ports for _ in range(count)))
+        )
 
     out.put(asyncio.run(run()))
 
 
 class ViewerProcess:
-    """``count`` viewers of ``ws://127.0.0.1:port`` for ``seconds`` in a child."""
+    """``count`` viewers of ``ws://127.0.0.1:port`` (of each port of a list) for
+    ``seconds`` in a child."""
 
-    def __init__(self, port: int, count: int, seconds: float, warmup: float) -> None:
+    def __init__(
+        self, port: int | list[int], count: int, seconds: float, warmup: float
+    ) -> None:
         ctx = mp.get_context("spawn")
         self._results: mp.Queue = ctx.Queue()
         self.seconds = seconds
@@ -109,6 +118,10 @@ class ViewerProcess:
 
     def start(self) -> None:
         self._proc.start()
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
 
     def results(self, timeout: float = 60.0) -> list[ViewerStats]:
         """Block until the viewers are done; their stats."""

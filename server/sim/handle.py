@@ -60,4 +60,10 @@ class SimulationHandle(Protocol):
         """Go on from the state :meth:`suspend` kept."""
         ...
 
+    def set_watched(self, watched: bool) -> None:
+        """Whether a viewer watches: without one the state is published and
+        forwarded less often (:data:`server.sim.loop.UNWATCHED_PUBLISH_PERIOD`);
+        a command's answer always carries the state it made."""
+        ...
+
     def stop(self, timeout: float = 5.0) -> None: ...

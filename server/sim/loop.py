@@ -54,10 +54,15 @@ T = TypeVar("T")
 FALL_CHECK_PERIOD = 10
 """Ticks between fall checks (a fall takes hundreds of ms; the check scans contacts)."""
 PUBLISH_PERIOD = 0.005
-"""Publish at most this often in wall time [s] (200 Hz: the 3-D view streams at
-30 Hz, API clients poll at most ~50 Hz). A snapshot costs ~60 µs, ~185 µs with the
-candidate potentials of a three-contact stance (measured): at every tick it was as
-much as the controller itself. Commands still publish the state they made at once."""
+"""Publish at most this often in wall time [s] while a viewer watches (200 Hz: the
+3-D view streams at 30 Hz, API clients poll at most ~50 Hz). A snapshot costs
+~60 µs, ~185 µs with the candidate potentials of a three-contact stance (measured
+warm; 130 µs cold at real time): at every tick it was as much as the controller
+itself. Commands still publish the state they made at once."""
+UNWATCHED_PUBLISH_PERIOD = 0.05
+"""…and this often [s] while no viewer watches (:meth:`Simulation.set_watched`):
+API readers then see a state at most 50 ms old (its ``time`` says which), and
+every command's answer still carries the state it made."""
 SUSPENDED_POLL = 0.25
 """A suspended loop (an idle lab, server/core/idle.py) wakes this often [s] to run
 commands that came in anyway; :meth:`Simulation.resume` wakes it at once."""
@@ -105,6 +110,8 @@ class Simulation:
         self._parked = threading.Event()
         """Set by the loop thread once it sits in the suspended branch."""
         self._last_publish = 0.0
+        self.publish_period = PUBLISH_PERIOD
+        """Wall time between published snapshots [s] (:meth:`set_watched`)."""
         self.scene_version = 0
         """Incremented whenever a new model is loaded (viewers rebuild meshes)."""
         self._description: SceneDescription | None = None
@@ -211,6 +218,11 @@ class Simulation:
         """Go on from the state :meth:`suspend` left, paced from now."""
         self.suspended = False
         self._awake.set()
+
+    def set_watched(self, watched: bool) -> None:
+        """Publish at :data:`PUBLISH_PERIOD` while a viewer watches, else at
+        :data:`UNWATCHED_PUBLISH_PERIOD`."""
+        self.publish_period = PUBLISH_PERIOD if watched else UNWATCHED_PUBLISH_PERIOD
 
     def submit(self, command: Callable[[Simulation], T], timeout: float = 5.0) -> T:
         """Run ``command(sim)`` in the simulation thread; return its result.
@@ -412,7 +424,7 @@ class Simulation:
                 return
             if self.monitor.fall_reason is None:  # after a fall: what gave way stays
                 self._check_health()
-        if publish and time.monotonic() - self._last_publish >= PUBLISH_PERIOD:
+        if publish and time.monotonic() - self._last_publish >= self.publish_period:
             self._publish()
 
     def _check_fall(self) -> bool:

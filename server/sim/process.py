@@ -32,6 +32,8 @@ Pinocchio: what it draws comes from the child as data
   new one starts, fail at once with :class:`~server.core.errors.SimulationUnavailable`
   (HTTP 503); the child drops a command whose caller has stopped waiting, so a
   retried request never runs twice.
+* ``set_watched(False)`` (no viewer connected) lowers the child's forwarding and
+  snapshot rate from 100 Hz to 20 Hz; a restarted child keeps the setting.
 * ``suspend()`` / ``resume()`` (an idle lab, server/core/idle.py) stop and restart
   the child's loop and its forwarding; the watchdog does not count the silence of
   a suspended child. A child restarted meanwhile starts suspended.
@@ -121,6 +123,7 @@ class SimulationProcess:
         self._scene: SceneDescription | None = None
         self._child_running = False
         self._suspended = False
+        self._watched = True
         self._last_running = self._last_message = time.monotonic()
         """When the child last reported its simulation thread running."""
         with self._life:
@@ -198,6 +201,11 @@ class SimulationProcess:
         self._suspended = True
         self._send(("suspend",))
 
+    def set_watched(self, watched: bool) -> None:
+        """Tell the child whether a viewer watches (its forwarding rate)."""
+        self._watched = bool(watched)
+        self._send(("watch", self._watched))
+
     def resume(self) -> None:
         """Let the child go on from where it stopped."""
         self._last_running = self._last_message = time.monotonic()
@@ -248,6 +256,7 @@ class SimulationProcess:
                 rtf,
                 auto_reset,
                 logging.getLogger().getEffectiveLevel(),
+                self._watched,
             ),
             name="simulation",
             daemon=True,

@@ -19,8 +19,11 @@ from server.sim.commands import Command
 log = logging.getLogger("server.sim.process")
 
 FORWARD_PERIOD = 0.01
-"""The child forwards the newest snapshot at most this often [s] (100 Hz: the view
-streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)."""
+"""The child forwards the newest snapshot at most this often [s] while a viewer
+watches (100 Hz: the view streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)…"""
+UNWATCHED_FORWARD_PERIOD = 0.05
+"""…and this often [s] while none does (the parent says which): the snapshots are
+then built at this rate too (:data:`server.sim.loop.UNWATCHED_PUBLISH_PERIOD`)."""
 HEARTBEAT = 0.2
 """The state is sent at least this often [s], changed or not (paused): the parent
 restarts a child it has not heard running from for a second."""
@@ -54,6 +57,8 @@ class _Child:
         self.awake = threading.Event()
         """Cleared while the simulation is suspended: nothing is forwarded."""
         self.awake.set()
+        self.period = FORWARD_PERIOD
+        """Seconds between forwarded snapshots (:meth:`watch`)."""
         self.sent: dict[str, Any] = {"snap": None, "key": None, "giwc": None}
         self.scene_version = -1
         self.last_sent = 0.0
@@ -84,8 +89,16 @@ class _Child:
             self.conn.send_bytes(dumps(("state", snap, out, scene, sim.running)))
             self.last_sent = time.monotonic()
 
+    def watch(self, watched: bool) -> None:
+        """A viewer watches (or none does): forward and build snapshots at
+        :data:`FORWARD_PERIOD` (or :data:`UNWATCHED_FORWARD_PERIOD`). No one in
+        this process reads a snapshot but the forwarder and the commands (which
+        publish their own), so the loop builds them at the forwarding rate."""
+        self.period = FORWARD_PERIOD if watched else UNWATCHED_FORWARD_PERIOD
+        self.sim.publish_period = self.period
+
     def forwarder(self) -> None:
-        while not self.stop.wait(FORWARD_PERIOD):
+        while not self.stop.wait(self.period):
             self.awake.wait()  # suspended: no snapshots, no heartbeats
             try:
                 self.forward()
@@ -136,6 +149,9 @@ class _Child:
                 if message[0] == "start":
                     self.sim.start()
                     continue
+                if message[0] == "watch":  # viewers connected, or none
+                    self.watch(bool(message[1]))
+                    continue
                 if message[0] in ("suspend", "resume"):  # an idle lab
                     self.suspend(message[0] == "suspend")
                     continue
@@ -179,6 +195,7 @@ def child_main(
     realtime_factor: float,
     auto_reset: float | None,
     log_level: int,
+    watched: bool = True,
 ) -> None:
     """The child: build the simulation, forward its state, run commands."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -194,4 +211,6 @@ def child_main(
     spec = load_scenario(scenario)
     models = load_models(variant or spec.variant, spec.objects)
     sim = Simulation(models, realtime_factor, spec, auto_reset=auto_reset)
-    _Child(conn, sim).serve()
+    child = _Child(conn, sim)
+    child.watch(watched)
+    child.serve()

@@ -32,6 +32,7 @@ import time
 import numpy as np
 import viser
 
+from server.core.errors import BalanceLabError
 from server.sim.handle import SimulationHandle
 from server.sim.values import BodyNode
 from server.view.drag_push import DragPush
@@ -57,6 +58,12 @@ OVERLAY_HZ = 15.0
 """Overlay refresh rate [Hz] (≈ 20 small messages per refresh and viewer)."""
 STATUS_HZ = 4.0
 """Status panel refresh rate [Hz]."""
+UNWATCHED_HZ = SAMPLE_HZ
+"""With no viewer connected the loop runs this often [Hz], only to keep the live
+plots' history and the overlays current for the next viewer: no poses, status or
+labels are sent, and the simulation is told to publish less often
+(:meth:`~server.sim.handle.SimulationHandle.set_watched`). A viewer connecting
+wakes it at once."""
 WAKE_NOTE_SECONDS = 60.0
 """How long the status panel says the lab had been asleep after it woke [s]."""
 VIEWER_FRAME_BUDGET = 240.0
@@ -136,6 +143,11 @@ class SceneView:
         self._awake.set()
         self._wake_note: tuple[str, float] | None = None
         """(what the status panel says about the last sleep, until when)."""
+        self._kick = threading.Event()
+        """Set by a viewer connecting (and by stop): the loop runs its next frame
+        now instead of after the unwatched period."""
+        self.watched: bool | None = None
+        """A viewer was connected at the last frame (None before the first)."""
         self._thread: threading.Thread | None = None
         self.frames_sent = 0
         self.last_frame: Frame | None = None
@@ -301,6 +313,7 @@ class SceneView:
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self.panel.on_connect(client)
         self._aim_camera(client)
+        self._kick.set()  # stream at once, not after the unwatched period
 
     def _aim_camera(self, client: viser.ClientHandle) -> None:
         """The scenario's default camera (:data:`SCENARIO_CAMERAS`)."""
@@ -355,6 +368,7 @@ class SceneView:
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
         self._awake.set()
+        self._kick.set()
         self.drag.stop(timeout)
         self.panel.scenarios.stop(timeout)
         if self._thread is not None:
@@ -377,22 +391,48 @@ class SceneView:
                 next_frame = time.monotonic()
                 continue
             start = time.monotonic()
-            rate = stream_rate(len(self.server.get_clients()))
+            viewers = len(self.server.get_clients())
+            self._follow_watchers(viewers > 0)
+            rate = stream_rate(viewers) if viewers else UNWATCHED_HZ
             period = 1.0 / rate
             self.overlay_period = STREAM_HZ / (rate * OVERLAY_HZ)
             try:
                 with self._lock, self.server.atomic():
-                    self._iteration(start, last)
+                    if viewers:
+                        self._iteration(start, last)
+                    else:
+                        self._unwatched_iteration(start, last)
             except Exception:  # a viewer hiccup must never stop the stream
                 log.exception("Streaming a frame failed")
             self.frame_seconds = time.monotonic() - start
             self.busy_seconds = time.thread_time()
             next_frame += period
             delay = next_frame - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_frame = time.monotonic()
+            if delay > 0 and not self._kick.wait(delay):
+                continue
+            self._kick.clear()
+            next_frame = time.monotonic()
+
+    def _follow_watchers(self, watched: bool) -> None:
+        """Tell the simulation when the first viewer comes or the last one goes."""
+        if watched == self.watched:
+            return
+        try:
+            self.sim.set_watched(watched)
+        except BalanceLabError as exc:  # restarting: the next frame tries again
+            log.debug("set_watched(%s) not taken: %s", watched, exc)
+            return
+        self.watched = watched
+
+    def _unwatched_iteration(self, now: float, last: dict[str, float]) -> None:
+        """No viewer: the overlays' state and the plots' history, nothing sent
+        (:data:`UNWATCHED_HZ`)."""
+        if self.sim.scene_description.version != self._scene_version:
+            self.rebind()
+        frame = self.update_overlays()
+        if frame is not None:
+            self.plots.sample(frame, self.sim.snapshot.controller.candidate_potentials)
+            last["sample"] = now
 
     def _iteration(self, now: float, last: dict[str, float]) -> None:
         if self.sim.scene_description.version != self._scene_version:

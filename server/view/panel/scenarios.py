@@ -242,6 +242,8 @@ class ScenarioControls:
     def _run(self) -> None:
         while not self._stop.wait(1.0 / POLL_HZ):
             self.awake.wait()  # an idle lab: no contact-state commands
+            if not self.panel.server.get_clients():
+                continue  # nobody sees the buttons: the first viewer waits ≤ 1 poll
             try:
                 self.panel.gate.refresh()
             except Exception:
