@@ -37,9 +37,10 @@ import numpy as np
 from benchmarks.lab_process import ROOT, LabProcess, cpu_seconds
 from benchmarks.viewer_clients import ViewerProcess
 
-SETTLE = 5.0
+SETTLE = 15.0
 """Seconds after all N servers are up (and their viewers connected) before
-sampling [s]."""
+sampling [s] (``--settle``): a lab's analysis worker imports for a few seconds
+after its server answers."""
 SAMPLE_PERIOD = 0.5
 """[s]"""
 REAL_TIME = 0.98
@@ -48,7 +49,11 @@ ROLES = ("server", "simulation", "other")
 
 
 def measure_capacity(
-    n: int, seconds: float = 20.0, root: Path = ROOT, viewers: int = 0
+    n: int,
+    seconds: float = 20.0,
+    root: Path = ROOT,
+    viewers: int = 0,
+    settle: float = SETTLE,
 ) -> dict[str, Any]:
     """N labs side by side: per-lab median real-time factor and CPU by process."""
     labs = [LabProcess("--idle-suspend", "0", root=root) for _ in range(n)]
@@ -58,9 +63,9 @@ def measure_capacity(
             lab.start()
         if viewers:
             ports = [lab.viser_port for lab in labs]
-            clients.append(ViewerProcess(ports, viewers, seconds + SETTLE + 10, 2.0))
+            clients.append(ViewerProcess(ports, viewers, seconds + settle + 10, 2.0))
             clients[0].start()
-        time.sleep(SETTLE)
+        time.sleep(settle)
         http = [httpx.Client(base_url=lab.api_url, timeout=10.0) for lab in labs]
         samples: list[list[float]] = [[] for _ in labs]
         cpu0 = [lab.cpu_by_role() for lab in labs]
@@ -128,6 +133,7 @@ def main() -> None:
     parser.add_argument("--counts", default="1,2,3,4", help="N, comma-separated")
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--viewers", type=int, default=0, help="viewers per lab")
+    parser.add_argument("--settle", type=float, default=SETTLE)
     parser.add_argument(
         "--baseline", type=Path, default=None, help="another checkout to compare"
     )
@@ -150,7 +156,7 @@ def main() -> None:
     )
     for n in counts:
         for name, root in layouts:
-            r = measure_capacity(n, args.seconds, root, args.viewers)
+            r = measure_capacity(n, args.seconds, root, args.viewers, args.settle)
             m = r["rtf_medians"]
             per = r["cpu_per_sim_second"]
             total = r["cpu_total_per_sim_second"]

@@ -38,8 +38,9 @@ from server.stability.wrenches import move_moment_point
 if TYPE_CHECKING:
     from server.sim.loop import Simulation
 
-CHECK_PERIOD = 10
-"""Ticks between checks (10 ms at 1 kHz)."""
+CHECK_PERIOD = 20
+"""Ticks between checks (20 ms at 1 kHz; each check costs ≈ 150 µs warm and
+≈ 270 µs at real time, so at 10 ms it took 3 % of a lab's core)."""
 SATURATION_RATIO = 0.995
 """A joint is at its limit when |τ| ≥ this share of its effort limit."""
 SATURATION_NOTICE = 0.5

@@ -30,6 +30,7 @@ from server.control.balance_controller import BalanceGains
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels, load_models
 from server.scenarios.loading import Scenario, load_scenario
+from server.sim.balance_health import CHECK_PERIOD as HEALTH_CHECK_PERIOD
 from server.sim.balance_health import BalanceWatch, observe
 from server.sim.command_queue import CommandQueue
 from server.sim.commands import Command, OneLoadAtATime
@@ -422,7 +423,11 @@ class Simulation:
         if self.step_count % FALL_CHECK_PERIOD == 0:
             if self._check_fall():
                 return
-            if self.monitor.fall_reason is None:  # after a fall: what gave way stays
+            if (
+                self.step_count % HEALTH_CHECK_PERIOD == 0
+                and self.monitor.fall_reason
+                is None  # after a fall: what gave way stays
+            ):
                 self._check_health()
         if publish and time.monotonic() - self._last_publish >= self.publish_period:
             self._publish()

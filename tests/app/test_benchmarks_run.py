@@ -16,3 +16,24 @@ def test_the_controller_benchmark_measures_both_stances() -> None:
         median = float(re.search(r"\| ([0-9.]+) µs \|", row).group(1))
         assert 0.0 < median < 1e5, row
     assert any("real-time factor headless" in r for r in rows)
+
+
+def test_the_capacity_benchmark_splits_the_cpu_by_process() -> None:
+    """One lab, a short window: its RTF, and CPU for the server and the
+    simulation process apart (the simulation is the larger one at real time)."""
+    from benchmarks.bench_capacity import measure_capacity
+
+    r = measure_capacity(1, seconds=3.0, settle=2.0)
+    assert r["n"] == 1 and len(r["rtf_medians"]) == 1
+    assert 0.3 < r["rtf_medians"][0] < 1.2, r
+    per = r["cpu_per_sim_second"]
+    assert per["simulation"] > per["server"] > 0.0, per
+    assert r["cpu_total_per_sim_second"] >= per["simulation"]
+
+
+def test_the_server_speed_benchmark_reads_an_unpaced_server() -> None:
+    from benchmarks.bench_server_speed import server_rtf
+
+    rtf, cpu = server_rtf(seconds=3.0)
+    assert rtf > 1.0, rtf  # unpaced: faster than real time on any machine we run
+    assert cpu > 0.3, cpu  # the unpaced simulation keeps (up to) a core busy
