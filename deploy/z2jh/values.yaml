@@ -35,10 +35,11 @@ singleuser:
     BALANCE_LAB_ARGS: "--idle-suspend 300"
     MALLOC_ARENA_MAX: "2"
   cpu:
-    # an active lab at real time with nobody watching: 0.50-0.54 core
-    # (bench_capacity, README "How many simulations per machine"); watched and
-    # scripted (20 viewers + 50 requests/s) 0.70-0.84 core (bench_load); the
-    # Jupyter server itself is idle most of the time
+    # an active lab at real time with nobody watching: 0.42-0.47 core, with its
+    # student's 3-D view open 0.55-0.66 core (bench_capacity 2026-12-18, README
+    # "How many labs per machine"); watched and scripted (20 viewers + 50
+    # requests/s) 0.70-0.84 core (bench_load); the Jupyter server itself is idle
+    # most of the time
     guarantee: 0.5
     limit: 1.0
   memory:

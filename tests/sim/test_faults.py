@@ -22,6 +22,7 @@ from server.robot.model_loading import RobotModels
 from server.sim.loop import Simulation
 from tests.conftest import free_port
 from tests.sim_helpers import wait_until as wait_for
+from tests.view.raw_viewer import RawViewer
 
 PUSH = [0.0, 2500.0, 0.0]
 """A sideways shove at the torso that no controller recovers from [N]."""
@@ -206,9 +207,12 @@ def test_any_loop_exception_is_survived(running_sim: Simulation) -> None:
 
 
 def test_overlay_exception_never_stops_the_simulation_or_the_stream() -> None:
-    """A failing overlay inside the real viser streaming thread of a real lab."""
-    lab = BalanceLab(replace(LabConfig(), api_port=free_port(), viser_port=free_port()))
+    """A failing overlay inside the real viser streaming thread of a real lab,
+    watched by a raw websocket viewer (a lab nobody watches streams nothing)."""
+    config = replace(LabConfig(), api_port=free_port(), viser_port=free_port())
+    lab = BalanceLab(config)
     lab.start()
+    viewer = RawViewer(config.viser_port)
     overlays = lab.view.overlays
     calls = {"n": 0}
 
@@ -228,4 +232,5 @@ def test_overlay_exception_never_stops_the_simulation_or_the_stream() -> None:
         del overlays.update
         assert wait_for(lambda: lab.view.frames_sent > frames0 + 3)
     finally:
+        viewer.close()
         lab.stop()
