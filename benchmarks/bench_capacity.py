@@ -57,19 +57,19 @@ def measure_capacity(
 ) -> dict[str, Any]:
     """N labs side by side: per-lab median real-time factor and CPU by process."""
     labs = [LabProcess("--idle-suspend", "0", root=root) for _ in range(n)]
-    clients: list[ViewerProcess] = []
+    viewer: ViewerProcess | None = None
     try:
         for lab in labs:
             lab.start()
         if viewers:
             ports = [lab.viser_port for lab in labs]
-            clients.append(ViewerProcess(ports, viewers, seconds + settle + 10, 2.0))
-            clients[0].start()
+            viewer = ViewerProcess(ports, viewers, seconds + settle + 10, 2.0)
+            viewer.start()
         time.sleep(settle)
         http = [httpx.Client(base_url=lab.api_url, timeout=10.0) for lab in labs]
         samples: list[list[float]] = [[] for _ in labs]
         cpu0 = [lab.cpu_by_role() for lab in labs]
-        viewer_cpu0 = _viewer_cpu(clients)
+        viewer_cpu0 = _viewer_cpu(viewer)
         wall0 = time.monotonic()
         load0 = os.getloadavg()[0]
         while time.monotonic() - wall0 < seconds:
@@ -78,13 +78,13 @@ def measure_capacity(
                 samples[i].append(client.get("/api/state").json()["realtime_factor"])
         wall = time.monotonic() - wall0
         cpu1 = [lab.cpu_by_role() for lab in labs]
-        viewer_cpu = (_viewer_cpu(clients) - viewer_cpu0) / wall
+        viewer_cpu = (_viewer_cpu(viewer) - viewer_cpu0) / wall
         for client in http:
             client.close()
     finally:
         for lab in labs:
             lab.stop()
-        for viewer in clients:
+        if viewer is not None:
             try:
                 viewer.results(timeout=30.0)
             except Exception:  # the labs are gone: the viewers' end is moot
@@ -117,15 +117,14 @@ def measure_capacity(
     }
 
 
-def _viewer_cpu(clients: list[ViewerProcess]) -> float:
-    total = 0.0
-    for client in clients:
-        if client.pid is not None:
-            try:
-                total += cpu_seconds(client.pid)
-            except OSError:
-                pass
-    return total
+def _viewer_cpu(viewer: ViewerProcess | None) -> float:
+    """CPU time [s] of the viewers' client process (0 without one)."""
+    if viewer is None or viewer.pid is None:
+        return 0.0
+    try:
+        return cpu_seconds(viewer.pid)
+    except OSError:  # it ended
+        return 0.0
 
 
 def main() -> None:

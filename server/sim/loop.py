@@ -423,11 +423,9 @@ class Simulation:
         if self.step_count % FALL_CHECK_PERIOD == 0:
             if self._check_fall():
                 return
-            if (
-                self.step_count % HEALTH_CHECK_PERIOD == 0
-                and self.monitor.fall_reason
-                is None  # after a fall: what gave way stays
-            ):
+            # after a fall, what gave way stays as it was
+            fallen = self.monitor.fall_reason is not None
+            if not fallen and self.step_count % HEALTH_CHECK_PERIOD == 0:
                 self._check_health()
         if publish and time.monotonic() - self._last_publish >= self.publish_period:
             self._publish()

@@ -19,11 +19,9 @@ from server.sim.commands import Command
 log = logging.getLogger("server.sim.process")
 
 FORWARD_PERIOD = 0.01
-"""The child forwards the newest snapshot at most this often [s] while a viewer
-watches (100 Hz: the view streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz)…"""
-UNWATCHED_FORWARD_PERIOD = 0.05
-"""…and this often [s] while none does (the parent says which): the snapshots are
-then built at this rate too (:data:`server.sim.loop.UNWATCHED_PUBLISH_PERIOD`)."""
+"""The child forwards the newest snapshot at most this often [s] (100 Hz: the view
+streams at ≤ 30 Hz; API clients poll at ≤ 50 Hz), and no faster than the loop
+publishes (every 50 ms while no viewer watches: :meth:`_Child.watch`)."""
 HEARTBEAT = 0.2
 """The state is sent at least this often [s], changed or not (paused): the parent
 restarts a child it has not heard running from for a second."""
@@ -90,11 +88,12 @@ class _Child:
             self.last_sent = time.monotonic()
 
     def watch(self, watched: bool) -> None:
-        """A viewer watches (or none does): forward and build snapshots at
-        :data:`FORWARD_PERIOD` (or :data:`UNWATCHED_FORWARD_PERIOD`). No one in
-        this process reads a snapshot but the forwarder and the commands (which
-        publish their own), so the loop builds them at the forwarding rate."""
-        self.period = FORWARD_PERIOD if watched else UNWATCHED_FORWARD_PERIOD
+        """A viewer watches (or none does): the loop's publishing rate
+        (:meth:`Simulation.set_watched`), capped at the forwarding rate, which
+        follows it. No one in this process reads a snapshot but the forwarder and
+        the commands (which publish their own), so none is built in between."""
+        self.sim.set_watched(watched)
+        self.period = max(FORWARD_PERIOD, self.sim.publish_period)
         self.sim.publish_period = self.period
 
     def forwarder(self) -> None:
