@@ -9,7 +9,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    field_validator,
+    model_validator,
+)
 
 from server.sim.pacing import MAX_FACTOR, MIN_FACTOR, check_factor
 
@@ -47,6 +54,14 @@ class ControllerSettings(StrictModel):
     gains: dict[str, FiniteFloat] = Field(
         default_factory=dict,
         description="gain name -> value; names as in GET /api/controller",
+    )
+    actuation_aware: StrictBool | None = Field(
+        default=None,
+        description=(
+            "true: every balancing contact's set includes its limb's actuation "
+            "wrench set at the current posture (joint effort limits); false: the "
+            "paper's contact sets (eq. 6) alone; null: unchanged"
+        ),
     )
 
 

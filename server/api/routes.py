@@ -287,13 +287,18 @@ def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
             "active": ctrl.active,
             "gains": asdict(ctrl.gains),
             "k_b": ctrl.k_b,
+            "actuation_aware": ctrl.actuation_aware,
         }
 
     @router.post("/controller")
     def set_controller(body: ControllerSettings) -> dict[str, Any]:
         """Switch mode (no reset) and/or change gains; all-or-nothing."""
         sim.controller_view().gains.updated(body.gains)  # validate first
-        submit(ConfigureController(body.mode, tuple(body.gains.items())))
+        submit(
+            ConfigureController(
+                body.mode, tuple(body.gains.items()), body.actuation_aware
+            )
+        )
         return controller()
 
     @router.get("/bodies")

@@ -42,7 +42,10 @@ from server.control.com_law import (
 )
 from server.control.config import MODES as MODES  # until view and API use config
 from server.control.config import BalanceGains, EndEffector, Mode
-from server.control.contact_configuration import ContactConfiguration
+from server.control.contact_configuration import (
+    ACTUATION_REFRESH_PERIOD,
+    ContactConfiguration,
+)
 from server.control.diagnostics import ControllerDiagnostics
 from server.control.torque_mapping import TorqueMapping
 from server.core.types import FloatArray
@@ -98,6 +101,7 @@ class BalanceController(ContactConfiguration):
         self.limb_joints = limb_joints(dynamics, tuple(self.ee))
         """End-effector -> indices (into τ) of the joints of its own limb."""
         self._at_limit = self.effort_limits * (1.0 - 1e-9)
+        self._ticks = 0
 
     def reset(
         self, q: FloatArray, balancing: Sequence[str], interacting: Sequence[str]
@@ -132,6 +136,9 @@ class BalanceController(ContactConfiguration):
         t0 = time.perf_counter()
         dyn = self.dyn
         dyn.update(q, v)
+        self._ticks += 1
+        if self.actuation_aware and self._ticks % ACTUATION_REFRESH_PERIOD == 0:
+            self.refresh_actuation()  # the limbs' sets at this posture
         t1 = time.perf_counter()
         h, feasible, f_c, f_int = self._com_wrench(v)  # steps 2 and 3
         t2 = time.perf_counter()
@@ -309,6 +316,15 @@ class BalanceController(ContactConfiguration):
             out["+".join(names)] = cand.evaluate(com_xy).value
         return out
 
+    def limb_torque_ratios(self, names: Sequence[str]) -> dict[str, float]:
+        """max_j |τ_j| / τ_max,j over each end-effector's own limb, last tick."""
+        tau, limits = self.tau, self.effort_limits
+        out = {}
+        for name in names:
+            idx = self.limb_joints[name]
+            out[name] = float((np.abs(tau[idx]) / limits[idx]).max())
+        return out
+
     def diagnostics(self) -> ControllerDiagnostics:
         """Mode and values of the last tick, built on the first request after it."""
         if self._diagnostics is not None:
@@ -350,6 +366,9 @@ class BalanceController(ContactConfiguration):
                     n: tuple(wrenches[j].tolist())
                     for j, n in enumerate(self.interacting)
                 },
+                actuation_aware=self.actuation_aware,
+                normal_force_caps=self.normal_force_caps(),
+                limb_torque_ratios=self.limb_torque_ratios(self._last_contacts),
             )
         )
 

@@ -11,6 +11,22 @@ Gains: in ``giwc`` mode the gradient gain is k_b = K_xy / λ_max(∇²H) at the
 optimum of H for the current contacts, so that near its optimum the GIWC law is as
 stiff as the ``com_compliance`` spring K_xy — the two modes compare at the same CoM
 stiffness; what differs is where they pull the CoM to.
+
+**Actuation-aware sets (beyond the paper, off by default).** With
+:attr:`ContactConfiguration.actuation_aware`, every balancing contact's set is
+intersected with its limb's actuation wrench set (server/stability/actuation.py,
+eq. A2) at the current posture. The QP (eq. 4–6) then carries the limbs' torque
+limits as rows, exactly; the fast GIWC caps each point contact (a hand) at its
+arm's normal-force cap instead of the fixed 60 N. A sole keeps its cone in the
+GIWC — its leg's set along the cone's extreme rays (full friction at a corner)
+is only a few hundred newtons on TALOS while straight down it is kilonewtons, so a
+uniform cap would leave two feet unable to carry the robot, and the exact sum of
+two legs' sets (≈300 vertices each) is out of reach of the polyhedral routes; the
+QP and the feasible region (an LP, exact) hold the legs to their limits instead.
+The posture changes the sets: :meth:`ContactConfiguration.refresh_actuation`
+recomputes them every :data:`ACTUATION_REFRESH_PERIOD` ticks (a few µs) and
+rebuilds the GIWC and the QP only when a cap or a row moved by more than
+:data:`ACTUATION_TOLERANCE`.
 """
 
 from __future__ import annotations
@@ -24,16 +40,23 @@ from server.control.com_law import gradient_gain
 from server.control.config import BalanceGains, EndEffector, Mode, checked_mode
 from server.control.contact_switching import ContactSwitch, plan_switch
 from server.control.interaction_compliance import InteractionCompliances
-from server.control.stance import contact_models, stance_potential
+from server.control.stance import contact_models, limb_actuation, stance_potential
 from server.control.wrench_qp import ContactConstraint, WrenchDistributionQP
 from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
+from server.stability.actuation import LimbActuation
 from server.stability.balance_potential import BalancePotential
 from server.stability.contact_model import Contact
 from server.stability.wrenches import move_moment_point
 
 log = logging.getLogger(__name__)
+
+ACTUATION_REFRESH_PERIOD = 250
+"""Ticks between two recomputations of the actuation-aware sets (4 Hz at 1 kHz)."""
+ACTUATION_TOLERANCE = 0.02
+"""Relative change of a limb's rows (or cap) above which the GIWC and the QP are
+rebuilt with the new sets."""
 
 
 class ContactConfiguration:
@@ -77,6 +100,16 @@ class ContactConfiguration:
         """End-effector -> measured contact normal into the robot (from MuJoCo)."""
         self.candidates: dict[tuple[str, ...], BalancePotential] = {}
         """Potentials of candidate configurations (for display and switching)."""
+        self.actuation_aware = False
+        """Contact sets include the limbs' actuation sets (module docstring)."""
+        self.limb_joints: dict[str, np.ndarray] = {}
+        """End-effector -> indices (into τ) of its own limb's joints (set by the
+        controller)."""
+        self.effort_limits = np.zeros(0)
+        """(n,) joint effort limits [N·m] (set by the controller)."""
+        self.joint_names: tuple[str, ...] = ()
+        self.actuation_rebuilds = 0
+        """How many times the refresh rebuilt the GIWC and QP (diagnostics)."""
 
     # --- configuration (called from the simulation thread) ---------------------
     @property
@@ -103,8 +136,74 @@ class ContactConfiguration:
         at ``frames`` (position, rotation) with surface ``normals`` for those they
         name (an end-effector to be put back where it left its support)."""
         return contact_models(
-            names, self.dyn, self.ee, self.surface_normals | (normals or {}), frames
+            names,
+            self.dyn,
+            self.ee,
+            self.surface_normals | (normals or {}),
+            frames,
+            self.limb_actuations(names) if self.actuation_aware else None,
         )
+
+    def limb_actuations(self, names: Sequence[str]) -> dict[str, LimbActuation]:
+        """Each end-effector's limb at the current posture (eq. A1)."""
+        return {
+            n: limb_actuation(
+                self.dyn, n, self.limb_joints[n], self.effort_limits, self.joint_names
+            )
+            for n in names
+        }
+
+    def set_actuation_aware(self, on: bool) -> None:
+        """Turn the actuation-aware sets on or off; rebuilds the stance now.
+
+        Refused while a switch runs, and (changing nothing) when the new sets
+        leave no feasible stance (a limb that cannot hold its minimum force).
+        """
+        on = bool(on)
+        if on == self.actuation_aware:
+            return
+        if self.switch is not None:
+            raise ControlError("Cannot change the contact sets while a switch runs")
+        self.actuation_aware = on
+        try:
+            if self.balancing:
+                self.set_contact_configuration(self.balancing, self.interacting)
+        except Exception:
+            self.actuation_aware = not on
+            raise
+
+    def refresh_actuation(self) -> bool:
+        """Recompute the balancing contacts' actuation sets at the current posture
+        (same contact poses); rebuild the GIWC and QP if they moved by more than
+        :data:`ACTUATION_TOLERANCE`. True when rebuilt."""
+        if not self.actuation_aware or self.switch is not None or not self.contacts:
+            return False
+        frames = {c.name: (c.position, c.rotation) for c in self.contacts}
+        contacts = self.make_contacts(self.balancing, frames)
+        if not any(
+            _moved(old, new) for old, new in zip(self.contacts, contacts, strict=True)
+        ):
+            return False
+        potential = self.potential_of(contacts)
+        potential.update_interaction_wrench_at_origin(
+            self.potential.interaction_wrench_at_origin
+            if self.potential is not None
+            else np.zeros(6)
+        )
+        self.qp.set_contacts([_qp_constraint(c) for c in contacts])
+        self.contacts = tuple(contacts)
+        self.potential = potential
+        self.k_b = gradient_gain(potential, self.gains.com_stiffness_xy)
+        self.actuation_rebuilds += 1
+        return True
+
+    def normal_force_caps(self) -> dict[str, float | None]:
+        """Each balancing contact's normal-force bound in the GIWC [N] (None:
+        unbounded): the hand's derived cap when actuation-aware."""
+        return {
+            c.name: c.effective_max_normal_force if c.is_point else c.max_normal_force
+            for c in self.contacts
+        }
 
     def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
         """H (eq. 13) on the GIWC (eq. 8) of these contacts, in the stance's heading."""
@@ -218,6 +317,21 @@ class ContactConfiguration:
         if "com_stiffness_xy" in changes and self.potential is not None:
             self.k_b = gradient_gain(self.potential, gains.com_stiffness_xy)
         self.gains = gains
+
+
+def _moved(old: Contact, new: Contact) -> bool:
+    """Did a contact's actuation set move by more than ACTUATION_TOLERANCE?"""
+    if (old.actuation_rows is None) != (new.actuation_rows is None):
+        return True
+    if old.actuation_rows is None or new.actuation_rows is None:
+        return False
+    (a0, b0), (a1, b1) = old.actuation_rows, new.actuation_rows
+    scale_a = max(float(np.abs(a0).max()), 1e-9)
+    scale_b = max(float(np.abs(b0).max()), 1e-9)
+    return (
+        float(np.abs(a1 - a0).max()) > ACTUATION_TOLERANCE * scale_a
+        or float(np.abs(b1 - b0).max()) > ACTUATION_TOLERANCE * scale_b
+    )
 
 
 def _qp_constraint(contact: Contact) -> ContactConstraint:

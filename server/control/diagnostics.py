@@ -106,6 +106,14 @@ class ControllerDiagnostics:
     """H at the CoM of each candidate configuration (names joined by ``+``)."""
     interaction_wrenches: Mapping[str, Wrench] | None = None
     """F_int of each interacting end-effector, at its frame origin."""
+    actuation_aware: bool = False
+    """The contact sets include the limbs' actuation sets (eq. A2)."""
+    normal_force_caps: Mapping[str, float | None] | None = None
+    """Each balancing contact's normal-force bound in the GIWC [N] (None:
+    unbounded); a hand's is its arm's derived cap when actuation-aware."""
+    limb_torque_ratios: Mapping[str, float] | None = None
+    """Each balancing contact's limb: max over its joints of |τ| / effort limit
+    this tick (1 = a joint at its limit)."""
 
     @property
     def ticked(self) -> bool:
@@ -142,6 +150,9 @@ class ControllerDiagnostics:
             "switch": self.switch.as_json() if self.switch is not None else None,
             "candidate_potentials": dict(self.candidate_potentials or {}),
             "interaction_wrenches": _lists(self.interaction_wrenches),
+            "actuation_aware": self.actuation_aware,
+            "normal_force_caps": dict(self.normal_force_caps or {}),
+            "limb_torque_ratios": dict(self.limb_torque_ratios or {}),
         }
 
 

@@ -15,13 +15,15 @@ from collections.abc import Collection, Sequence
 from dataclasses import replace
 
 import numpy as np
+import numpy.typing as npt
 
 from server.control.config import FOOT_CONTACT, HAND_CONTACT, EndEffector
 from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
+from server.stability.actuation import LimbActuation, actuation_rows_local
 from server.stability.balance_potential import BalancePotential
-from server.stability.contact_model import Contact
+from server.stability.contact_model import Contact, skew
 from server.stability.giwc import compute_giwc, stance_normalization
 
 
@@ -31,11 +33,14 @@ def contact_models(
     end_effectors: dict[str, EndEffector],
     surface_normals: dict[str, FloatArray],
     frames: dict[str, tuple[FloatArray, FloatArray]] | None = None,
+    actuation: dict[str, LimbActuation] | None = None,
 ) -> list[Contact]:
     """Contact models (eq. 6) of end-effectors at their current frame poses, or at
     ``frames[name]`` (position, rotation) for those it names (a lifted foot's
-    spot, to be put back down)."""
+    spot, to be put back down). ``actuation[name]``: that contact's limb at the
+    current posture (:func:`limb_actuation`), intersected with its set (eq. A2)."""
     frames = frames or {}
+    actuation = actuation or {}
 
     def frame_of(name: str) -> tuple[FloatArray, FloatArray]:
         if name in frames:
@@ -57,6 +62,10 @@ def contact_models(
             position, rotation = poses[name]
         elif end_effectors[name].kind == "hand" and name in surface_normals:
             rotation = frame_from_normal(surface_normals[name], rotation)
+        limb = actuation.get(name)
+        rows = None
+        if limb is not None:
+            rows = actuation_rows_local(at_point(limb, dyn, name, position), rotation)
         contacts.append(
             Contact(
                 name=name,
@@ -71,9 +80,56 @@ def contact_models(
                 friction=params.friction,
                 min_normal_force=params.min_normal_force,
                 max_normal_force=params.max_normal_force,
+                actuation_rows=rows,
             )
         )
     return contacts
+
+
+ACTUATION_SHARE = 0.85
+"""Share of each joint's effort limit the balancing wrench may take in the
+actuation-aware sets (eq. A2); the rest is left to what eq. (7) adds on top — the
+null-space posture task, joint damping, the interaction compliances."""
+
+
+def limb_actuation(
+    dyn: RobotDynamics,
+    name: str,
+    joints: npt.NDArray[np.intp],
+    effort_limits: FloatArray,
+    joint_names: Sequence[str] = (),
+    share: float = ACTUATION_SHARE,
+) -> LimbActuation:
+    """End-effector ``name``'s limb at the posture of the last ``dyn.update``
+    (eq. A1), Jacobian at the frame's origin.
+
+    ``joints`` index τ (Pinocchio joint order, :func:`limb_joints`). The weight the
+    limb carries, g_l = m g J_com,lᵀ e_z, is the gravity part of eq. (7): in CoM
+    coordinates the limb's joints see −J̄ᵀ F = −J_lᵀ F + J_com,lᵀ Σ f, and with the
+    contacts carrying the weight Σ f ≈ m g e_z (a generalized-gravity identity,
+    checked against Pinocchio in the tests).
+    """
+    jac = dyn.frame_jacobian(name)[:, 6 + joints]
+    gravity = dyn.mass * dyn.gravity_acceleration * dyn.com_jacobian[2, 6 + joints]
+    return LimbActuation(
+        jacobian=jac,
+        gravity_torque=gravity,
+        effort_limit=share * effort_limits[joints],
+        joint_names=tuple(joint_names[j] for j in joints) if joint_names else (),
+    )
+
+
+def at_point(
+    limb: LimbActuation, dyn: RobotDynamics, name: str, point: FloatArray
+) -> LimbActuation:
+    """The same limb with its Jacobian moved from the frame's origin to ``point``
+    (a foot's contact point is levelled by up to a few mm): v_p = v_o − (p − o) × ω."""
+    offset = point - dyn.frame_position(name)
+    if not np.any(offset):
+        return limb
+    jac = limb.jacobian.copy()
+    jac[:3] -= skew(offset) @ jac[3:]
+    return replace(limb, jacobian=jac)
 
 
 def stance_potential(

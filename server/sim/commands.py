@@ -66,9 +66,11 @@ class ConfigureController(Command[None]):
 
     mode: str | None = None
     gains: tuple[tuple[str, float], ...] = ()
+    actuation_aware: bool | None = None
+    """Turn the actuation-aware contact sets on or off (None: unchanged)."""
 
     def apply(self, sim: Simulation) -> None:
-        sim.configure_controller(self.mode, dict(self.gains))
+        sim.configure_controller(self.mode, dict(self.gains), self.actuation_aware)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from typing import Any, TypeVar
 import mujoco
 
 from server.control.balance_controller import BalanceGains
+from server.control.config import checked_mode
 from server.core.errors import CommandError
 from server.robot.model_loading import RobotModels, load_models
 from server.scenarios.loading import Scenario, load_scenario
@@ -286,13 +287,23 @@ class Simulation:
             raise CommandError(str(exc)) from None
         self._reanchor()
 
-    def configure_controller(self, mode: str | None, gains: dict[str, float]) -> None:
-        """Mode and/or gains; both validated before either changes."""
+    def configure_controller(
+        self,
+        mode: str | None,
+        gains: dict[str, float],
+        actuation_aware: bool | None = None,
+    ) -> None:
+        """Mode, gains and/or the actuation-aware sets; all validated before any
+        changes (a refused set change restores the old sets)."""
         ctrl = self.balance_controller
         if gains:
             ctrl.gains.updated(gains)  # raises, changing nothing, if invalid
         if mode is not None:
-            ctrl.set_mode(mode)  # validates before it changes anything
+            checked_mode(mode)
+        if actuation_aware is not None:
+            ctrl.set_actuation_aware(actuation_aware)  # restores itself if refused
+        if mode is not None:
+            ctrl.set_mode(mode)
         if gains:
             ctrl.set_gains(gains)
 

@@ -27,6 +27,7 @@ def controller_view(ctrl: BalanceController) -> ControllerView:
         giwc=pot.giwc if pot is not None else None,
         mass=float(ctrl.mass),
         active=True,
+        actuation_aware=bool(ctrl.actuation_aware),
     )
 
 

@@ -166,6 +166,8 @@ class ControllerView:
     """Robot mass [kg]."""
     active: bool
     """The balance controller drives the robot (not the standing controller)."""
+    actuation_aware: bool = False
+    """The contact sets include the limbs' actuation sets (eq. A2)."""
 
     def key(self) -> tuple:
         """Every field but the contacts and the GIWC, which change together with
@@ -179,6 +181,7 @@ class ControllerView:
             self.switching,
             self.mass,
             self.active,
+            self.actuation_aware,
         )
 
 

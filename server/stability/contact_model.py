@@ -52,7 +52,8 @@ import numpy.typing as npt
 
 from server.core.errors import ContactError
 from server.core.types import FloatArray
-from server.polyhedra.wrench_polyhedra import VRep
+from server.polyhedra.wrench_polyhedra import HRep, VRep, vrep_from_hrep
+from server.stability.actuation import normal_force_cap
 from server.stability.wrenches import move_moment_point as move_moment_point
 from server.stability.wrenches import skew as skew
 from server.stability.wrenches import (
@@ -109,6 +110,11 @@ class Contact:
     """f_z upper bound, e.g. 100 N on a supporting hand; None = unbounded [N]."""
     torsion: Torsion = "exact"
     """``"exact"``: 16-row rectangle cone; ``"paper"``: τ_z unbounded (eq. 6)."""
+    actuation_rows: tuple[FloatArray, FloatArray] | None = None
+    """``(A, b)`` of the limb's actuation wrench set in contact axes at the contact
+    point (:func:`server.stability.actuation.actuation_rows_local`, eq. A2), or
+    None: the contact set of eq. (6) alone. Local axes, so a contact turned with
+    its limb (a yawed stance) keeps them."""
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -155,6 +161,19 @@ class Contact:
             raise ContactError(
                 where + f"torsion must be 'exact' or 'paper', got {self.torsion!r}"
             )
+        if self.actuation_rows is not None:
+            try:
+                a_act, b_act = self.actuation_rows
+                b_arr = np.array(b_act, dtype=float)
+                a_arr = _frozen(a_act, (len(b_arr), 6), "actuation_rows A")
+                b_arr = _frozen(b_arr, (len(b_arr),), "actuation_rows b")
+            except (TypeError, ValueError):
+                raise ContactError(
+                    where + "actuation_rows must be a pair (A (r, 6), b (r,))"
+                ) from None
+            except ContactError as exc:
+                raise ContactError(where + str(exc)) from None
+            set_(self, "actuation_rows", (a_arr, b_arr))
 
     @staticmethod
     def _finite_float(value: object, name: str, where: str) -> float:
@@ -243,8 +262,10 @@ class Contact:
 
         The cone rows of :attr:`cone_hrep_local` followed by ``−f_z ≤ −f_min`` (when
         f_min > 0; else friction already implies f_z ≥ 0) and, when bounded,
-        ``f_z ≤ f_max``. Wrench at the contact point in contact axes [N, N·m].
-        16 to 18 rows for ``"exact"``, 8 fewer for ``"paper"``; no redundant row.
+        ``f_z ≤ f_max``, then the actuation rows if any (eq. A2). Wrench at the
+        contact point in contact axes [N, N·m]. 16 to 18 rows for ``"exact"``, 8
+        fewer for ``"paper"``, no redundant row — without actuation rows (of which
+        some are usually redundant).
         Cached: cheap to call from the controller.
         """
         cone = self.cone_hrep_local
@@ -257,6 +278,9 @@ class Contact:
             extra_b.append(self.max_normal_force)
         a = np.vstack([cone, np.reshape(extra_a, (-1, 6))])
         b = np.concatenate([np.zeros(len(cone)), extra_b])
+        if self.actuation_rows is not None:  # the limb's joints (eq. A2)
+            a = np.vstack([a, self.actuation_rows[0]])
+            b = np.concatenate([b, self.actuation_rows[1]])
         a.flags.writeable = False
         b.flags.writeable = False
         return a, b
@@ -334,7 +358,11 @@ class Contact:
         convex hull of the rays. Hence, with only a lower bound, ``P = conv(f_min
         rays) + cone(rays)``; with an upper bound, ``P = conv(f_min rays ∪ f_max
         rays)`` (the apex 0 when f_min = 0). Lines as :attr:`cone_lines_local`.
+        With actuation rows, the vertices (and any rays) of the whole H-rep by
+        cdd's double description.
         """
+        if self.actuation_rows is not None:  # a polytope: cdd on its H-rep
+            return vrep_from_hrep(HRep(*self.hrep_local))
         rays = self.cone_rays_local
         f_min, f_max = self.min_normal_force, self.max_normal_force
         lines = self.cone_lines_local
@@ -343,6 +371,20 @@ class Contact:
             return VRep(points=points, rays=rays, lines=lines)
         low = np.zeros((1, 6)) if f_min == 0.0 else f_min * rays
         return VRep(points=np.vstack([low, f_max * rays]), rays=None, lines=lines)
+
+    @cached_property
+    def effective_max_normal_force(self) -> float | None:
+        """The normal-force bound the fast GIWC uses [N]: :attr:`max_normal_force`,
+        or with actuation rows the smaller of it and the limb's
+        :func:`~server.stability.actuation.normal_force_cap` (None: unbounded)."""
+        if self.actuation_rows is None:
+            return self.max_normal_force
+        cap = normal_force_cap(
+            self.hrep_local, self.cone_rays_local, self.min_normal_force, self.name
+        )
+        if self.max_normal_force is not None:
+            cap = min(cap, self.max_normal_force)
+        return None if math.isinf(cap) else cap
 
     def generators_world(self, reference_point: npt.ArrayLike | None = None) -> VRep:
         """:attr:`generators_local` mapped to world axes, moment at the reference."""
