@@ -114,6 +114,18 @@ def table_rows(ticks: int = TICKS) -> list[str]:
             f"target ≥ 3, one core; {RTF_SECONDS:.0f} s simulated; per CPU second of "
             f"this thread: {r['rtf_cpu']:.2f} × |",
         ]
+        # the same stance with the actuation-aware sets (issue 13), in this run
+        sim.configure_controller(None, {}, True)
+        r = measure(sim, ticks)
+        rows += [
+            row(
+                f"  tick with actuation-aware sets, {label}",
+                r["tick_us"],
+                f"rows of every limb in the QP; {ctrl.actuation_rebuilds} set "
+                "rebuilds in the run",
+            ),
+            row("    wrench QP (piqp), actuation-aware", r["qp_us"]),
+        ]
     return rows
 
 

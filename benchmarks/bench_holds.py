@@ -13,7 +13,7 @@ what gives way (``health.alerts``, server/sim/balance_health.py).
 * contact_switching, then the left foot alone, then the right hand onto the wall.
 
     python -m benchmarks bench_holds [--hold 60] [--case-hold 120] [--quick]
-                                     [--gains JSON]
+                                     [--gains JSON] [--actuation]
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ DIRECTIONS = {
 
 NOSLIP: list[int | None] = [None]
 """``--noslip``: MuJoCo's noslip iterations for every run (None: the scene's)."""
+ACTUATION = [False]
+"""``--actuation``: every run with the actuation-aware contact sets (issue 13)."""
 GAINS: dict[str, float] = {}
 """``--gains``: controller gains changed for every run (e.g. the measured-wrench
 law and the yield: ``{"measured_interaction": 1, "arm_yield_force": 100}``)."""
@@ -50,8 +52,8 @@ def new_sim(scenario: str = "standing", mode: str | None = None) -> Simulation:
     if NOSLIP[0] is not None:
         models.mj_model.opt.noslip_iterations = NOSLIP[0]
     sim = Simulation(models, 0.0, spec)
-    if mode is not None or GAINS:
-        sim.configure_controller(mode, dict(GAINS))
+    if mode is not None or GAINS or ACTUATION[0]:
+        sim.configure_controller(mode, dict(GAINS), ACTUATION[0] or None)
     return sim
 
 
@@ -174,8 +176,12 @@ def main() -> None:
     parser.add_argument(
         "--gains", type=json.loads, default={}, help="controller gains, JSON object"
     )
+    parser.add_argument(
+        "--actuation", action="store_true", help="actuation-aware contact sets"
+    )
     args = parser.parse_args()
     NOSLIP[0] = args.noslip
+    ACTUATION[0] = args.actuation
     GAINS.update(args.gains)
     start = time.monotonic()
     if args.only != "hands":

@@ -78,12 +78,15 @@ from server.api.analysis_pool import (
     pool_settings,
 )
 from server.core.errors import BalanceLabError, ContactError
+from server.sim.commands import RunningStance
+from server.stability.actuation import LimbActuation, actuation_rows_local
 from server.stability.balance_potential import (
     BalancePotential,
     interaction_wrench_at_origin,
 )
 from server.stability.contact_model import Contact
 from server.stability.equilibrium_lp import static_equilibrium_lp
+from server.stability.feasible_region import com_feasible_region
 from server.stability.giwc import compute_giwc
 from server.stability.support_areas import static_com_polygon
 
@@ -146,6 +149,52 @@ class ContactIn(_Strict):
         ),
     )
     torsion: Literal["exact", "paper"] = "exact"
+    actuation: ActuationIn | None = Field(
+        default=None,
+        description=(
+            "the contact's limb at its posture: its set is intersected with "
+            "{w : |g − Jᵀw| ≤ τ_max} (w at the contact point, world axes)"
+        ),
+    )
+
+
+JointTorque = Annotated[float, Field(ge=-1e4, le=1e4, description="[N·m]")]
+JacobianEntry = Annotated[float, Field(ge=-100.0, le=100.0)]
+MAX_LIMB_JOINTS = 12
+
+
+class ActuationIn(_Strict):
+    """One limb's joints at one posture (server/stability/actuation.py, eq. A1)."""
+
+    jacobian: list[list[JacobianEntry]] = Field(
+        min_length=6,
+        max_length=6,
+        description=(
+            "6 rows (linear; angular velocity, world axes) × n joint columns: the "
+            f"contact point's twist per joint velocity, 1 ≤ n ≤ {MAX_LIMB_JOINTS}"
+        ),
+    )
+    gravity_torque: list[JointTorque] = Field(
+        min_length=1,
+        max_length=MAX_LIMB_JOINTS,
+        description="[N·m] the limb joints' torque with no contact wrench",
+    )
+    effort_limit: list[Annotated[float, Field(gt=0.0, le=1e4, description="[N·m]")]] = (
+        Field(min_length=1, max_length=MAX_LIMB_JOINTS)
+    )
+
+    @model_validator(mode="after")
+    def _shapes(self) -> ActuationIn:
+        n = len(self.gravity_torque)
+        if len(self.effort_limit) != n or any(len(r) != n for r in self.jacobian):
+            raise ValueError(
+                "actuation: jacobian rows, gravity_torque and effort_limit must "
+                f"all have the limb's n joints (gravity_torque has {n})"
+            )
+        return self
+
+
+ContactIn.model_rebuild()
 
 
 class InteractionIn(_Strict):
@@ -174,7 +223,7 @@ class EquilibriumRequest(_Strict):
     )
 
     contacts: list[ContactIn] = Field(
-        min_length=1,
+        default_factory=list,
         max_length=MAX_CONTACTS,
         description=(
             f"1 to {MAX_CONTACTS} rectangular contacts (4 corners each), at most "
@@ -182,8 +231,10 @@ class EquilibriumRequest(_Strict):
             f"{MAX_EXACT_CONTACTS} with method 'exact'"
         ),
     )
-    mass: float = Field(gt=0.0, le=1000.0, description="[kg]")
-    com: Vector3
+    mass: float | None = Field(
+        default=None, gt=0.0, le=1000.0, description="[kg]; required with contacts"
+    )
+    com: Vector3 | None = Field(default=None, description="required with contacts")
     interaction_wrenches: list[InteractionIn] = Field(
         default_factory=list,
         max_length=MAX_INTERACTIONS,
@@ -193,17 +244,57 @@ class EquilibriumRequest(_Strict):
         default="fast",
         description=(
             "fast: the controller's conservative GIWC; exact: the exact Minkowski "
-            f"sum, at most {MAX_EXACT_CONTACTS} contacts"
+            f"sum, at most {MAX_EXACT_CONTACTS} contacts, none with actuation"
+        ),
+    )
+    feasible_region: bool = Field(
+        default=False,
+        description=(
+            "also the CoM region of static equilibrium by LP projection, with "
+            "each contact's actuation set where given (the feasible region)"
+        ),
+    )
+    running_robot: bool = Field(
+        default=False,
+        description=(
+            "analyse the running lab's robot instead: its balancing contacts "
+            "with their limbs' actuation sets at the current posture, its mass, "
+            "CoM and interaction wrench (then give no contacts, mass, com or "
+            "interaction_wrenches)"
         ),
     )
 
     @model_validator(mode="after")
     def _check(self) -> EquilibriumRequest:
+        if self.running_robot:
+            given = [
+                name
+                for name, value in (
+                    ("contacts", self.contacts),
+                    ("mass", self.mass),
+                    ("com", self.com),
+                    ("interaction_wrenches", self.interaction_wrenches),
+                )
+                if value
+            ]
+            if given:
+                raise ValueError(
+                    f"running_robot takes the running lab's stance: give no {given}"
+                )
+            return self
+        if not self.contacts or self.mass is None or self.com is None:
+            raise ValueError(
+                "give contacts (at least 1), mass and com, or running_robot: true"
+            )
         names = [c.name for c in self.contacts]
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             raise ValueError(f"contact names must be distinct; repeated: {repeated}")
-        bounded = sum(c.max_normal_force is not None for c in self.contacts)
+        bounded = sum(
+            c.max_normal_force is not None
+            or (c.actuation is not None and c.half_extents == (0.0, 0.0))
+            for c in self.contacts
+        )
         if bounded > MAX_BOUNDED_CONTACTS:
             raise ValueError(
                 f"at most {MAX_BOUNDED_CONTACTS} contacts may have max_normal_force "
@@ -213,6 +304,12 @@ class EquilibriumRequest(_Strict):
             raise ValueError(
                 f"method 'exact' accepts at most {MAX_EXACT_CONTACTS} contacts, "
                 f"got {len(self.contacts)}; use method 'fast'"
+            )
+        if self.method == "exact" and any(c.actuation for c in self.contacts):
+            raise ValueError(
+                "method 'exact' takes no actuation sets (the exact sum of two "
+                "legs' sets, ~300 vertices each, is out of reach); the LP answers "
+                "(feasible, feasible_region) are exact with them"
             )
         return self
 
@@ -234,6 +331,16 @@ class EquilibriumResponse(BaseModel):
     characteristic_length: float | None
     static_com_polygon: list[list[float]]
     giwc_error: str | None = None
+    feasible_region: list[list[float]] | None = None
+    """CoM region of static equilibrium (LP projection, with the actuation sets
+    given), counter-clockwise [m]; null unless asked for."""
+    feasible_region_lps: int | None = None
+    normal_force_caps: dict[str, float | None] = Field(default_factory=dict)
+    """Each contact's normal-force bound in the fast GIWC [N] (null: none); a
+    point contact with actuation gets its limb's cap."""
+    stance: EquilibriumRequest | None = None
+    """With ``running_robot``: the stance analysed (contacts with actuation,
+    mass, CoM, interaction wrench)."""
 
 
 class _AnalysisRoute(APIRoute):
@@ -296,6 +403,7 @@ def _contacts(body: EquilibriumRequest) -> list[Contact]:
                     c.min_normal_force,
                     c.max_normal_force,
                     c.torsion,
+                    _actuation_rows(c),
                 )
             )
         except ContactError as exc:
@@ -303,8 +411,20 @@ def _contacts(body: EquilibriumRequest) -> list[Contact]:
     return out
 
 
+def _actuation_rows(c: ContactIn) -> tuple | None:
+    if c.actuation is None:
+        return None
+    limb = LimbActuation(
+        np.array(c.actuation.jacobian),
+        np.array(c.actuation.gravity_torque),
+        np.array(c.actuation.effort_limit),
+    )
+    return actuation_rows_local(limb, np.array(c.rotation))
+
+
 def analyse(body: EquilibriumRequest) -> EquilibriumResponse:
     """The analysis itself (what a worker process of the pool runs)."""
+    assert body.mass is not None and body.com is not None
     contacts = _contacts(body)
     triples = [(w.point, w.force, w.torque) for w in body.interaction_wrenches]
     w_int = interaction_wrench_at_origin(triples)
@@ -325,7 +445,15 @@ def analyse(body: EquilibriumRequest) -> EquilibriumResponse:
         characteristic_length=None,
         static_com_polygon=[],
     )
+    if body.feasible_region:
+        region = com_feasible_region(contacts, body.mass, w_int)
+        result.feasible_region = [[float(x), float(y)] for x, y in region.polygon]
+        result.feasible_region_lps = region.lps
     try:
+        result.normal_force_caps = {
+            c.name: c.effective_max_normal_force if c.is_point else c.max_normal_force
+            for c in contacts
+        }
         giwc = compute_giwc(contacts, body.method)
         pot = BalancePotential(giwc, body.mass)
         pot.update_interaction_wrench_at_origin(w_int)
@@ -347,6 +475,21 @@ def analyse(body: EquilibriumRequest) -> EquilibriumResponse:
     result.characteristic_length = float(giwc.characteristic_length)
     result.static_com_polygon = [[float(x), float(y)] for x, y in polygon]
     return result
+
+
+def _running_stance(request: Request) -> EquilibriumRequest:
+    """The running lab's stance as a request (its limbs' sets at this posture)."""
+    sim = getattr(request.app.state, "sim", None)
+    if sim is None:
+        raise BalanceLabError("running_robot: this app serves no running lab")
+    stance = sim.run(RunningStance())
+    return EquilibriumRequest(
+        contacts=[ContactIn(**c) for c in stance["contacts"]],
+        mass=stance["mass"],
+        com=stance["com"],
+        interaction_wrenches=[InteractionIn(**w) for w in stance["interactions"]],
+        feasible_region=True,
+    )
 
 
 ANALYSIS_TARGET = "server.api.analysis:analyse"
@@ -394,6 +537,11 @@ def equilibrium(
     the body: see its schema (``x-limits``)."""
     pool = _pool(request)
     try:
+        if body.running_robot:
+            body = _running_stance(request)
+            result = pool.run(body)
+            result.stance = body
+            return result
         return pool.run(body)
     except PoolBusy as exc:
         return JSONResponse(

@@ -119,6 +119,28 @@ the foot to be lifted is unloaded before it leaves the ground, and the robot nev
 relies on a contact it is about to lose. The H plot shows one line per candidate
 configuration: a switch is safe when the new configuration's H is finite.""",
     ),
+    Lesson(
+        "feasible_region",
+        "Why the arms cannot hold more: the feasible region",
+        """The CoM region assumes that every contact pushes as hard as friction
+and its sole allow. A hand is at the end of an arm, and TALOS's arms are weak: the
+elbow gives at most 17.9 N·m and the first wrist joint 3 N·m. A force w at the hand
+costs each joint of the arm τ = g − Jᵀw (J the arm's Jacobian, g what the arm's own
+weight takes), so the hand can push only as hard as its weakest joint allows — and
+how hard depends on the posture.
+
+- Turn on **Controller ▸ Actuation-aware sets**: each balancing contact's set then
+  holds its limb's joint limits too (85 % of each, the rest is kept for the posture
+  task). The QP never asks an arm for more, and a supporting hand's load cap comes
+  from its arm instead of the fixed 60 N (status: ``normal_force_caps``).
+- The orange outline, **Feasible region (joints)**, is where the CoM could stand
+  still with those sets: an LP per edge at the current posture.
+- Try it in *Contact switching*, once the robot stands on its left foot and right
+  hand: with the fixed 60 N the arm's joints sit at their limits (the status'
+  ``limb_torque_ratios`` reads 1); with the arm's own cap the hand carries only a few
+  newtons and the arm keeps a margin. A box that needs more than the arms have is too
+  heavy, whatever the feet could do.""",
+    ),
 )
 """One lesson per overlay idea, in the order a class would meet them."""
 

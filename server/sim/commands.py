@@ -16,6 +16,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
+import numpy as np
+
 from server.core.errors import LoadInProgress
 
 if TYPE_CHECKING:  # the loop is the simulation's own; readers never import it
@@ -71,6 +73,55 @@ class ConfigureController(Command[None]):
 
     def apply(self, sim: Simulation) -> None:
         sim.configure_controller(self.mode, dict(self.gains), self.actuation_aware)
+
+
+@dataclass(frozen=True)
+class RunningStance(Command[dict[str, Any]]):
+    """The running robot's balancing stance as plain values, for the analysis API:
+    each contact (pose, sole, friction, force bounds) with its limb's actuation
+    set at this posture (eq. A1: Jacobian, weight, effort limits at the shares
+    the controller uses), the mass, the CoM and the interaction wrench at the
+    origin — whether or not the controller itself uses the actuation sets."""
+
+    def apply(self, sim: Simulation) -> dict[str, Any]:
+        ctrl = sim.balance_controller
+        names = ctrl.balancing
+        limbs = ctrl.limb_actuations(names)
+        contacts = []
+        for c in ctrl.contacts:
+            limb = limbs[c.name]
+            offset = c.position - ctrl.dyn.frame_position(c.name)
+            jac = limb.jacobian.copy()
+            jac[:3] -= np.cross(offset, jac[3:].T).T  # moved to the contact point
+            contacts.append(
+                {
+                    "name": c.name,
+                    "position": c.position.tolist(),
+                    "rotation": c.rotation.tolist(),
+                    "half_extents": list(c.half_extents),
+                    "friction": c.friction,
+                    "min_normal_force": c.min_normal_force,
+                    "max_normal_force": c.max_normal_force,
+                    "torsion": c.torsion,
+                    "actuation": {
+                        "jacobian": jac.tolist(),
+                        "gravity_torque": limb.gravity_torque.tolist(),
+                        "effort_limit": limb.effort_limit.tolist(),
+                    },
+                }
+            )
+        pot = ctrl.potential
+        w_int = (
+            pot.interaction_wrench_at_origin if pot is not None else np.zeros(6)
+        ).tolist()
+        return {
+            "contacts": contacts,
+            "mass": float(ctrl.mass),
+            "com": ctrl.dyn.com.tolist(),
+            "interactions": [
+                {"point": [0.0, 0.0, 0.0], "force": w_int[:3], "torque": w_int[3:]}
+            ],
+        }
 
 
 @dataclass(frozen=True)

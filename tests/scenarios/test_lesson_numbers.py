@@ -113,3 +113,27 @@ def test_coulomb_figures_of_the_scenario_descriptions() -> None:
     assert numbers(push.description, r"capped at (\d+) N")[0] == (
         HAND_CONTACT.max_normal_force
     )
+
+
+def test_arm_limits_of_the_feasible_region_lesson(talos) -> None:
+    """The joint limits, the share and the fixed cap the lesson quotes."""
+    from server.control.stance import ACTUATION_SHARE
+
+    text = text_of("feasible_region")
+    elbow, wrist = numbers(
+        text, r"elbow gives at most ([\d.]+) N·m and the first wrist joint ([\d.]+) N·m"
+    )
+    (share,) = numbers(text, r"\((\d+) % of each")
+    (cap,) = numbers(text, r"instead of the fixed (\d+) N")
+    model = talos.mj_model
+    for side in ("left", "right"):
+        for joint, limit in ((4, elbow), (5, wrist)):
+            name = f"arm_{side}_{joint}_joint"
+            act = next(
+                a
+                for a in range(model.nu)
+                if model.joint(model.actuator_trnid[a, 0]).name == name
+            )
+            assert model.actuator_ctrlrange[act, 1] == pytest.approx(limit, abs=0.05)
+    assert share / 100 == pytest.approx(ACTUATION_SHARE)
+    assert cap == HAND_CONTACT.max_normal_force

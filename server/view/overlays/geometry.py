@@ -42,6 +42,7 @@ COLOURS: dict[str, Rgb] = {
     "support": (36, 41, 47),
     "region": (84, 174, 255),
     "region_edge": (5, 80, 174),
+    "feasible": (191, 135, 0),
     "external": (207, 34, 46),
     "drag": (191, 57, 137),
     "friction": (110, 119, 129),

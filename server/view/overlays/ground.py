@@ -2,8 +2,9 @@
 region, the level sets of H and the −k_b∇H arrow (each with its floor-map copy).
 
 Overlay keys: ``com``, ``zmp``, ``support_polygon``, ``com_region``,
-``potential``. Markers move every frame; the CoM region and the level sets are
-rebuilt (a few ms) only when the interaction wrench changed
+``feasible_region``, ``potential``. Markers move every frame; the CoM region, the
+feasible region and the level sets are rebuilt (a few ms; the feasible region's
+LPs 10–50 ms) only when the interaction wrench or the stance changed
 (server/view/overlays/toggles.py throttles that).
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from server.core.types import FloatArray
+from server.stability.feasible_region import com_feasible_region
 from server.stability.support_areas import static_com_polygon
 from server.view.overlays.frame import Frame, Stance
 from server.view.overlays.geometry import (
@@ -81,6 +83,9 @@ class GroundOverlays:
         )
         self.region_edge = reg.twin(
             "com_region", "com_region/edge", reg.lines(c["region_edge"], 2.5)
+        )
+        self.feasible_edge = reg.twin(
+            "feasible_region", "feasible_region/edge", reg.lines(c["feasible"], 4.0)
         )
         # per-vertex colours from the start: viser's client does not recompile a
         # line material that switches from one colour to per-vertex colours (the
@@ -160,6 +165,24 @@ class GroundOverlays:
             self.gradient.map.points = np.round(short, 3).astype(np.float32)
 
     # -- rebuilds (costly) --
+
+    def rebuild_feasible(self, stance: Stance, w_int: FloatArray) -> None:
+        """The feasible region (LP projection, server/stability/feasible_region.py)
+        of the controller's contacts under ``w_int`` (6,) at the origin: with the
+        actuation-aware sets on, where the joints too can hold the CoM; off, the
+        contact sets alone (the CoM region again). 10–50 ms: throttled."""
+        pot = stance.potential
+        region = com_feasible_region(
+            stance.contacts, pot.mass, w_int, gravity=pot.gravity
+        ).polygon
+        on_map = clip_polygon_to_box(region, stance.map_centre, MAP_HALF_SIZE)
+        for node, poly in (
+            (self.feasible_edge.world, region),
+            (self.feasible_edge.map, on_map),
+        ):
+            self.reg.content(node, len(poly) >= 3)
+            if len(poly) >= 3:
+                node.points = loop_segments(poly, FLOOR_Z + 0.001).astype(np.float32)
 
     def rebuild_region(self, stance: Stance, w_int: FloatArray) -> None:
         """CoM region and level sets of H under the interaction wrench ``w_int``

@@ -55,6 +55,7 @@ FALLEN_HIDDEN = frozenset(
         "zmp",
         "support_polygon",
         "com_region",
+        "feasible_region",
         "potential",
         "giwc_slice",
         "friction",
@@ -113,6 +114,17 @@ SPECS: tuple[OverlaySpec, ...] = (
         _swatch(
             COLOURS["region"], "static-equilibrium CoM positions under the hand forces"
         ),
+    ),
+    OverlaySpec(
+        "feasible_region",
+        "Feasible region (joints)",
+        _swatch(
+            COLOURS["feasible"],
+            "CoM positions the joints can hold too, with Controller ▸ "
+            "Actuation-aware sets on (off: the CoM region again)",
+            "▭",
+        ),
+        visible=False,
     ),
     OverlaySpec(
         "potential",
@@ -395,9 +407,13 @@ class Overlays:
             or np.linalg.norm(frame.com - last_com) > SLICE_COM_TOLERANCE
         ):
             self._slice_throttle.dirty = True
-        wants_region = self.visible["com_region"] or self.visible["potential"]
+        v = self.visible
+        wants_region = v["com_region"] or v["potential"] or v["feasible_region"]
         if wants_region and self._region_throttle.due(now):
-            self.ground.rebuild_region(stance, w)
+            if v["com_region"] or v["potential"]:
+                self.ground.rebuild_region(stance, w)
+            if v["feasible_region"]:
+                self.ground.rebuild_feasible(stance, w)
             self._region_wrench = w.copy()
             self._region_throttle.done(now)
             self.rebuilds += 1

@@ -215,12 +215,28 @@ class ControlPanel:
                 hint="giwc: the paper's GIWC potential (eq. 15); com_compliance: a "
                 "spring to a fixed CoM (ref. [5]).",
             )
+            self.actuation = gui.add_checkbox(
+                "Actuation-aware sets",
+                initial_value=ctrl.actuation_aware,
+                hint="Beyond the paper: each balancing contact's set also holds "
+                "its limb's joint limits at this posture — the QP never asks an "
+                "arm for more than it has, and a supporting hand's load cap comes "
+                "from its arm instead of a fixed 60 N. See the overlay "
+                "'Feasible region (joints)'.",
+            )
             self.gain_sliders: dict[str, viser.GuiSliderHandle] = {}
             for name, label, lo, hi, step in GAINS:
                 self.gain_sliders[name] = gui.add_slider(
                     label, lo, hi, step, float(getattr(ctrl.gains, name))
                 )
-        self.gate.gate(self.mode, *self.gain_sliders.values())
+        self.gate.gate(self.mode, self.actuation, *self.gain_sliders.values())
+
+        @self.actuation.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            on = bool(event.target.value)
+            self.run(event, "Actuation", ConfigureController(actuation_aware=on))
 
         @self.mode.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -287,7 +303,10 @@ class ControlPanel:
         if abs(self.speed.value - target) > 1e-9:
             self.speed.value = target
         self.forces.mirror(snap)
-        gains = self.sim.controller_view().gains
+        view = self.sim.controller_view()
+        if self.actuation.value != view.actuation_aware:
+            self.actuation.value = view.actuation_aware
+        gains = view.gains
         for name, slider in self.gain_sliders.items():
             value = float(getattr(gains, name))
             if abs(slider.value - value) > 1e-9 and slider.min <= value <= slider.max:
