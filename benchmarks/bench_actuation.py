@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import statistics
 import time
 from dataclasses import replace
+from pathlib import Path
 
 from server.robot.model_loading import load_models
 from server.scenarios.loading import load_scenario
@@ -88,12 +90,19 @@ def box_run(actuation: bool, kg: float) -> str:
     return "held"
 
 
+def cpu_model() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.machine()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(prog="bench_actuation", description=__doc__)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--boxes", default="10,12", help="box masses [kg], commas")
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}")
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores")
     start = time.monotonic()
     runs = {label: switching_run(on, args.seconds) for label, on in SETTINGS}
     print(f"\ncontact_switching, {args.seconds:.0f} s | off | on")
