@@ -111,9 +111,13 @@ def gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:
     its largest eigenvalue equal to the CoM stiffness K_xy [N/m]."""
     saved = potential.interaction_wrench_at_origin
     potential.update_interaction(())
-    optimum = potential.argmin()
-    potential.update_interaction_wrench_at_origin(saved)
-    if not optimum.feasible or optimum.com_xy is None:
-        raise ControlError("No CoM position balances the robot on these contacts")
-    largest = float(np.linalg.eigvalsh(potential.hessian(optimum.com_xy))[-1])
+    try:
+        optimum = potential.argmin()
+        if not optimum.feasible or optimum.com_xy is None:
+            raise ControlError("No CoM position balances the robot on these contacts")
+        # the Hessian too without interaction (evaluated after restoring it, a
+        # configuration set under a load got a gain 25 times too small)
+        largest = float(np.linalg.eigvalsh(potential.hessian(optimum.com_xy))[-1])
+    finally:
+        potential.update_interaction_wrench_at_origin(saved)
     return stiffness_xy / max(largest, 1e-12)

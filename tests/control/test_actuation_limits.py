@@ -8,11 +8,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from server.control.com_law import gradient_gain
 from server.control.stance import contact_models, limb_actuation
 from server.polyhedra.linear_programs import solve_lp
+from server.stability.balance_potential import BalancePotential
 from server.stability.equilibrium_lp import static_equilibrium_lp
+from server.stability.giwc import compute_giwc
 from server.stability.wrenches import skew
 from tests.sim_helpers import scenario_sim
+from tests.stability.test_actuation import G, feet
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -145,3 +149,30 @@ def test_the_running_qp_keeps_a_supporting_arm_within_its_set() -> None:
         assert np.all(
             np.abs(ctrl.tau[idx] - predicted) <= 0.15 * ctrl.effort_limits[idx] + 0.5
         )
+
+
+def test_the_gradient_gain_ignores_the_current_load() -> None:
+    """k_b (eq. 15) is set at the optimum of H *without* interaction, whatever
+    load the potential carries when it is computed (the actuation refresh rebuilds
+    the potential under a hand pull): by finite differences of H there."""
+    mass = 60.0
+    pot = BalancePotential(compute_giwc(feet(), method="fast"), mass, gravity=G)
+    stiffness = 1500.0
+    unloaded = gradient_gain(pot, stiffness)
+    optimum = pot.argmin().com_xy
+    step = 1e-4
+    hess = np.zeros((2, 2))
+    for i in range(2):
+        for j in range(2):
+            e_i, e_j = np.eye(2)[i] * step, np.eye(2)[j] * step
+            hess[i, j] = (
+                pot.evaluate(optimum + e_i + e_j).value
+                - pot.evaluate(optimum + e_i - e_j).value
+                - pot.evaluate(optimum - e_i + e_j).value
+                + pot.evaluate(optimum - e_i - e_j).value
+            ) / (4 * step**2)
+    assert unloaded == pytest.approx(stiffness / np.linalg.eigvalsh(hess)[-1], rel=1e-3)
+    load = np.array([-60.0, 0.0, 0.0, 0.0, -55.0, -39.0])
+    pot.update_interaction_wrench_at_origin(load)
+    assert gradient_gain(pot, stiffness) == pytest.approx(unloaded, rel=1e-9)
+    np.testing.assert_array_equal(pot.interaction_wrench_at_origin, load)
