@@ -20,9 +20,15 @@ redundant faces, in a **normalized wrench space** (below). Two routes:
     coefficient. A contact with an upper bound contributes ``c_i + conv(0, (f_max −
     f_min) R_i)`` with ``R_i`` the 4 edges of the friction pyramid **at the contact
     point** (a truncated point-contact pyramid: its small moment capacity is dropped
-    to keep the face count — and the cost — low). The sum of these subsets is inside
-    the exact GIWC; a margin of :data:`FAST_MARGIN` (0.01 N) keeps it inside despite
-    round-off. The gap is measured in ``benchmarks/bench_giwc.py``.
+    to keep the face count — and the cost — low). A point contact with actuation
+    rows (its limb's joint limits) takes its limb's normal-force cap as f_max
+    (:func:`server.stability.actuation.normal_force_cap`: every pyramid edge up to
+    it is inside the set); a sole with actuation rows keeps its cone here — its
+    leg's cap along the cone's extreme rays is far below what it carries straight
+    down — and is held to its limits by the QP and the LPs instead. The sum of
+    these subsets is inside the exact GIWC; a margin of :data:`FAST_MARGIN` (0.01 N)
+    keeps it inside despite round-off. The gap is measured in
+    ``benchmarks/bench_giwc.py``.
 
 Both routes convert with qhull and keep only rows verified against the exact
 generators (:mod:`server.polyhedra.hrep_conversion`): pycddlib's float double
@@ -247,11 +253,14 @@ def _fast_summands(
     for c, m in zip(contacts, maps, strict=True):
         normal = m[:, 2]
         apex += c.min_normal_force * normal
-        if c.max_normal_force is None:
+        # a point contact with its limb's actuation rows: the limb's cap
+        # (server/stability/actuation.py); a sole keeps its cone (module docstring)
+        f_max = c.effective_max_normal_force if c.is_point else c.max_normal_force
+        if f_max is None:
             rays.append(c.cone_rays_local @ m.T)
             lines.append(c.cone_lines_local @ m.T)
         else:
-            span = c.max_normal_force - c.min_normal_force
+            span = f_max - c.min_normal_force
             pts = np.vstack([np.zeros((1, 6)), span * _point_pyramid(c)]) @ m.T
             bounded.append(VRep(pts))
     cone = VRep(apex[None, :], np.vstack(rays) if rays else None, None)

@@ -251,3 +251,47 @@ def test_feasible_region_agrees_with_equilibrium_lps() -> None:
         lp = static_equilibrium_lp(weak, mass, [xy[0], xy[1], 0.8], gravity=G)
         disagreements += lp.feasible != (depth > 0)
     assert disagreements == 0
+
+
+def test_fast_giwc_caps_a_hand_at_its_arm_and_stays_inside_the_exact_set() -> None:
+    """The fast GIWC of two feet and a hand whose arm is weak: every face lies
+    inside the exact GIWC (support functions of the exact summands, the hand's
+    by cdd on its actuation-aware rows), and it is smaller than without the arm."""
+    rng = np.random.default_rng(11)
+    wall = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])  # n = −x
+    limb = random_limb(rng)
+    hand = Contact(
+        "hand",
+        [0.45, -0.2, 1.0],
+        wall,
+        friction=0.5,
+        min_normal_force=2.0,
+        actuation_rows=actuation_rows_local(limb, wall),
+    )
+    cap = hand.effective_max_normal_force
+    assert cap is not None and 2.0 < cap < 1e3
+    weak = compute_giwc([*feet(), hand], method="fast")
+    assert weak.face_gap().min() >= -1e-6
+    strong = compute_giwc(
+        [
+            *feet(),
+            Contact(
+                "hand",
+                hand.position,
+                wall,
+                friction=0.5,
+                min_normal_force=2.0,
+                max_normal_force=10 * cap,
+            ),
+        ],
+        method="fast",
+    )
+    # same normalization (same contact positions): the weak set is inside the
+    # strong one, and smaller in some direction (the hand's extra load)
+    dirs = rng.normal(size=(400, 6))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    h_weak = weak.generators().support(dirs)
+    h_strong = strong.generators().support(dirs)
+    finite = np.isfinite(h_strong)
+    assert np.all(h_weak[finite] <= h_strong[finite] + 1e-6)
+    assert (h_strong[finite] - h_weak[finite]).max() > 0.5 * cap
