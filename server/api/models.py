@@ -63,6 +63,15 @@ class ControllerSettings(StrictModel):
             "paper's contact sets (eq. 6) alone; null: unchanged"
         ),
     )
+    auto_contacts: StrictBool | None = Field(
+        default=None,
+        description=(
+            "true: the controller starts Algorithm 1 by itself towards a "
+            "configuration of supported end-effectors (keeping every foot down) "
+            "whose optimal H is 25 % lower than the active one's for 1 s; the "
+            "reason shows in GET /api/contacts (auto_reason); null: unchanged"
+        ),
+    )
 
 
 class ForceRequest(StrictModel):

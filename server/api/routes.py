@@ -288,6 +288,7 @@ def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
             "gains": asdict(ctrl.gains),
             "k_b": ctrl.k_b,
             "actuation_aware": ctrl.actuation_aware,
+            "auto_contacts": ctrl.auto_contacts,
         }
 
     @router.post("/controller")
@@ -296,7 +297,10 @@ def _controller_router(sim: SimulationHandle, cache: ContactsCache) -> APIRouter
         sim.controller_view().gains.updated(body.gains)  # validate first
         submit(
             ConfigureController(
-                body.mode, tuple(body.gains.items()), body.actuation_aware
+                body.mode,
+                tuple(body.gains.items()),
+                body.actuation_aware,
+                body.auto_contacts,
             )
         )
         return controller()

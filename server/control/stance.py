@@ -79,7 +79,8 @@ def contact_models(
                 ),
                 friction=params.friction,
                 min_normal_force=params.min_normal_force,
-                max_normal_force=params.max_normal_force,
+                # with its limb's set, the limb's own cap replaces the fixed one
+                max_normal_force=None if rows is not None else params.max_normal_force,
                 actuation_rows=rows,
             )
         )

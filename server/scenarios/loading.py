@@ -9,6 +9,8 @@ configuration, the controller mode and gains, and timed events::
     [controller]
     mode = "giwc"                # or "com_compliance"
     gains = { com_stiffness_xy = 1500.0 }
+    actuation_aware = false      # the limbs' joint limits in the contact sets
+    auto_contacts = false        # the automatic contact choice
     [contacts]
     balancing = ["left_foot", "right_foot"]
     interacting = ["left_hand", "right_hand"]
@@ -79,6 +81,11 @@ class Scenario:
     events: tuple[Event, ...]
     posture: dict[str, float] = field(default_factory=dict)
     """Joint name -> start angle [rad] replacing the SRDF half-sitting value."""
+    actuation_aware: bool = False
+    """``[controller] actuation_aware``: the limbs' actuation sets (beyond the
+    paper, server/stability/actuation.py)."""
+    auto_contacts: bool = False
+    """``[controller] auto_contacts``: the automatic contact choice."""
 
 
 DEFAULT_SCENARIO = "standing"
@@ -177,7 +184,8 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
             f"{where}.variant '{variant}' unknown; valid: {', '.join(variants)}"
         )
     duration = number(raw["duration"], f"{where}.duration", 0.1, 3600.0)
-    mode, gains = _controller(raw.get("controller", {}), f"{where}.controller")
+    controller = raw.get("controller", {})
+    mode, gains = _controller(controller, f"{where}.controller")
     balancing, interacting = _contacts(raw.get("contacts", {}), f"{where}.contacts")
     objects = _objects(raw.get("objects", []), f"{where}.objects")
     movable = tuple(o.name for o in objects if not o.fixed)
@@ -198,11 +206,20 @@ def parse_scenario(name: str, raw: dict[str, Any]) -> Scenario:
         objects=objects,
         events=tuple(events),
         posture=_posture(raw.get("posture", {}), f"{where}.posture"),
+        actuation_aware=_flag(controller, "actuation_aware", f"{where}.controller"),
+        auto_contacts=_flag(controller, "auto_contacts", f"{where}.controller"),
     )
 
 
+def _flag(table: dict, key: str, where: str) -> bool:
+    value = table.get(key, False)
+    if not isinstance(value, bool):
+        raise ScenarioError(f"{where}.{key} must be true or false, got {value!r}")
+    return value
+
+
 def _controller(ctrl: Any, where: str) -> tuple[str, dict[str, float]]:
-    keys(ctrl, {"mode", "gains"}, where)
+    keys(ctrl, {"mode", "gains", "actuation_aware", "auto_contacts"}, where)
     mode = ctrl.get("mode", "giwc")
     if mode not in MODES:
         raise ScenarioError(f"{where}.mode '{mode}' unknown; valid: {', '.join(MODES)}")

@@ -70,9 +70,13 @@ class ConfigureController(Command[None]):
     gains: tuple[tuple[str, float], ...] = ()
     actuation_aware: bool | None = None
     """Turn the actuation-aware contact sets on or off (None: unchanged)."""
+    auto_contacts: bool | None = None
+    """Turn the automatic contact choice on or off (None: unchanged)."""
 
     def apply(self, sim: Simulation) -> None:
-        sim.configure_controller(self.mode, dict(self.gains), self.actuation_aware)
+        sim.configure_controller(
+            self.mode, dict(self.gains), self.actuation_aware, self.auto_contacts
+        )
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,15 @@ Every switch has a way back: an end-effector that leaves the support keeps the s
 where it left it; a configuration that needs it again is offered, and choosing it
 first puts it back down there (over the spot, then onto it, pressing lightly) and
 starts Algorithm 1 once it touches.
+
+**Automatic contact choice** (beyond the paper; off by default, ``auto``): every
+:data:`AUTO_PERIOD` ticks, among the configurations of end-effectors on a support
+now (no touchdown) that keep every balancing foot down (lifting a foot stays the
+user's choice), the one of lowest optimal H under the current forces (eq. 16) is
+chosen when it is lower than the active one's by :data:`AUTO_HYSTERESIS` and has
+stayed so for :data:`AUTO_DWELL`; Algorithm 1 then starts towards it — never while
+a switch or a touchdown runs, nor within :data:`AUTO_REST` of one.
+:attr:`ContactTracker.auto_reason` says why the last one started.
 """
 
 from __future__ import annotations
@@ -51,6 +60,15 @@ MIN_MOVE = 1.0
 """Shortest touchdown move [s]."""
 TOUCHDOWN_GRACE = 2.0
 """A touchdown that has not touched this long after its moves is given up [s]."""
+AUTO_PERIOD = 250
+"""Ticks between two looks of the automatic contact choice (4 Hz at 1 kHz)."""
+AUTO_HYSTERESIS = 0.25
+"""A configuration is chosen automatically only if its optimal H is below
+(1 − this) × the active one's."""
+AUTO_DWELL = 1.0
+"""... and has been for this long [s] (a passing push does not switch)."""
+AUTO_REST = 2.0
+"""No automatic switch within this long after a switch or touchdown ended [s]."""
 
 
 def carries_load(model: mujoco.MjModel, geom: int) -> bool:
@@ -129,6 +147,12 @@ class ContactTracker:
         self._touchdown: _Touchdown | None = None
         self.last_refusal: str | None = None
         """Why the last touchdown was given up, or None."""
+        self.auto = False
+        """The automatic contact choice is on (module docstring)."""
+        self.auto_reason: str | None = None
+        """Why the last automatic switch started (None: none yet)."""
+        self._auto_since: tuple[tuple[str, ...], float] | None = None
+        self._busy_until = -math.inf
 
     def reset(self) -> None:
         self._cache = (-1, (), ())
@@ -137,6 +161,9 @@ class ContactTracker:
         self._previous = None
         self._touchdown = None
         self.last_refusal = None
+        self.auto_reason = None
+        self._auto_since = None
+        self._busy_until = -math.inf
 
     # --- contacts ---------------------------------------------------------------
     def _scan(self, step: int) -> None:
@@ -255,6 +282,8 @@ class ContactTracker:
             ctrl.switch.diagnostics() if ctrl.switch is not None else None,
             tuple(active + self._shortlist(offered)),
             self._touchdown.names if self._touchdown is not None else (),
+            self.auto,
+            self.auto_reason,
         )
 
     def _shortlist(self, offered: list[Candidate]) -> list[Candidate]:
@@ -391,9 +420,66 @@ class ContactTracker:
     def _move_time(start: FloatArray, goal: FloatArray) -> float:
         return max(MIN_MOVE, float(np.linalg.norm(goal - start)) / TOUCHDOWN_SPEED)
 
+    def auto_choose(self, step: int, dt: float) -> None:
+        """The automatic contact choice's look (module docstring), every
+        :data:`AUTO_PERIOD` ticks when :attr:`auto` is on."""
+        if not self.auto or step % AUTO_PERIOD:
+            return
+        ctrl = self.ctrl
+        now = float(self.data.time)
+        if ctrl.switch is not None or self._touchdown is not None:
+            self._auto_since = None
+            self._busy_until = now + AUTO_REST
+            return
+        if now < self._busy_until or ctrl.potential is None:
+            return
+        self.refresh_candidates(step)
+        on = set(self.supported(step)) | set(ctrl.balancing)
+        feet = {n for n in ctrl.balancing if ctrl.ee[n].kind == "foot"}
+        com_xy = ctrl.dyn.com[:2].copy()
+        w_int = ctrl.potential.interaction_wrench_at_origin
+        current = math.inf
+        best: tuple[float, tuple[str, ...]] | None = None
+        for combo, cand in ctrl.candidates.items():
+            if not (feet <= set(combo) <= on):
+                continue
+            cand.update_interaction_wrench_at_origin(w_int)
+            optimum = cand.argmin(com_xy)
+            value = optimum.potential if optimum.feasible else math.inf
+            if set(combo) == set(ctrl.balancing):
+                current = value
+            elif math.isfinite(value) and (best is None or value < best[0]):
+                best = (value, combo)
+        if best is None or not best[0] < (1.0 - AUTO_HYSTERESIS) * current:
+            self._auto_since = None
+            return
+        value, combo = best
+        if self._auto_since is None or self._auto_since[0] != combo:
+            self._auto_since = (combo, now)
+            return
+        if now - self._auto_since[1] < AUTO_DWELL:
+            return
+        source = "+".join(ctrl.balancing)
+        reason = (
+            f"t = {now:.1f} s: optimal H of {'+'.join(combo)} {value:.3g} < "
+            f"{1.0 - AUTO_HYSTERESIS:.2f} × {current:.3g} of {source} for "
+            f"{AUTO_DWELL:g} s"
+        )
+        self._auto_since = None
+        try:
+            self._begin(tuple(n for n in ctrl.ee if n in combo), dt, step)
+        except BalanceLabError as exc:  # refused (e.g. infeasible): try later
+            self._busy_until = now + AUTO_REST
+            log.info("Automatic contact choice refused: %s", exc)
+            return
+        self.auto_reason = reason
+        log.info("Automatic contact choice: %s", reason)
+
     def advance(self, step: int, dt: float) -> None:
         """A touchdown's next move, and its switch once every end-effector touches
-        its support (called every tick; nothing to do without a touchdown)."""
+        its support (called every tick; nothing to do without a touchdown); the
+        automatic contact choice's look when it is due."""
+        self.auto_choose(step, dt)
         job = self._touchdown
         if job is None or self._moves is None:
             return

@@ -160,7 +160,7 @@ class Simulation:
 
     def controller_view(self) -> ControllerView:
         """The balance controller as a value (for readers in other threads)."""
-        return controller_view(self.balance_controller)
+        return controller_view(self.balance_controller, self.contacts.auto)
 
     @property
     def scene_description(self) -> SceneDescription:
@@ -247,9 +247,12 @@ class Simulation:
         if spec is not None:
             ctrl.mode = spec.mode  # type: ignore[assignment]
             ctrl.gains = BalanceGains().updated(spec.gains)
+            ctrl.actuation_aware = spec.actuation_aware
         ctrl.reset(s.q0, s.initial_balancing, s.initial_interacting)
         self.moves.reset()
         self.contacts.reset()
+        if spec is not None:
+            self.contacts.auto = spec.auto_contacts
         self.script.reset()
         self.monitor.reset(start_height=float(s.q0[2]))
         self.guard.reset()
@@ -292,9 +295,11 @@ class Simulation:
         mode: str | None,
         gains: dict[str, float],
         actuation_aware: bool | None = None,
+        auto_contacts: bool | None = None,
     ) -> None:
-        """Mode, gains and/or the actuation-aware sets; all validated before any
-        changes (a refused set change restores the old sets)."""
+        """Mode, gains, the actuation-aware sets and/or the automatic contact
+        choice; all validated before any changes (a refused set change restores
+        the old sets)."""
         ctrl = self.balance_controller
         if gains:
             ctrl.gains.updated(gains)  # raises, changing nothing, if invalid
@@ -306,6 +311,8 @@ class Simulation:
             ctrl.set_mode(mode)
         if gains:
             ctrl.set_gains(gains)
+        if auto_contacts is not None:
+            self.contacts.auto = bool(auto_contacts)
 
     def add_force(
         self,

@@ -13,7 +13,9 @@ if TYPE_CHECKING:
     from server.sim.loop import Simulation
 
 
-def controller_view(ctrl: BalanceController) -> ControllerView:
+def controller_view(
+    ctrl: BalanceController, auto_contacts: bool = False
+) -> ControllerView:
     """The balance controller as a value (for readers in other threads)."""
     pot = ctrl.potential
     return ControllerView(
@@ -28,6 +30,7 @@ def controller_view(ctrl: BalanceController) -> ControllerView:
         mass=float(ctrl.mass),
         active=True,
         actuation_aware=bool(ctrl.actuation_aware),
+        auto_contacts=auto_contacts,
     )
 
 

@@ -168,6 +168,8 @@ class ControllerView:
     """The balance controller drives the robot (not the standing controller)."""
     actuation_aware: bool = False
     """The contact sets include the limbs' actuation sets (eq. A2)."""
+    auto_contacts: bool = False
+    """The automatic contact choice is on (server/sim/contacts.py)."""
 
     def key(self) -> tuple:
         """Every field but the contacts and the GIWC, which change together with
@@ -182,6 +184,7 @@ class ControllerView:
             self.mass,
             self.active,
             self.actuation_aware,
+            self.auto_contacts,
         )
 
 
@@ -271,9 +274,15 @@ class ContactState:
     the way back of the last switch, then the best by optimal H)."""
     touchdown: tuple[str, ...] = ()
     """End-effectors being put back down before a requested switch starts."""
+    auto: bool = False
+    """The automatic contact choice is on (server/sim/contacts.py)."""
+    auto_reason: str | None = None
+    """Why its last switch started, in words (None: none yet)."""
 
     def as_json(self) -> dict[str, Any]:
         return {
+            "auto": self.auto,
+            "auto_reason": self.auto_reason,
             "in_contact": list(self.in_contact),
             "active": list(self.active),
             "interacting": list(self.interacting),

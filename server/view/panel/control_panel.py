@@ -224,12 +224,29 @@ class ControlPanel:
                 "from its arm instead of a fixed 60 N. See the overlay "
                 "'Feasible region (joints)'.",
             )
+            self.auto_contacts = gui.add_checkbox(
+                "Automatic contact choice",
+                initial_value=ctrl.auto_contacts,
+                hint="Beyond the paper: the controller starts a contact switch by "
+                "itself towards supported end-effectors (both feet kept down) whose "
+                "optimal H stays 25 % below the active configuration's for 1 s. "
+                "Contacts ▸ shows why it switched.",
+            )
             self.gain_sliders: dict[str, viser.GuiSliderHandle] = {}
             for name, label, lo, hi, step in GAINS:
                 self.gain_sliders[name] = gui.add_slider(
                     label, lo, hi, step, float(getattr(ctrl.gains, name))
                 )
-        self.gate.gate(self.mode, self.actuation, *self.gain_sliders.values())
+        self.gate.gate(
+            self.mode, self.actuation, self.auto_contacts, *self.gain_sliders.values()
+        )
+
+        @self.auto_contacts.on_update
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            on = bool(event.target.value)
+            self.run(event, "Automatic", ConfigureController(auto_contacts=on))
 
         @self.actuation.on_update
         def _(event: viser.GuiEvent) -> None:
@@ -306,6 +323,8 @@ class ControlPanel:
         view = self.sim.controller_view()
         if self.actuation.value != view.actuation_aware:
             self.actuation.value = view.actuation_aware
+        if self.auto_contacts.value != view.auto_contacts:
+            self.auto_contacts.value = view.auto_contacts
         gains = view.gains
         for name, slider in self.gain_sliders.items():
             value = float(getattr(gains, name))

@@ -7,6 +7,7 @@ contact summary HTML, used by server/view/panel/scenarios.py (and
 
 from __future__ import annotations
 
+import html
 from collections.abc import Sequence
 
 from server.scenarios.loading import Scenario
@@ -81,6 +82,9 @@ def contacts_html(state: ContactState, entries: list[Candidate]) -> str:
         )
     if state.touchdown:
         rows.append(("putting down", names(state.touchdown)))
+    if state.auto:
+        why = state.auto_reason or "no switch yet"
+        rows.append(("automatic choice", f"on · last: {html.escape(why)}"))
     table = "".join(
         f"<tr><td style='padding-right:0.8em;color:#57606a'>{k}</td><td>{v}</td></tr>"
         for k, v in rows
