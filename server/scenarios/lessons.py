@@ -138,7 +138,7 @@ how hard depends on the posture.
 - Try it in *Contact switching*, once the robot stands on its left foot and right
   hand: with the fixed 60 N the arm's joints sit at their limits (the status'
   ``limb_torque_ratios`` reads 1); with the arm's own set the hand carries about
-  half as much and the arm keeps a margin. A box that needs more than the arms
+  a quarter of that and the arm keeps a margin. A box that needs more than the arms
   have is too heavy, whatever the feet could do.""",
     ),
 )
