@@ -107,11 +107,12 @@ Vec3 = tuple[float, float, float]
 SCENARIO_CAMERAS: dict[str, tuple[Vec3, Vec3]] = {
     "foot_push": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
     "contact_switching": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
+    "auto_contacts": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
 }
 """(position, look-at) of the default camera where the default one does not see
-the interaction: in foot_push and contact_switching the wall (y = −0.61 m) stands
-between the front-right camera and the right hand on it, so these look from the
-front, from the robot's side of the wall."""
+the interaction: in foot_push, contact_switching and auto_contacts the wall
+(y = −0.61 m) stands between the front-right camera and the right hand on it, so
+these look from the front, from the robot's side of the wall."""
 
 
 class SceneView:
