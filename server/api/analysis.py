@@ -450,10 +450,7 @@ def analyse(body: EquilibriumRequest) -> EquilibriumResponse:
         result.feasible_region = [[float(x), float(y)] for x, y in region.polygon]
         result.feasible_region_lps = region.lps
     try:
-        result.normal_force_caps = {
-            c.name: c.effective_max_normal_force if c.is_point else c.max_normal_force
-            for c in contacts
-        }
+        result.normal_force_caps = {c.name: c.giwc_max_normal_force for c in contacts}
         giwc = compute_giwc(contacts, body.method)
         pot = BalancePotential(giwc, body.mass)
         pot.update_interaction_wrench_at_origin(w_int)

@@ -200,10 +200,7 @@ class ContactConfiguration:
     def normal_force_caps(self) -> dict[str, float | None]:
         """Each balancing contact's normal-force bound in the GIWC [N] (None:
         unbounded): the hand's derived cap when actuation-aware."""
-        return {
-            c.name: c.effective_max_normal_force if c.is_point else c.max_normal_force
-            for c in self.contacts
-        }
+        return {c.name: c.giwc_max_normal_force for c in self.contacts}
 
     def potential_of(self, contacts: Sequence[Contact]) -> BalancePotential:
         """H (eq. 13) on the GIWC (eq. 8) of these contacts, in the stance's heading."""

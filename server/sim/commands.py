@@ -88,15 +88,15 @@ class RunningStance(Command[dict[str, Any]]):
     origin — whether or not the controller itself uses the actuation sets."""
 
     def apply(self, sim: Simulation) -> dict[str, Any]:
+        # in the simulation's process only: the readers' process has no Pinocchio
+        from server.control.stance import at_point
+
         ctrl = sim.balance_controller
         names = ctrl.balancing
         limbs = ctrl.limb_actuations(names)
         contacts = []
         for c in ctrl.contacts:
-            limb = limbs[c.name]
-            offset = c.position - ctrl.dyn.frame_position(c.name)
-            jac = limb.jacobian.copy()
-            jac[:3] -= np.cross(offset, jac[3:].T).T  # moved to the contact point
+            limb = at_point(limbs[c.name], ctrl.dyn, c.name, c.position)
             contacts.append(
                 {
                     "name": c.name,
@@ -108,7 +108,7 @@ class RunningStance(Command[dict[str, Any]]):
                     "max_normal_force": c.max_normal_force,
                     "torsion": c.torsion,
                     "actuation": {
-                        "jacobian": jac.tolist(),
+                        "jacobian": limb.jacobian.tolist(),
                         "gravity_torque": limb.gravity_torque.tolist(),
                         "effort_limit": limb.effort_limit.tolist(),
                     },

@@ -386,6 +386,16 @@ class Contact:
             cap = min(cap, self.max_normal_force)
         return None if math.isinf(cap) else cap
 
+    @property
+    def giwc_max_normal_force(self) -> float | None:
+        """The normal-force bound the fast GIWC uses [N] (None: unbounded): a point
+        contact's :attr:`effective_max_normal_force` (its limb's cap with actuation
+        rows), an area contact's :attr:`max_normal_force` (server/stability/giwc.py
+        says why a sole keeps its cone)."""
+        return (
+            self.effective_max_normal_force if self.is_point else self.max_normal_force
+        )
+
     def generators_world(self, reference_point: npt.ArrayLike | None = None) -> VRep:
         """:attr:`generators_local` mapped to world axes, moment at the reference."""
         return self.generators_local.transformed(self.wrench_to_world(reference_point))

@@ -255,7 +255,7 @@ def _fast_summands(
         apex += c.min_normal_force * normal
         # a point contact with its limb's actuation rows: the limb's cap
         # (server/stability/actuation.py); a sole keeps its cone (module docstring)
-        f_max = c.effective_max_normal_force if c.is_point else c.max_normal_force
+        f_max = c.giwc_max_normal_force
         if f_max is None:
             rays.append(c.cone_rays_local @ m.T)
             lines.append(c.cone_lines_local @ m.T)

@@ -24,6 +24,7 @@ only through its handle (server/sim/handle.py) and never imports MuJoCo.
 
 from __future__ import annotations
 
+import functools
 import html
 import logging
 import threading
@@ -33,6 +34,7 @@ import numpy as np
 import viser
 
 from server.core.errors import BalanceLabError
+from server.scenarios.loading import load_scenario
 from server.sim.handle import SimulationHandle
 from server.sim.values import BodyNode
 from server.view.drag_push import DragPush
@@ -104,15 +106,24 @@ beside the docked panels (636 px wide at 1024×768)."""
 CAMERA_FOV = 0.85
 """Vertical field of view [rad] (≈ 49°): less distortion than viser's 75°."""
 Vec3 = tuple[float, float, float]
-SCENARIO_CAMERAS: dict[str, tuple[Vec3, Vec3]] = {
-    "foot_push": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
-    "contact_switching": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
-    "auto_contacts": ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55)),
-}
-"""(position, look-at) of the default camera where the default one does not see
-the interaction: in foot_push, contact_switching and auto_contacts the wall
-(y = −0.61 m) stands between the front-right camera and the right hand on it, so
-these look from the front, from the robot's side of the wall."""
+WALL_CAMERA: tuple[Vec3, Vec3] = ((4.2, 0.8, 2.2), (0.1, 0.2, 0.55))
+"""(position, look-at) of the default camera in a scenario with a fixed wall on
+the robot's right (foot_push, contact_switching, auto_contacts: y = −0.61 m): the
+wall stands between the front-right camera and the right hand on it, so the
+camera looks from the front, from the robot's side of the wall."""
+
+
+@functools.lru_cache(maxsize=64)
+def scenario_camera(name: str) -> tuple[Vec3, Vec3]:
+    """The default camera of scenario ``name``: :data:`WALL_CAMERA` when its scene
+    has a fixed object named ``wall`` on the right (y < 0), else the default."""
+    try:
+        spec = load_scenario(name)
+    except BalanceLabError:
+        return CAMERA_POSITION, CAMERA_LOOK_AT
+    if any(o.name == "wall" and o.fixed and o.position[1] < 0 for o in spec.objects):
+        return WALL_CAMERA
+    return CAMERA_POSITION, CAMERA_LOOK_AT
 
 
 class SceneView:
@@ -317,10 +328,8 @@ class SceneView:
         self._kick.set()  # stream at once, not after the unwatched period
 
     def _aim_camera(self, client: viser.ClientHandle) -> None:
-        """The scenario's default camera (:data:`SCENARIO_CAMERAS`)."""
-        position, look_at = SCENARIO_CAMERAS.get(
-            self.sim.snapshot.scenario, (CAMERA_POSITION, CAMERA_LOOK_AT)
-        )
+        """The scenario's default camera (:func:`scenario_camera`)."""
+        position, look_at = scenario_camera(self.sim.snapshot.scenario)
         client.camera.position = position
         client.camera.look_at = look_at
         client.camera.up_direction = (0.0, 0.0, 1.0)

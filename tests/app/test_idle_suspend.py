@@ -156,16 +156,21 @@ def test_a_viewer_resumes_it_keeps_it_awake_and_is_told(lab: LabProcess):
 
 
 def test_idle_suspend_out_of_range_is_refused():
-    for bad in ("-1", "0.5", "nan", "100000"):
-        result = subprocess.run(
+    bad_values = ("-1", "0.5", "nan", "100000")
+    runs = [  # side by side: each start pays Python's imports
+        subprocess.Popen(
             [sys.executable, "-m", "server", "--idle-suspend", bad],
             cwd=ROOT,
-            capture_output=True,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
             text=True,
-            timeout=60,
         )
-        assert result.returncode == 2, (bad, result.stderr[-500:])
-        assert "0 (never) or a delay in [1, 86400] s" in result.stderr
+        for bad in bad_values
+    ]
+    for bad, run in zip(bad_values, runs, strict=True):
+        _, stderr = run.communicate(timeout=60)
+        assert run.returncode == 2, (bad, stderr[-500:])
+        assert "0 (never) or a delay in [1, 86400] s" in stderr
 
 
 def test_in_process_simulation_suspends_and_resumes_too():

@@ -28,6 +28,8 @@ def test_it_switches_back_to_the_feet_for_a_stated_reason() -> None:
     seen = []
     while sim.data.time < 26.0:
         sim.step(100)
+        if auto_start is not None and ctrl.switch is None:
+            break  # the automatic switch is done
         assert sim.snapshot.status == "standing", sim.snapshot.fall_reason
         assert FEET <= set(ctrl.balancing)
         seen.append(tuple(ctrl.balancing))

@@ -53,14 +53,19 @@ def switch_and_wait(sim: Simulation, configuration: tuple[str, ...]) -> None:
 
 @pytest.fixture
 def after_the_script() -> tuple[Simulation, np.ndarray]:
-    """contact_switching run to its end (on the left foot and the right hand), and
-    where the right foot stood before its switch lifted it."""
+    """contact_switching run until its last switch is done and 1 s more (on the
+    left foot and the right hand), and where the right foot stood before that
+    switch lifted it."""
     sim = scenario_sim("contact_switching")
     run_for(sim, 16.5)
     spot = sim.dynamics.frame_position("right_foot").copy()
-    run_for(sim, 30.0 - 16.5)
-    assert sim.balance_controller.balancing == ("left_foot", "right_hand")
-    assert sim.balance_controller.switch is None
+    ctrl = sim.balance_controller
+    run_for(sim, 1.0)  # the switch has started (17 s)
+    while ctrl.switch is not None and sim.data.time < 30.0:
+        run_for(sim, 0.5)
+    run_for(sim, 1.0)
+    assert ctrl.balancing == ("left_foot", "right_hand")
+    assert ctrl.switch is None
     return sim, spot
 
 

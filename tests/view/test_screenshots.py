@@ -40,7 +40,13 @@ from tests.view.viser_wire import WireRecorder
 pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[2]
-SCENARIOS = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
+SAME_SCENE = {"auto_contacts": "contact_switching"}
+"""Scenarios whose scene (objects), camera and first seconds (the hand onto the
+wall) are another's: shot once, as the other (test_same_scene_is_the_same checks
+the claim; their own texts are checked in tests/scenarios)."""
+SCENARIOS = sorted(
+    p.stem for p in (ROOT / "scenarios").glob("*.toml") if p.stem not in SAME_SCENE
+)
 SHOTS = ARTIFACTS / "screenshots"
 VIEWPORT = {"width": 1024, "height": 768}
 TABS = {
@@ -351,3 +357,15 @@ def test_a_short_push_stays_visible_for_a_second(viewer: Viewer) -> None:
         api(lab, "POST", "/api/pause")
     seen = hidden[0] - shown[0]
     assert seen >= 1.0, f"the ended push was drawn for {seen:.2f} s only"
+
+
+@pytest.mark.parametrize(("scenario", "shot_as"), sorted(SAME_SCENE.items()))
+def test_same_scene_is_the_same(scenario: str, shot_as: str) -> None:
+    from server.scenarios.loading import load_scenario
+    from server.view.scene_view import scenario_camera
+
+    mine, theirs = load_scenario(scenario), load_scenario(shot_as)
+    assert mine.objects == theirs.objects and mine.variant == theirs.variant
+    assert scenario_camera(scenario) == scenario_camera(shot_as)
+    first = [e for e in mine.events if e.time <= RUN_TO + 2.5]
+    assert first == [e for e in theirs.events if e.time <= RUN_TO + 2.5]
