@@ -21,9 +21,13 @@ from server.control.config import FOOT_CONTACT, HAND_CONTACT, EndEffector
 from server.core.errors import ControlError
 from server.core.types import FloatArray
 from server.robot.dynamics import RobotDynamics
-from server.stability.actuation import LimbActuation, actuation_rows_local
+from server.stability.actuation import (
+    LimbActuation,
+    actuation_rows_local,
+    moved_to_point,
+)
 from server.stability.balance_potential import BalancePotential
-from server.stability.contact_model import Contact, skew
+from server.stability.contact_model import Contact
 from server.stability.giwc import compute_giwc, stance_normalization
 
 
@@ -124,13 +128,8 @@ def at_point(
     limb: LimbActuation, dyn: RobotDynamics, name: str, point: FloatArray
 ) -> LimbActuation:
     """The same limb with its Jacobian moved from the frame's origin to ``point``
-    (a foot's contact point is levelled by up to a few mm): v_p = v_o − (p − o) × ω."""
-    offset = point - dyn.frame_position(name)
-    if not np.any(offset):
-        return limb
-    jac = limb.jacobian.copy()
-    jac[:3] -= skew(offset) @ jac[3:]
-    return replace(limb, jacobian=jac)
+    (a foot's contact point is levelled by up to a few mm)."""
+    return moved_to_point(limb, point - dyn.frame_position(name))
 
 
 def stance_potential(

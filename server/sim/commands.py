@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Generic, TypeVar
 import numpy as np
 
 from server.core.errors import LoadInProgress
+from server.stability.actuation import moved_to_point
 
 if TYPE_CHECKING:  # the loop is the simulation's own; readers never import it
     from server.sim.loop import Simulation
@@ -88,15 +89,13 @@ class RunningStance(Command[dict[str, Any]]):
     origin — whether or not the controller itself uses the actuation sets."""
 
     def apply(self, sim: Simulation) -> dict[str, Any]:
-        # in the simulation's process only: the readers' process has no Pinocchio
-        from server.control.stance import at_point
-
         ctrl = sim.balance_controller
         names = ctrl.balancing
         limbs = ctrl.limb_actuations(names)
         contacts = []
         for c in ctrl.contacts:
-            limb = at_point(limbs[c.name], ctrl.dyn, c.name, c.position)
+            offset = c.position - ctrl.dyn.frame_position(c.name)
+            limb = moved_to_point(limbs[c.name], offset)  # to the contact point
             contacts.append(
                 {
                     "name": c.name,

@@ -35,14 +35,14 @@ by convexity ``conv(apex, apex + t r_j)`` lies inside the set, so the fast GIWC
 stays inside the exact one with ``f_max = t`` — a ratio test per row (one small
 matrix product), cheap enough to recompute while the robot moves.
 
-Public API: :class:`LimbActuation`, :func:`actuation_rows_local`,
-:func:`normal_force_cap`.
+Public API: :class:`LimbActuation`, :func:`moved_to_point`,
+:func:`actuation_rows_local`, :func:`normal_force_cap`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -127,6 +127,17 @@ class LimbActuation:
         """J_l has rank 6: the actuation set alone is bounded."""
         s = np.linalg.svd(self.jacobian, compute_uv=False)
         return len(s) >= 6 and bool(s[5] > RANK_TOLERANCE * s[0])
+
+
+def moved_to_point(limb: LimbActuation, offset: npt.ArrayLike) -> LimbActuation:
+    """The same limb with its Jacobian moved by ``offset`` (3,) [m] from the point
+    it was taken at: v_p = v_o − (p − o) × ω."""
+    offset = np.asarray(offset, dtype=float)
+    if not np.any(offset):
+        return limb
+    jac = limb.jacobian.copy()
+    jac[:3] -= np.cross(offset, jac[3:].T).T
+    return replace(limb, jacobian=jac)
 
 
 def actuation_rows_local(
