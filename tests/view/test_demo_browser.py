@@ -209,13 +209,18 @@ def test_force_fields_and_presets_drive_the_api_forces(
     with paused(running_lab):
         page.get_by_role("tab", name="Controls").click(force=True)
         fx = number_input(page, "Fx [N]")
-        fx.fill("-60", force=True)
-        fx.press("Enter")
-        gui = wait_for(
-            lambda: [f for f in forces() if f["source"] == "gui:right_hand"],
-            15,
-            "the slider force in GET /api/state",
-        )
+
+        def slider_force() -> list[dict]:
+            return [f for f in forces() if f["source"] == "gui:right_hand"]
+
+        gui = None
+        for _ in range(3):  # a key press a loaded headless Chromium drops: again
+            fx.fill("-60", force=True)
+            fx.press("Enter")
+            gui = poll(slider_force, 5.0)
+            if gui:
+                break
+        assert gui, "the slider force never reached GET /api/state (3 tries)"
         assert len(gui) == 1 and gui[0]["body"] == "right_hand"
         assert gui[0]["force"] == pytest.approx([-60.0, 0.0, 0.0])
         page.get_by_role("button", name="Clear all").click(force=True)
