@@ -54,7 +54,9 @@ RANK_TOLERANCE = 1e-9
 """Singular values of J_l below this × the largest count as zero."""
 
 
-def _frozen(a: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+def frozen_array(a: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    """``a`` as a read-only float array of ``shape``, finite, else ContactError
+    (the contact model's and the limbs' inputs)."""
     try:
         arr = np.array(a, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -62,7 +64,7 @@ def _frozen(a: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
     if arr.shape != shape:
         raise ContactError(f"{name} must have shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ContactError(f"{name} must be finite")
+        raise ContactError(f"{name} must be finite, got {arr.tolist()}")
     arr.flags.writeable = False
     return arr
 
@@ -89,9 +91,9 @@ class LimbActuation:
                 f"jacobian must have shape (6, n) with n >= 1, got {jac.shape}"
             )
         set_ = object.__setattr__
-        set_(self, "jacobian", _frozen(self.jacobian, (6, n), "jacobian"))
-        set_(self, "gravity_torque", _frozen(self.gravity_torque, (n,), "gravity"))
-        limit = _frozen(self.effort_limit, (n,), "effort_limit")
+        set_(self, "jacobian", frozen_array(self.jacobian, (6, n), "jacobian"))
+        set_(self, "gravity_torque", frozen_array(self.gravity_torque, (n,), "gravity"))
+        limit = frozen_array(self.effort_limit, (n,), "effort_limit")
         if not np.all(limit > 0.0):
             raise ContactError(f"effort_limit must be > 0 N·m, got {limit.tolist()}")
         set_(self, "effort_limit", limit)

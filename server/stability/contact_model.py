@@ -53,7 +53,7 @@ import numpy.typing as npt
 from server.core.errors import ContactError
 from server.core.types import FloatArray
 from server.polyhedra.wrench_polyhedra import HRep, VRep, vrep_from_hrep
-from server.stability.actuation import normal_force_cap
+from server.stability.actuation import frozen_array, normal_force_cap
 from server.stability.wrenches import move_moment_point as move_moment_point
 from server.stability.wrenches import skew as skew
 from server.stability.wrenches import (
@@ -70,19 +70,6 @@ Torsion = Literal["exact", "paper"]
 
 ROTATION_TOLERANCE = 1e-6
 """Max |RᵀR − I| entry and |det R − 1| accepted for a contact rotation."""
-
-
-def _frozen(a: npt.ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
-    try:
-        arr = np.array(a, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ContactError(f"{name} must be numeric with shape {shape}") from exc
-    if arr.shape != shape:
-        raise ContactError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ContactError(f"{name} must be finite, got {arr.tolist()}")
-    arr.flags.writeable = False
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,9 +109,9 @@ class Contact:
             raise ContactError(f"name must be a non-empty string, got {self.name!r}")
         where = f"contact '{self.name}': "
         try:
-            set_(self, "position", _frozen(self.position, (3,), "position"))
-            rot = _frozen(self.rotation, (3, 3), "rotation")
-            he = _frozen(self.half_extents, (2,), "half_extents")
+            set_(self, "position", frozen_array(self.position, (3,), "position"))
+            rot = frozen_array(self.rotation, (3, 3), "rotation")
+            he = frozen_array(self.half_extents, (2,), "half_extents")
         except ContactError as exc:
             raise ContactError(where + str(exc)) from None
         ortho = np.abs(rot.T @ rot - np.eye(3)).max()
@@ -165,8 +152,8 @@ class Contact:
             try:
                 a_act, b_act = self.actuation_rows
                 b_arr = np.array(b_act, dtype=float)
-                a_arr = _frozen(a_act, (len(b_arr), 6), "actuation_rows A")
-                b_arr = _frozen(b_arr, (len(b_arr),), "actuation_rows b")
+                a_arr = frozen_array(a_act, (len(b_arr), 6), "actuation_rows A")
+                b_arr = frozen_array(b_arr, (len(b_arr),), "actuation_rows b")
             except (TypeError, ValueError):
                 raise ContactError(
                     where + "actuation_rows must be a pair (A (r, 6), b (r,))"

@@ -241,19 +241,20 @@ class ControlPanel:
             self.mode, self.actuation, self.auto_contacts, *self.gain_sliders.values()
         )
 
-        @self.auto_contacts.on_update
-        def _(event: viser.GuiEvent) -> None:
-            if event.client is None:
-                return
-            on = bool(event.target.value)
-            self.run(event, "Automatic", ConfigureController(auto_contacts=on))
+        for box, label, option in (
+            (self.actuation, "Actuation", "actuation_aware"),
+            (self.auto_contacts, "Automatic", "auto_contacts"),
+        ):
 
-        @self.actuation.on_update
-        def _(event: viser.GuiEvent) -> None:
-            if event.client is None:
-                return
-            on = bool(event.target.value)
-            self.run(event, "Actuation", ConfigureController(actuation_aware=on))
+            def on_option(
+                event: viser.GuiEvent, label: str = label, option: str = option
+            ) -> None:
+                if event.client is None:
+                    return
+                change = {option: bool(event.target.value)}
+                self.run(event, label, ConfigureController(**change))
+
+            box.on_update(on_option)
 
         @self.mode.on_update
         def _(event: viser.GuiEvent) -> None:
