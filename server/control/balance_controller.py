@@ -101,6 +101,8 @@ class BalanceController(ContactConfiguration):
         self.limb_joints = limb_joints(dynamics, tuple(self.ee))
         """End-effector -> indices (into τ) of the joints of its own limb."""
         self._at_limit = self.effort_limits * (1.0 - 1e-9)
+        self._over = np.zeros(self.n, dtype=bool)
+        """Joints at their effort limits in the last tick (a buffer)."""
         self._ticks = 0
 
     def reset(
@@ -177,10 +179,16 @@ class BalanceController(ContactConfiguration):
         )
         max_force = self.gains.arm_yield_force
         if max_force > 0:  # a saturated interaction limb's compliance yields
-            tau, at_limit, limbs = self.tau, self._at_limit, self.limb_joints
+            over = self._over
+            np.greater_equal(np.abs(self.tau), self._at_limit, out=over)
+            anywhere = bool(over.any())
+            offsets, limbs = self.compliances.offsets, self.limb_joints
             for name in self._interacting:
-                idx = limbs[name]
-                saturated = bool((np.abs(tau[idx]) >= at_limit[idx]).any())
+                # no joint at its limit and no yield under way: nothing to do
+                # (one test for all limbs, the usual tick: 5 µs less)
+                if not anywhere and name not in offsets:
+                    continue
+                saturated = anywhere and bool(over[limbs[name]].any())
                 self.compliances.yield_step(
                     name,
                     saturated,

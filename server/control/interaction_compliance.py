@@ -94,7 +94,7 @@ class InteractionCompliances:
         self.law_wrenches = np.zeros((capacity, 6))
         """The F_int each end-effector contributed to the law (rows as wrenches)."""
         self.filtered: dict[str, np.ndarray] = {}
-        """End-effector -> its filtered F/T reading (6,) (kept while it interacts)."""
+        """End-effector -> its filtered F/T reading (6,), kept while its share b > 0."""
         self.offsets: dict[str, np.ndarray] = {}
         """End-effector -> how far its spring's target has yielded (3,) [m]."""
         self._reading = np.zeros(6)
@@ -196,7 +196,17 @@ class InteractionCompliances:
             my = dr * wy - kr * ey
             mz = dr * wz - kr * ez
             wrenches[j] = (fx, fy, fz, mx, my, mz)
-            if beta > 0:  # the law's F_int: (1 − b)(−F_cmd) + b F_meas
+            # b's goal: β while the limb gives way (or comes back) and touches
+            # nothing, else 0 (the paper's −F_cmd)
+            goal = beta if name in offsets and name not in touching else 0.0
+            if goal == 0.0 and not shares.get(name):
+                # b stays 0: the law is −F_cmd and the reading is not needed (the
+                # filter restarts from the reading when b next rises from 0; the
+                # usual tick, ≈ 10 µs less with two hands)
+                shares[name] = 0.0
+                self.filtered.pop(name, None)
+                law[j] = wrenches[j]
+            elif beta > 0:  # the law's F_int: (1 − b)(−F_cmd) + b F_meas
                 assert self.sensor is not None
                 self.sensor(name, self._reading)
                 filt = self.filtered.get(name)
@@ -204,9 +214,6 @@ class InteractionCompliances:
                     filt = self.filtered[name] = self._reading.copy()
                 else:
                     filt += alpha * (self._reading - filt)
-                # b: β while the limb gives way (or comes back) and touches
-                # nothing, else 0 (the paper's −F_cmd)
-                goal = beta if name in offsets and name not in touching else 0.0
                 b = shares.get(name, goal)
                 b += max(-share_step, min(share_step, goal - b))
                 shares[name] = b

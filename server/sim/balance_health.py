@@ -38,9 +38,11 @@ from server.stability.wrenches import move_moment_point
 if TYPE_CHECKING:
     from server.sim.loop import Simulation
 
-CHECK_PERIOD = 20
-"""Ticks between checks (20 ms at 1 kHz; each check costs ≈ 150 µs warm and
-≈ 270 µs at real time, so at 10 ms it took 3 % of a lab's core)."""
+CHECK_PERIOD = 50
+"""Ticks between checks (50 ms at 1 kHz: 20 Hz, faster than the status is read;
+each check costs ≈ 150 µs warm and ≈ 270 µs at real time, so at 10 ms it took 3 %
+of a lab's core, at 20 ms still 5 % of the loop in a py-spy profile). The notices'
+times (0.2–0.5 s) are well above it."""
 SATURATION_RATIO = 0.995
 """A joint is at its limit when |τ| ≥ this share of its effort limit."""
 SATURATION_NOTICE = 0.5

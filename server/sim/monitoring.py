@@ -81,13 +81,17 @@ class RobotMonitor:
         return reason
 
     def _floor_touch(self) -> str | None:
-        d = self.data
-        for i in range(d.ncon):
-            g1, g2 = d.contact[i].geom[0], d.contact[i].geom[1]
-            other = g2 if g1 == self._floor else g1 if g2 == self._floor else -1
-            if other >= 0 and self._robot_geom[other] and not self._foot_geom[other]:
-                body = self.model.body(self.model.geom_bodyid[other]).name
-                return f"{body} touches the floor"
+        # the contacts' geom pairs at once (a d.contact[i] struct per contact
+        # cost ≈ 2 µs each)
+        pairs = self.data.contact.geom
+        floor = self._floor
+        others = np.where(pairs[:, 0] == floor, pairs[:, 1], pairs[:, 0])
+        floored = (pairs == floor).any(axis=1)
+        hit = floored & self._robot_geom[others] & ~self._foot_geom[others]
+        if hit.any():
+            other = int(others[np.argmax(hit)])
+            body = self.model.body(self.model.geom_bodyid[other]).name
+            return f"{body} touches the floor"
         return None
 
     def _low_or_tilted(self) -> str | None:

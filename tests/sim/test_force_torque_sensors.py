@@ -58,6 +58,15 @@ def test_a_hand_reads_the_force_applied_to_it() -> None:
     sim.monitor.external_wrench("right_hand", reading)
     assert np.abs(reading[:3] - truth[:3]).max() < 2.0, (reading, truth)
     assert np.abs(reading[3:] - truth[3:]).max() < 0.3, (reading, truth)
-    # the controller's filtered reading follows it
-    filtered = sim.balance_controller.compliances.filtered["right_hand"]
+    # the arm holds 40 N: the law keeps the paper's −F_cmd (share 0) and keeps
+    # no filter of a reading it does not use
+    compliances = sim.balance_controller.compliances
+    assert compliances.shares["right_hand"] == 0.0
+    assert "right_hand" not in compliances.filtered
+    # once the limb gives way (a yield under way), the filter starts from the
+    # reading and follows it
+    compliances.offsets["right_hand"] = np.zeros(3)
+    sim.step(1)
+    assert compliances.shares["right_hand"] > 0.0
+    filtered = compliances.filtered["right_hand"]
     assert np.abs(filtered[:3] - truth[:3]).max() < 2.0, (filtered, truth)
