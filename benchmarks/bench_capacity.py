@@ -15,6 +15,10 @@ student's machine). ``--baseline DIR`` runs every row also with the checkout in
 DIR (e.g. ``git worktree add /tmp/old <commit>``), alternating, so the two
 layouts are compared in the same run on the same machine.
 
+The host column says how fast the machine itself was: the CPU time of a fixed
+pure-Python loop just before the row (a VM's speed moves from one hour to the next)
+and the CPU time the hypervisor took while the labs ran (``steal`` in /proc/stat).
+
 The CPU one lab needs per simulated second (its CPU seconds per wall second
 divided by its real-time factor) is reported per process; ``cores / total``
 estimates the capacity of a quiet machine.
@@ -72,11 +76,13 @@ def measure_capacity(
         viewer_cpu0 = _viewer_cpu(viewer)
         wall0 = time.monotonic()
         load0 = os.getloadavg()[0]
+        steal0 = steal_seconds()
         while time.monotonic() - wall0 < seconds:
             time.sleep(SAMPLE_PERIOD)
             for i, client in enumerate(http):
                 samples[i].append(client.get("/api/state").json()["realtime_factor"])
         wall = time.monotonic() - wall0
+        steal = (steal_seconds() - steal0) / wall
         cpu1 = [lab.cpu_by_role() for lab in labs]
         viewer_cpu = (_viewer_cpu(viewer) - viewer_cpu0) / wall
         for client in http:
@@ -114,7 +120,31 @@ def measure_capacity(
         "cpu_total_per_sim_second": float(sum(per_sim_second.values())),
         "viewer_clients_cpu": viewer_cpu,
         "load_average": load0,
+        "steal_cores": steal,
     }
+
+
+def steal_seconds() -> float:
+    """CPU time [s] the hypervisor gave to others while this VM wanted it, all
+    CPUs (/proc/stat's ``steal``; 0 where there is none)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def host_speed() -> float:
+    """CPU time [ms] of a fixed pure-Python loop (best of 5) just before a row:
+    the host's own speed, which varies from one hour to the next on a VM."""
+    best = float("inf")
+    for _ in range(5):
+        start = time.thread_time()
+        total = 0
+        for i in range(200_000):
+            total += i * i % 7
+        best = min(best, time.thread_time() - start)
+    return best * 1e3
 
 
 def _viewer_cpu(viewer: ViewerProcess | None) -> float:
@@ -150,11 +180,13 @@ def main() -> None:
     print(
         "| layout | labs N | median RTF per lab (min–max) | at real time | "
         "CPU per simulated s: server / simulation / other [core·s/s] | total | "
-        "viewer clients [cores] | load avg | quiet-machine estimate [labs] |\n"
-        "|---|---:|---|---:|---|---:|---:|---:|---:|"
+        "viewer clients [cores] | load avg | host: calibration loop [ms], "
+        "steal [cores] | quiet-machine estimate [labs] |\n"
+        "|---|---:|---|---:|---|---:|---:|---:|---|---:|"
     )
     for n in counts:
         for name, root in layouts:
+            calibration = host_speed()
             r = measure_capacity(n, args.seconds, root, args.viewers, args.settle)
             m = r["rtf_medians"]
             per = r["cpu_per_sim_second"]
@@ -164,7 +196,8 @@ def main() -> None:
                 f"{r['real_time']}/{n} | "
                 + " / ".join(f"{per[k]:.3f}" for k in ROLES)
                 + f" | {total:.3f} | {r['viewer_clients_cpu']:.2f} | "
-                f"{r['load_average']:.1f} | {cores / total:.1f} |",
+                f"{r['load_average']:.1f} | {calibration:.1f}, "
+                f"{r['steal_cores']:.2f} | {cores / total:.1f} |",
                 flush=True,
             )
 

@@ -147,8 +147,9 @@ def physics_fault(warnings: Any, data: mujoco.MjData) -> str | None:
             for i in warned
         )
         return f"MuJoCo warning {names}"
-    # one sum per array: NaN or ±inf anywhere makes it non-finite (2.7 µs
-    # against 6.8 µs for isfinite + all, every tick)
-    if not math.isfinite(data.qpos.sum() + data.qvel.sum()):
+    # one sum: NaN or ±inf anywhere makes it non-finite (1.4 µs against 6.8 µs
+    # for isfinite + all, every tick). qpos alone: the step integrates qpos with
+    # the new qvel, so a non-finite qvel makes qpos non-finite in the same step
+    if not math.isfinite(data.qpos.sum()):
         return "non-finite qpos or qvel"
     return None

@@ -53,8 +53,9 @@ from server.sim.values import (
 log = logging.getLogger("server.sim")
 T = TypeVar("T")
 
-FALL_CHECK_PERIOD = 10
-"""Ticks between fall checks (a fall takes hundreds of ms; the check scans contacts)."""
+FALL_CHECK_PERIOD = 25
+"""Ticks between fall checks and contact scans (a fall takes hundreds of ms; each
+scans the contacts). The health checks' period is a multiple of it."""
 PUBLISH_PERIOD = 0.005
 """Publish at most this often in wall time [s] while a viewer watches (200 Hz: the
 3-D view streams at 30 Hz, API clients poll at most ~50 Hz). A snapshot costs

@@ -68,3 +68,30 @@ def test_fall_is_detected(models: RobotModels) -> None:
     )
     sim.reset()
     assert sim.snapshot.status == "standing" and sim.snapshot.time == 0.0
+
+
+def test_the_checks_run_at_their_rates(models: RobotModels) -> None:
+    """Fall checks every FALL_CHECK_PERIOD ticks, health checks every
+    CHECK_PERIOD (nested in the fall checks, so its period must be a multiple),
+    counted over one simulated second."""
+    from server.sim.balance_health import CHECK_PERIOD
+    from server.sim.loop import FALL_CHECK_PERIOD
+
+    sim = Simulation(models, realtime_factor=0.0)
+    calls = {"fall": 0, "health": 0}
+    check_fall, check_health = sim._check_fall, sim._check_health
+
+    def counted_fall() -> bool:
+        calls["fall"] += 1
+        return check_fall()
+
+    def counted_health() -> None:
+        calls["health"] += 1
+        check_health()
+
+    sim._check_fall, sim._check_health = counted_fall, counted_health  # type: ignore[method-assign]
+    ticks = 1000
+    sim.step(ticks)
+    assert calls["fall"] == ticks // FALL_CHECK_PERIOD
+    assert calls["health"] == ticks // CHECK_PERIOD
+    assert sim.snapshot.health.margin_measured is not None  # the checks ran for real
