@@ -38,7 +38,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from benchmarks.lab_process import ROOT, LabProcess, cpu_seconds
+from benchmarks.lab_process import ROOT, LabProcess, cpu_seconds, process_tree
 from benchmarks.viewer_clients import ViewerProcess
 
 SETTLE = 15.0
@@ -58,13 +58,17 @@ def measure_capacity(
     root: Path = ROOT,
     viewers: int = 0,
     settle: float = SETTLE,
+    pin: bool = False,
 ) -> dict[str, Any]:
-    """N labs side by side: per-lab median real-time factor and CPU by process."""
+    """N labs side by side: per-lab median real-time factor and CPU by process.
+    ``pin``: each lab's simulation process on one CPU, in turn (``taskset``)."""
     labs = [LabProcess("--idle-suspend", "0", root=root) for _ in range(n)]
     viewer: ViewerProcess | None = None
     try:
         for lab in labs:
             lab.start()
+        if pin:
+            pin_simulations(labs)
         if viewers:
             ports = [lab.viser_port for lab in labs]
             viewer = ViewerProcess(ports, viewers, seconds + settle + 10, 2.0)
@@ -147,6 +151,21 @@ def host_speed() -> float:
     return best * 1e3
 
 
+def pin_simulations(labs: list[LabProcess]) -> None:
+    """Each lab's simulation process (and its threads) on CPU k mod cores."""
+    cores = sorted(os.sched_getaffinity(0))
+    for k, lab in enumerate(labs):
+        for pid in process_tree(lab.pid):
+            try:
+                comm = Path(f"/proc/{pid}/comm").read_text().strip()
+                if comm != "lab-simulation":
+                    continue
+                for task in Path(f"/proc/{pid}/task").iterdir():
+                    os.sched_setaffinity(int(task.name), {cores[k % len(cores)]})
+            except OSError:  # it ended meanwhile
+                pass
+
+
 def _viewer_cpu(viewer: ViewerProcess | None) -> float:
     """CPU time [s] of the viewers' client process (0 without one)."""
     if viewer is None or viewer.pid is None:
@@ -164,6 +183,13 @@ def main() -> None:
     parser.add_argument("--viewers", type=int, default=0, help="viewers per lab")
     parser.add_argument("--settle", type=float, default=SETTLE)
     parser.add_argument(
+        "--pin",
+        choices=("off", "on", "both"),
+        default="off",
+        help="each lab's simulation process on one CPU, in turn (taskset); "
+        "both: every row unpinned, then pinned",
+    )
+    parser.add_argument(
         "--baseline", type=Path, default=None, help="another checkout to compare"
     )
     args = parser.parse_args()
@@ -171,6 +197,12 @@ def main() -> None:
     layouts = [("this checkout", ROOT)]
     if args.baseline is not None:
         layouts.insert(0, (f"baseline {args.baseline}", args.baseline.resolve()))
+    pins = {"off": (False,), "on": (True,), "both": (False, True)}[args.pin]
+    rows = [
+        (name + (", pinned" if pin else ""), root, pin)
+        for name, root in layouts
+        for pin in pins
+    ]
     cores = os.cpu_count() or 1
     print(
         f"{cores} CPUs, load average {os.getloadavg()[0]:.2f} before; each lab at "
@@ -185,9 +217,9 @@ def main() -> None:
         "|---|---:|---|---:|---|---:|---:|---:|---|---:|"
     )
     for n in counts:
-        for name, root in layouts:
+        for name, root, pin in rows:
             calibration = host_speed()
-            r = measure_capacity(n, args.seconds, root, args.viewers, args.settle)
+            r = measure_capacity(n, args.seconds, root, args.viewers, args.settle, pin)
             m = r["rtf_medians"]
             per = r["cpu_per_sim_second"]
             total = r["cpu_total_per_sim_second"]

@@ -62,8 +62,9 @@ STATUS_HZ = 4.0
 """Status panel refresh rate [Hz]."""
 UNWATCHED_HZ = SAMPLE_HZ
 """With no viewer connected the loop runs this often [Hz], only to keep the live
-plots' history and the overlays current for the next viewer: no poses, status or
-labels are sent, and the simulation is told to publish less often
+plots' history for the next viewer: no poses, status or labels are sent, no
+overlay is moved (the first watched frame moves them), and the simulation is told
+to publish less often
 (:meth:`~server.sim.handle.SimulationHandle.set_watched`). A viewer connecting
 wakes it at once."""
 WAKE_NOTE_SECONDS = 60.0
@@ -435,11 +436,11 @@ class SceneView:
         self.watched = watched
 
     def _unwatched_iteration(self, now: float, last: dict[str, float]) -> None:
-        """No viewer: the overlays' state and the plots' history, nothing sent
-        (:data:`UNWATCHED_HZ`)."""
+        """No viewer: the plots' history (and the overlays' quantities it samples),
+        nothing sent, no overlay moved (:data:`UNWATCHED_HZ`)."""
         if self.sim.scene_description.version != self._scene_version:
             self.rebind()
-        frame = self.update_overlays()
+        frame = self.update_overlays(move=False)
         if frame is not None:
             self.plots.sample(frame, self.sim.snapshot.controller.candidate_potentials)
             last["sample"] = now
@@ -520,8 +521,11 @@ class SceneView:
         self._sent_quat[moved_q] = quat[moved_q]
         self.frames_sent += 1
 
-    def update_overlays(self) -> Frame | None:
-        """Derive this instant's overlay quantities and move the overlay nodes."""
+    def update_overlays(self, move: bool = True) -> Frame | None:
+        """Derive this instant's overlay quantities and (``move``) move the overlay
+        nodes: with nobody watching they stay where they are (moving them was
+        ≈ 1 ms of the 1.4 ms an unwatched refresh took); the first watched
+        frame moves them."""
         sim = self.sim
         snap = sim.snapshot
         if len(snap.body_xpos) != self._nbody:
@@ -529,7 +533,8 @@ class SceneView:
         ctrl = sim.controller_view()
         self.overlays.set_stance(ctrl.contacts, ctrl.giwc, ctrl.mass)
         frame = derive_frame(snap, self._sites, self.overlays.stance, float(ctrl.k_b))
-        with self.server.atomic():
-            self.overlays.update(frame)
+        if move:
+            with self.server.atomic():
+                self.overlays.update(frame)
         self.last_frame = frame
         return frame

@@ -37,3 +37,11 @@ def test_the_server_speed_benchmark_reads_an_unpaced_server() -> None:
     rtf, cpu = server_rtf(seconds=3.0)
     assert rtf > 1.0, rtf  # unpaced: faster than real time on any machine we run
     assert cpu > 0.3, cpu  # the unpaced simulation keeps (up to) a core busy
+
+
+def test_the_loop_pair_benchmark_runs_two_checkouts_at_once() -> None:
+    from benchmarks.bench_loop_pair import pair
+    from benchmarks.lab_process import ROOT
+
+    ours, theirs = pair(ROOT, 300, swap=True)  # this checkout against itself
+    assert 0.0 < ours < 1e5 and 0.0 < theirs < 1e5, (ours, theirs)
