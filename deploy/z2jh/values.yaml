@@ -35,12 +35,14 @@ singleuser:
     BALANCE_LAB_ARGS: "--idle-suspend 300"
     MALLOC_ARENA_MAX: "2"
   cpu:
-    # an active lab at real time with nobody watching: 0.42-0.47 core, with its
-    # student's 3-D view open 0.55-0.66 core (bench_capacity 2026-12-18, README
-    # "How many labs per machine"); watched and scripted (20 viewers + 50
-    # requests/s) 0.70-0.84 core (bench_load); the Jupyter server itself is idle
-    # most of the time
-    guarantee: 0.5
+    # an active lab at real time, nobody watching: 0.24-0.25 core per simulated
+    # second with 8 labs on a 2-core machine, 0.34 alone (a lone lab's caches
+    # go cold between ticks); with its student's 3-D view open 0.34-0.37 core
+    # (bench_capacity 2026-12-18 ~08:00 UTC, README "How many labs per
+    # machine"); watched and scripted (20 viewers + 50 requests/s) 0.70-0.84 core
+    # (bench_load, earlier); the Jupyter server itself is idle most of the time.
+    # The guarantee is the watched figure; the limit lets a lab catch up.
+    guarantee: 0.4
     limit: 1.0
   memory:
     # a lab's RSS: 593 MiB suspended (server 142 + simulation 330 + two analysis
