@@ -52,3 +52,7 @@ def test_margin_words_never_show_nonsense_numbers() -> None:
     assert "safe" in healthy and "300 N to spare" in healthy
     assert margin_words(0.3) == "fair" and margin_words(0.1) == "close to tipping"
     assert margin_words(float("nan")).startswith("none")
+    # newtons to spare but a danger alert capped the share at 0: not "none"
+    capped = margin_bar_html(36.0, 0.0, fallen=False)
+    assert "at risk" in capped and "none" not in capped and "36 N to spare" in capped
+    assert "none" in margin_bar_html(0.0, 0.0, fallen=False)

@@ -130,8 +130,14 @@ def margin_bar_html(margin: float | None, ratio: float, fallen: bool) -> str:
         f"<span style='color:#d0d7de'>{'█' * (MARGIN_BAR_CELLS - filled)}</span>"
     )
     spare = max(float(margin), 0.0)
+    words = margin_words(share)
+    if share <= 0.0 and spare >= 1.0:
+        # newtons to spare, but a danger alert capped the share at 0 (a joint at
+        # its limit: the forces are not what the controller counts on). "none:
+        # it can tip over (36 N to spare)" read as a contradiction
+        words = "at risk: see “About to give way”"
     return (
-        f"{bar} <b style='color:{colour}'>{margin_words(share)}</b> "
+        f"{bar} <b style='color:{colour}'>{words}</b> "
         f"<small style='color:#57606a'>({spare:.0f} N to spare)</small>"
     )
 
