@@ -6,8 +6,8 @@ the other compare the host's moods more than the code. Here both run together,
 each pinned to its own CPU (``taskset``), unpaced, ``standing`` settled for 0.3 s,
 ``Simulation.step`` for ``--ticks`` ticks (everything the simulation thread does but
 publishing); in the next round they swap CPUs. Each round gives both loops' CPU
-time per tick (this thread's, ``time.process_time``) and their ratio; the table
-ends with the medians.
+time per tick (their process's, ``time.process_time``: the loop is its only busy
+thread) and their ratio; the table ends with the medians.
 
 Run: ``python -m benchmarks bench_loop_pair --baseline DIR`` (``--rounds 6
 --ticks 6000``; DIR: a ``git worktree`` of another commit).

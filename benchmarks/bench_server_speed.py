@@ -51,13 +51,15 @@ class HeadlessLoop:
     def __init__(self) -> None:
         self.sim = two_contact_stance()
 
-    def window(self, seconds: float) -> float:
-        """Step for ``seconds`` of wall time; the real-time factor reached."""
+    def window(self, seconds: float) -> tuple[float, float]:
+        """Step for ``seconds`` of wall time: (real-time factor, CPU of this
+        thread over the window [cores]), as :meth:`UnpacedServer.window`."""
         sim = self.sim
-        t0, start = sim.data.time, time.perf_counter()
+        t0, start, cpu0 = sim.data.time, time.perf_counter(), time.thread_time()
         while time.perf_counter() - start < seconds:
             sim.step(CHUNK)
-        return (sim.data.time - t0) / (time.perf_counter() - start)
+        wall = time.perf_counter() - start
+        return (sim.data.time - t0) / wall, (time.thread_time() - cpu0) / wall
 
 
 class UnpacedServer:
@@ -143,35 +145,31 @@ def main() -> None:
     )
     heads, servers, ratios, base_ratios = [], [], [], []
     with contextlib.ExitStack() as stack:
-        headless = HeadlessLoop()
-        server = stack.enter_context(UnpacedServer(ROOT, args.viewers))
-        old = stack.enter_context(UnpacedServer(base, args.viewers)) if base else None
+        sides: dict[str, HeadlessLoop | UnpacedServer] = {
+            "headless": HeadlessLoop(),
+            "server": stack.enter_context(UnpacedServer(ROOT, args.viewers)),
+        }
+        if base is not None:
+            sides["baseline"] = stack.enter_context(UnpacedServer(base, args.viewers))
         total = (args.rounds * 3 + 3) * (args.seconds + 1.0) + 30.0
-        sides = [server] + ([old] if old is not None else [])
-        for side in sides:  # warm, and the viewers (if any) for the whole run
-            side.watch(total)
+        for side in sides.values():  # warm, with the viewers for the whole run
+            if isinstance(side, UnpacedServer):
+                side.watch(total)
             side.window(SETTLE)
-        headless.window(SETTLE)
+        servers_first = [name for name in sides if name != "headless"][::-1]
         for k in range(args.rounds):
             # odd rounds: headless first; even rounds: the servers first (and the
             # two servers in turn)
-            order: list[object] = (
-                [headless, *sides] if k % 2 == 0 else sides[::-1] + [headless]
-            )
-            got: dict[int, tuple[float, float]] = {}
-            for side in order:
-                if side is headless:
-                    got[id(side)] = (headless.window(args.seconds), 0.0)
-                else:
-                    got[id(side)] = side.window(args.seconds)  # type: ignore[attr-defined]
-            head = got[id(headless)][0]
-            serv, cpu = got[id(server)]
+            order = list(sides) if k % 2 == 0 else [*servers_first, "headless"]
+            got = {name: sides[name].window(args.seconds) for name in order}
+            head = got["headless"][0]
+            serv, cpu = got["server"]
             heads.append(head)
             servers.append(serv)
             ratios.append(serv / head)
             extra = ""
-            if old is not None:
-                old_rtf = got[id(old)][0]
+            if "baseline" in got:
+                old_rtf = got["baseline"][0]
                 base_ratios.append(old_rtf / head)
                 extra = f" {old_rtf:.2f} × | {old_rtf / head:.2f} |"
             print(

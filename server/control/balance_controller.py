@@ -101,8 +101,9 @@ class BalanceController(ContactConfiguration):
         self.limb_joints = limb_joints(dynamics, tuple(self.ee))
         """End-effector -> indices (into τ) of the joints of its own limb."""
         self._at_limit = self.effort_limits * (1.0 - 1e-9)
+        self._abs_tau = np.zeros(self.n)
         self._over = np.zeros(self.n, dtype=bool)
-        """Joints at their effort limits in the last tick (a buffer)."""
+        """Joints at their effort limits in the last tick (buffers, as |τ|)."""
         self._ticks = 0
 
     def reset(
@@ -180,7 +181,8 @@ class BalanceController(ContactConfiguration):
         max_force = self.gains.arm_yield_force
         if max_force > 0:  # a saturated interaction limb's compliance yields
             over = self._over
-            np.greater_equal(np.abs(self.tau), self._at_limit, out=over)
+            abs_tau = np.abs(self.tau, out=self._abs_tau)
+            np.greater_equal(abs_tau, self._at_limit, out=over)
             anywhere = bool(over.any())
             offsets, limbs = self.compliances.offsets, self.limb_joints
             for name in self._interacting:

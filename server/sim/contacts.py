@@ -171,8 +171,7 @@ class ContactTracker:
             return
         d = self.data
         touching: set[str] = set()
-        sums: dict[str, list[float]] = {}
-        """Supported end-effector -> the sum of its contacts' normals."""
+        sums: dict[str, list[float]] = {}  # supported end-effector -> Σ normals
         # the contacts' arrays at once, the arithmetic in floats (a struct
         # d.contact[i] per contact and numpy on 3-vectors: 31 µs a scan on two
         # feet, ≈ 12 µs so)

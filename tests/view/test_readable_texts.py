@@ -56,3 +56,4 @@ def test_margin_words_never_show_nonsense_numbers() -> None:
     capped = margin_bar_html(36.0, 0.0, fallen=False)
     assert "at risk" in capped and "none" not in capped and "36 N to spare" in capped
     assert "none" in margin_bar_html(0.0, 0.0, fallen=False)
+    assert margin_words(0.0, 36.0).startswith("at risk")

@@ -25,7 +25,7 @@ def margin_text(margin: float | None, ratio: float) -> str:
         or margin <= 0
     ):
         return "outside: the contacts cannot hold this"
-    return f"{margin_words(ratio)} ({float(margin):.0f} N to spare)"
+    return f"{margin_words(ratio, float(margin))} ({float(margin):.0f} N to spare)"
 
 
 def measured_text(health: BalanceHealth) -> str:
@@ -103,11 +103,16 @@ def combined_margin(
     return margin, ratio
 
 
-def margin_words(ratio: float) -> str:
-    """The margin as a word a student reads (share of the best margin)."""
+def margin_words(ratio: float, spare: float = 0.0) -> str:
+    """The margin as a word a student reads (share of the best margin), with
+    ``spare`` the newtons to spare: a share of 0 with newtons to spare is a danger
+    alert's cap (a joint at its limit: the forces are not what the controller
+    counts on), not "none: it can tip over (36 N to spare)"."""
     for threshold, word in MARGIN_WORDS:
         if math.isfinite(ratio) and ratio > threshold:
             return word
+    if spare >= 1.0:
+        return "at risk: see “About to give way”"
     return "none: it can tip over"
 
 
@@ -130,14 +135,8 @@ def margin_bar_html(margin: float | None, ratio: float, fallen: bool) -> str:
         f"<span style='color:#d0d7de'>{'█' * (MARGIN_BAR_CELLS - filled)}</span>"
     )
     spare = max(float(margin), 0.0)
-    words = margin_words(share)
-    if share <= 0.0 and spare >= 1.0:
-        # newtons to spare, but a danger alert capped the share at 0 (a joint at
-        # its limit: the forces are not what the controller counts on). "none:
-        # it can tip over (36 N to spare)" read as a contradiction
-        words = "at risk: see “About to give way”"
     return (
-        f"{bar} <b style='color:{colour}'>{words}</b> "
+        f"{bar} <b style='color:{colour}'>{margin_words(share, spare)}</b> "
         f"<small style='color:#57606a'>({spare:.0f} N to spare)</small>"
     )
 
