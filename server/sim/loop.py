@@ -40,7 +40,7 @@ from server.sim.events import EndEffectorMoves, ScenarioScript
 from server.sim.external_forces import ExternalForce, ForceSet
 from server.sim.faults import FaultKind, FaultLog, GuardedController, physics_fault
 from server.sim.monitoring import RobotMonitor
-from server.sim.pacing import Pacer, check_factor
+from server.sim.pacing import UNWATCHED_BURST, WATCHED_BURST, Pacer, check_factor
 from server.sim.publishing import build_snapshot, controller_view
 from server.sim.scene import Scene
 from server.sim.values import (
@@ -104,7 +104,7 @@ class Simulation:
         """One scenario load at a time (as SimulationProcess)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.pacer = Pacer(realtime_factor)
+        self.pacer = Pacer(realtime_factor, wake=self._commands.arrived)
         self.paused = False
         self.suspended = False
         """The loop neither steps nor publishes (an idle lab): see :meth:`suspend`."""
@@ -223,9 +223,11 @@ class Simulation:
         self._awake.set()
 
     def set_watched(self, watched: bool) -> None:
-        """Publish at :data:`PUBLISH_PERIOD` while a viewer watches, else at
-        :data:`UNWATCHED_PUBLISH_PERIOD`."""
+        """Publish at :data:`PUBLISH_PERIOD` and pace in short bursts while a viewer
+        watches; else publish at :data:`UNWATCHED_PUBLISH_PERIOD` and pace in long
+        bursts (fewer sleeps, less CPU: server/sim/pacing.py)."""
         self.publish_period = PUBLISH_PERIOD if watched else UNWATCHED_PUBLISH_PERIOD
+        self.pacer.set_burst(WATCHED_BURST if watched else UNWATCHED_BURST)
 
     def submit(self, command: Callable[[Simulation], T], timeout: float = 5.0) -> T:
         """Run ``command(sim)`` in the simulation thread; return its result.
@@ -404,7 +406,7 @@ class Simulation:
         self._drain_commands()
         if self.paused:
             self.pacer.measure(self.data.time)
-            time.sleep(0.005)
+            self._commands.arrived.wait(0.005)  # a command ends the wait
             return
         self._tick()
         self.pacer.pace(self.data.time)

@@ -2,18 +2,31 @@
 real-time factor.
 
 Simulated time advances ``target`` times as fast as the wall clock (0 = as fast as
-possible). The loop sleeps only when it is ahead by more than a couple of
-milliseconds, and forgives lateness larger than 0.1 s instead of racing to catch
-up.
+possible). The loop runs in bursts: it sleeps only once it is :attr:`Pacer.burst`
+ahead of the wall clock (2 ms while a viewer watches, 20 ms while nobody does), and
+forgives lateness larger than 0.1 s instead of racing to catch up. A sleep ends
+early when the ``wake`` event is set (a command came in), so a longer burst does
+not delay commands.
+
+Why bursts: every sleep hands the CPU to another process (or, on a VM, back to the
+hypervisor), and the next tick starts with cold caches. With 8 labs on 2 cores,
+2 ms bursts (≈ 400 sleeps a second per lab) cost 12–26 % more CPU per simulated
+second than 20 ms bursts (README, "How many labs per machine"). The 3-D view
+needs the short bursts: it samples the latest snapshot at 30 Hz, and simulated
+time arriving in 20 ms jumps would make the motion judder.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
 
-MAX_SLEEP_AHEAD = 0.002
-"""Sleep only when this far ahead of the pacing target [s]."""
+WATCHED_BURST = 0.002
+"""Sleep only when this far ahead of the pacing target [s], while a viewer
+watches."""
+UNWATCHED_BURST = 0.02
+"""…and this far while nobody watches [s] (:meth:`Pacer.set_burst`)."""
 MAX_LATENESS = 0.1
 """Lateness above this is forgiven (re-anchor the pacing clock) [s]."""
 RTF_WINDOW = 0.5
@@ -44,30 +57,50 @@ def check_factor(factor: object) -> float:
 
 
 class Pacer:
-    """Keeps simulated time at ``target`` × wall time; measures the real rate."""
+    """Keeps simulated time at ``target`` × wall time; measures the real rate.
 
-    def __init__(self, target: float) -> None:
+    ``wake``: an event whose setting ends a sleep early (the command queue's);
+    it stays set until its owner clears it.
+    """
+
+    def __init__(self, target: float, wake: threading.Event | None = None) -> None:
         self.target = float(target)
         self.measured = 0.0
         """Simulated seconds per wall second over the last RTF_WINDOW."""
+        self.burst = WATCHED_BURST
+        """How far ahead of the wall clock [s] the loop runs before it sleeps."""
+        self._wake = wake if wake is not None else threading.Event()
         self._mark = (time.monotonic(), 0.0)
         self._anchor = (time.monotonic(), 0.0)
+
+    def set_burst(self, seconds: float) -> None:
+        """Run this far ahead [s] before sleeping (WATCHED_BURST, UNWATCHED_BURST)."""
+        if not (math.isfinite(seconds) and 0 <= seconds <= MAX_SLEEP):
+            raise ValueError(f"burst must be in [0, {MAX_SLEEP}] s, got {seconds!r}")
+        self.burst = float(seconds)
 
     def reanchor(self, sim_time: float) -> None:
         """Pace from here (after a pause, a reset, a new target)."""
         self._anchor = (time.monotonic(), sim_time)
 
     def pace(self, sim_time: float) -> None:
-        """Sleep until the wall clock has caught up with ``sim_time``."""
-        self.measure(sim_time)
+        """Sleep until the wall clock has caught up with ``sim_time`` once the loop
+        is a burst ahead (or until ``wake`` is set)."""
         if self.target <= 0:
+            self.measure(sim_time)
             return
         wall0, sim0 = self._anchor
         ahead = (sim_time - sim0) / self.target - (time.monotonic() - wall0)
-        if ahead > MAX_SLEEP_AHEAD:
-            time.sleep(min(ahead, MAX_SLEEP))
-        elif ahead < -MAX_LATENESS:
-            self.reanchor(sim_time)
+        if ahead > self.burst:
+            # the real-time factor is measured at the end of a burst, the same
+            # phase of the pacing each time: measured mid-burst, a 0.5 s window
+            # would be off by up to burst / 0.5 s (4 % at 20 ms)
+            self.measure(sim_time)
+            self._wake.wait(min(ahead, MAX_SLEEP))
+        elif ahead < 0:  # behind: no bursts, the loop runs on
+            self.measure(sim_time)
+            if ahead < -MAX_LATENESS:
+                self.reanchor(sim_time)
 
     def measure(self, sim_time: float) -> None:
         now = time.monotonic()
