@@ -38,7 +38,13 @@ from typing import Any
 import httpx
 import numpy as np
 
-from benchmarks.lab_process import ROOT, LabProcess, cpu_seconds, process_tree
+from benchmarks.lab_process import (
+    ROOT,
+    LabProcess,
+    cpu_by_role,
+    cpu_seconds,
+    process_tree,
+)
 from benchmarks.viewer_clients import ViewerProcess
 
 SETTLE = 15.0
@@ -76,7 +82,7 @@ def measure_capacity(
         time.sleep(settle)
         http = [httpx.Client(base_url=lab.api_url, timeout=10.0) for lab in labs]
         samples: list[list[float]] = [[] for _ in labs]
-        cpu0 = [lab.cpu_by_role() for lab in labs]
+        cpu0 = [lab.cpu_by_pid() for lab in labs]
         viewer_cpu0 = _viewer_cpu(viewer)
         wall0 = time.monotonic()
         load0 = os.getloadavg()[0]
@@ -87,7 +93,7 @@ def measure_capacity(
                 samples[i].append(client.get("/api/state").json()["realtime_factor"])
         wall = time.monotonic() - wall0
         steal = (steal_seconds() - steal0) / wall
-        cpu1 = [lab.cpu_by_role() for lab in labs]
+        cpu1 = [lab.cpu_by_pid() for lab in labs]
         viewer_cpu = (_viewer_cpu(viewer) - viewer_cpu0) / wall
         for client in http:
             client.close()
@@ -105,7 +111,7 @@ def measure_capacity(
         role: float(
             np.mean(
                 [
-                    (c1[role] - c0[role]) / wall / m
+                    cpu_by_role(c0, c1)[role] / wall / m
                     for c0, c1, m in zip(cpu0, cpu1, medians, strict=True)
                     if m > 0.05
                 ]

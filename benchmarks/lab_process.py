@@ -189,11 +189,11 @@ class LabProcess:
         """CPU time of the server and its simulation process [s]."""
         return _alive_sum(cpu_seconds, self.pid)
 
-    def cpu_by_role(self) -> dict[str, float]:
-        """CPU time [s] of the server (``server``), its simulation process
-        (``simulation``, comm lab-simulation) and the rest of its tree (analysis
-        workers), each alive now."""
-        out = {"server": 0.0, "simulation": 0.0, "other": 0.0}
+    def cpu_by_pid(self) -> dict[int, tuple[str, float]]:
+        """Role and CPU time [s] of each process of the lab's tree alive now: the
+        server (``server``), its simulation process (``simulation``, comm
+        lab-simulation) and the rest (``other``: analysis workers)."""
+        out: dict[int, tuple[str, float]] = {}
         for pid in process_tree(self.pid):
             try:
                 comm = Path(f"/proc/{pid}/comm").read_text().strip()
@@ -207,7 +207,7 @@ class LabProcess:
                 if comm == "lab-simulation"
                 else "other"
             )
-            out[role] += cpu
+            out[pid] = (role, cpu)
         return out
 
     def alive(self) -> bool:
@@ -233,3 +233,15 @@ class LabProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def cpu_by_role(
+    before: dict[int, tuple[str, float]], after: dict[int, tuple[str, float]]
+) -> dict[str, float]:
+    """CPU time [s] each role took between two :meth:`LabProcess.cpu_by_pid`
+    readings, process by process: a process that ended in between is left out
+    (it cannot make a role's time negative), one that started counts in full."""
+    out = {"server": 0.0, "simulation": 0.0, "other": 0.0}
+    for pid, (role, cpu) in after.items():
+        out[role] += cpu - before.get(pid, (role, 0.0))[1]
+    return out

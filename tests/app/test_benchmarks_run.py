@@ -29,6 +29,21 @@ def test_the_capacity_benchmark_splits_the_cpu_by_process() -> None:
     per = r["cpu_per_sim_second"]
     assert per["simulation"] > per["server"] > 0.0, per
     assert r["cpu_total_per_sim_second"] >= per["simulation"]
+    assert min(per.values()) >= 0.0, per
+
+
+def test_cpu_by_role_counts_each_process_from_its_own_start() -> None:
+    """A worker that ended in the window takes nothing away from its role (it
+    had made 'other' negative in a 12-lab row); one that started counts in full."""
+    from benchmarks.lab_process import cpu_by_role
+
+    before = {1: ("server", 10.0), 2: ("simulation", 50.0), 3: ("other", 7.0)}
+    after = {1: ("server", 10.5), 2: ("simulation", 52.0), 4: ("other", 0.25)}
+    assert cpu_by_role(before, after) == {
+        "server": 0.5,
+        "simulation": 2.0,
+        "other": 0.25,
+    }
 
 
 def test_the_server_speed_benchmark_reads_an_unpaced_server() -> None:
