@@ -35,11 +35,11 @@ singleuser:
     BALANCE_LAB_ARGS: "--idle-suspend 300"
     MALLOC_ARENA_MAX: "2"
   cpu:
-    # an active lab at real time, nobody watching: 0.24-0.25 core per simulated
-    # second with 8 labs on a 2-core machine, 0.34 alone (a lone lab's caches
-    # go cold between ticks); with its student's 3-D view open 0.34-0.37 core
-    # (bench_capacity 2026-12-18 ~08:00 UTC, README "How many labs per
-    # machine"); watched and scripted (20 viewers + 50 requests/s) 0.70-0.84 core
+    # an active lab at real time, nobody watching: 0.21 core per simulated
+    # second with 8 labs on a 2-core Intel Xeon VM, 0.13-0.15 on an AMD EPYC VM
+    # (up to 12 labs); with its student's 3-D view open 0.34-0.37 core (Intel)
+    # and 0.24-0.31 (AMD) (bench_capacity 2026-12-18 and 2026-12-24, README "How
+    # many labs per machine"); watched and scripted (20 viewers + 50 requests/s) 0.70-0.84 core
     # (bench_load, earlier); the Jupyter server itself is idle most of the time.
     # The guarantee is the watched figure; the limit lets a lab catch up.
     guarantee: 0.4

@@ -10,8 +10,9 @@ not delay commands.
 
 Why bursts: every sleep hands the CPU to another process (or, on a VM, back to the
 hypervisor), and the next tick starts with cold caches. With 8 labs on 2 cores,
-2 ms bursts (≈ 400 sleeps a second per lab) cost 12–26 % more CPU per simulated
-second than 20 ms bursts (README, "How many labs per machine"). The 3-D view
+20 ms bursts took 8–32 % less of the simulation process's CPU per simulated second
+than 2 ms bursts (≈ 400 sleeps a second per lab) in the same run; one lab alone
+gains nothing (README, "How many labs per machine", *Pacing in bursts*). The 3-D view
 needs the short bursts: it samples the latest snapshot at 30 Hz, and simulated
 time arriving in 20 ms jumps would make the motion judder.
 """
