@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog
 from scipy.spatial.transform import Rotation
 
 from server.core.errors import ContactError
@@ -24,6 +23,7 @@ from server.stability.contact_model import (
     wrench_of_force_at_point,
     wrench_world_to_contact,
 )
+from tests.stability.lp_oracle import ray_length
 
 TOL = {
     # unit-normal rows of two exact conversions of the same cone: both are products of
@@ -39,10 +39,6 @@ TOL = {
     "push": 1e-6,
     # transforms composed of a handful of products of O(1) numbers
     "transform": 1e-12,
-}
-LP_OPTIONS = {
-    "primal_feasibility_tolerance": 1e-10,
-    "dual_feasibility_tolerance": 1e-10,
 }
 
 
@@ -253,25 +249,7 @@ def corner_lp(contact: Contact, centre: np.ndarray, direction: np.ndarray) -> fl
     if contact.max_normal_force is not None:
         ub_rows.append(total_fz)
         ub_rhs.append(contact.max_normal_force)
-    w[:, -1] = -direction
-    cost = np.zeros(nv)
-    cost[-1] = -1.0
-    res = linprog(
-        cost,
-        A_ub=np.array(ub_rows),
-        b_ub=np.array(ub_rhs),
-        A_eq=w,
-        b_eq=centre,
-        bounds=[(None, None)] * (nv - 1) + [(0.0, None)],
-        method="highs",
-        options=LP_OPTIONS,
-    )
-    if res.status == 3:
-        return math.inf
-    if res.status == 2:
-        return -1.0
-    assert res.status == 0, res.message
-    return float(res.x[-1])
+    return ray_length(w, ub_rows, ub_rhs, centre, direction)
 
 
 def hrep_step(contact: Contact, centre: np.ndarray, direction: np.ndarray) -> float:

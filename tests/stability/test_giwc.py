@@ -24,6 +24,7 @@ from server.stability.balance_potential import BalancePotential, InteractionWren
 from server.stability.contact_model import Contact
 from server.stability.equilibrium_lp import static_equilibrium_lp
 from server.stability.giwc import FAST_MARGIN, Giwc, compute_giwc
+from tests.stability.lp_oracle import LP_OPTIONS, ray_length
 
 TOL = {
     # LP boundary step vs the H-rep's, relative: HiGHS at 1e-10 feasibility on
@@ -49,10 +50,6 @@ TOL = {
     # and go with round-off and shift H by up to ~1e-4 relative (weights absorb the
     # rest); generic stances agree to ~1e-12
     "potential_relative": 1e-3,
-}
-LP_OPTIONS = {
-    "primal_feasibility_tolerance": 1e-10,
-    "dual_feasibility_tolerance": 1e-10,
 }
 MASS = 90.0
 FOOT = (0.105, 0.065)
@@ -172,25 +169,7 @@ def corner_force_lp(
             w[3:, col] = c.rotation[:, 2]  # free yaw torque about the normal
             col += 1
     del blocks_eq
-    w[:, -1] = -direction
-    cost = np.zeros(nvars + 1)
-    cost[-1] = -1.0
-    res = linprog(
-        cost,
-        A_ub=np.array(ub_rows),
-        b_ub=np.array(ub_rhs),
-        A_eq=w,
-        b_eq=centre,
-        bounds=[(None, None)] * nvars + [(0.0, None)],
-        method="highs",
-        options=LP_OPTIONS,
-    )
-    if res.status == 3:
-        return math.inf
-    if res.status == 2:
-        return -1.0
-    assert res.status == 0, res.message
-    return float(res.x[-1])
+    return ray_length(w, ub_rows, ub_rhs, centre, direction)
 
 
 def hrep_step(giwc: Giwc, centre: np.ndarray, direction: np.ndarray) -> float:

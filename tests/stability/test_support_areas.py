@@ -24,6 +24,7 @@ from server.stability.support_areas import (
     zmp_of_wrench,
     zmp_support_area,
 )
+from tests.stability.lp_oracle import LP_OPTIONS
 
 TOL = {
     # polygon support values vs LP optimum [m]: vertices from qhull halfspace
@@ -34,10 +35,6 @@ TOL = {
     "push": 1e-5,
     # slice mesh vertices lie on the GIWC boundary: slack in normalized units [N]
     "slice_slack": 1e-6,
-}
-LP_OPTIONS = {
-    "primal_feasibility_tolerance": 1e-10,
-    "dual_feasibility_tolerance": 1e-10,
 }
 MASS = 90.0
 WEIGHT = MASS * STANDARD_GRAVITY
