@@ -106,13 +106,14 @@ def measure_capacity(
             except Exception:  # the labs are gone: the viewers' end is moot
                 pass
     medians = [float(np.median(s[1:])) for s in samples]
+    cpu_taken = [cpu_by_role(c0, c1) for c0, c1 in zip(cpu0, cpu1, strict=True)]
     # CPU per simulated second, by process: what one real-time lab needs alone
     per_sim_second = {
         role: float(
             np.mean(
                 [
-                    cpu_by_role(c0, c1)[role] / wall / m
-                    for c0, c1, m in zip(cpu0, cpu1, medians, strict=True)
+                    taken[role] / wall / m
+                    for taken, m in zip(cpu_taken, medians, strict=True)
                     if m > 0.05
                 ]
                 or [np.nan]

@@ -39,8 +39,9 @@ singleuser:
     # second with 8 labs on a 2-core Intel Xeon VM, 0.13-0.15 on an AMD EPYC VM
     # (up to 12 labs); with its student's 3-D view open 0.34-0.37 core (Intel)
     # and 0.24-0.31 (AMD) (bench_capacity 2026-12-18 and 2026-12-24, README "How
-    # many labs per machine"); watched and scripted (20 viewers + 50 requests/s) 0.70-0.84 core
-    # (bench_load, earlier); the Jupyter server itself is idle most of the time.
+    # many labs per machine"); watched and scripted (20 viewers + 50 requests/s)
+    # 0.70-0.84 core (bench_load, earlier); the Jupyter server itself is idle
+    # most of the time.
     # The guarantee is the watched figure; the limit lets a lab catch up.
     guarantee: 0.4
     limit: 1.0

@@ -23,18 +23,18 @@ def ray_length(
     direction: np.ndarray,
 ) -> float:
     """max t ≥ 0 with ``centre + t·direction = w[:, :-1] @ x`` and
-    ``ub_rows @ (x, t) ≤ ub_rhs`` (the last variable is t; ``w``'s last column is
-    overwritten with −direction). +inf if unbounded, −1 if even the centre is
-    infeasible."""
+    ``ub_rows @ (x, t) ≤ ub_rhs`` (the last variable is t: ``w``'s last column is
+    ignored, −direction takes its place). +inf if unbounded, −1 if even the centre
+    is infeasible."""
     nv = w.shape[1]
-    w[:, -1] = -direction
+    a_eq = np.c_[w[:, :-1], -direction]
     cost = np.zeros(nv)
     cost[-1] = -1.0
     res = linprog(
         cost,
         A_ub=np.array(ub_rows),
         b_ub=np.array(ub_rhs),
-        A_eq=w,
+        A_eq=a_eq,
         b_eq=centre,
         bounds=[(None, None)] * (nv - 1) + [(0.0, None)],
         method="highs",

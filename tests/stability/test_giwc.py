@@ -139,7 +139,7 @@ def corner_force_lp(
 
     +inf if unbounded, −1 if the centre itself is infeasible.
     """
-    blocks_eq, ub_rows, ub_rhs = [], [], []
+    ub_rows, ub_rhs = [], []
     nvars = sum(3 * (1 if c.is_point else 4) + (c.torsion == "paper") for c in contacts)
     col = 0
     w = np.zeros((6, nvars + 1))
@@ -168,7 +168,6 @@ def corner_force_lp(
         if c.torsion == "paper":
             w[3:, col] = c.rotation[:, 2]  # free yaw torque about the normal
             col += 1
-    del blocks_eq
     return ray_length(w, ub_rows, ub_rhs, centre, direction)
 
 
