@@ -346,6 +346,7 @@ class BalanceController(ContactConfiguration):
         com_xy = self.dyn.com[:2]
         forces = result.forces.tolist()
         wrenches = self.compliances.wrenches
+        law = self.compliances.law_wrenches
         return self._set_diagnostics(
             ControllerDiagnostics(
                 mode=self.mode,
@@ -375,6 +376,9 @@ class BalanceController(ContactConfiguration):
                 interaction_wrenches={
                     n: tuple(wrenches[j].tolist())
                     for j, n in enumerate(self.interacting)
+                },
+                law_interaction_wrenches={
+                    n: tuple(law[j].tolist()) for j, n in enumerate(self.interacting)
                 },
                 actuation_aware=self.actuation_aware,
                 normal_force_caps=self.normal_force_caps(),

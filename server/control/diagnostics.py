@@ -105,7 +105,12 @@ class ControllerDiagnostics:
     candidate_potentials: Mapping[str, float] | None = None
     """H at the CoM of each candidate configuration (names joined by ``+``)."""
     interaction_wrenches: Mapping[str, Wrench] | None = None
-    """F_int of each interacting end-effector, at its frame origin."""
+    """F_int of each interacting end-effector, at its frame origin: −F_cmd, what
+    its spring commands (the torques of eq. 7 make it)."""
+    law_interaction_wrenches: Mapping[str, Wrench] | None = None
+    """F_int as the balancing law counts it in the GIWC (eq. 9, 12), at the frame
+    origin: −F_cmd, or blended with the F/T reading while a limb gives way (its
+    spring has yielded, so −F_cmd no longer carries the push)."""
     actuation_aware: bool = False
     """The contact sets include the limbs' actuation sets (eq. A2)."""
     normal_force_caps: Mapping[str, float | None] | None = None
@@ -150,6 +155,7 @@ class ControllerDiagnostics:
             "switch": self.switch.as_json() if self.switch is not None else None,
             "candidate_potentials": dict(self.candidate_potentials or {}),
             "interaction_wrenches": _lists(self.interaction_wrenches),
+            "law_interaction_wrenches": _lists(self.law_interaction_wrenches),
             "actuation_aware": self.actuation_aware,
             "normal_force_caps": dict(self.normal_force_caps or {}),
             "limb_torque_ratios": dict(self.limb_torque_ratios or {}),

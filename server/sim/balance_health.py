@@ -277,7 +277,7 @@ class BalanceWatch:
                         "foot_slip",
                         f"{c.name.replace('_', ' ')} slid {1000 * slid:.0f} mm and "
                         f"turned {turned:+.1f}° since it was placed: the controller's "
-                        "contact no longer matches the sole",
+                        "contact no longer matches the sole (Reset puts it back)",
                         self._placed_time,
                         "danger" if abs(turned) > 5.0 or slid > 0.02 else "warning",
                     )

@@ -25,7 +25,8 @@ KEYS = (
     "mode balancing interacting potential margin feasible qp_status slack_norm "
     "qp_iterations tick_us dynamics_us potential_us qp_us torques_us com_force "
     "com_desired k_b contact_wrenches switch candidate_potentials "
-    "interaction_wrenches actuation_aware normal_force_caps limb_torque_ratios"
+    "interaction_wrenches law_interaction_wrenches actuation_aware normal_force_caps "
+    "limb_torque_ratios"
 ).split()
 """The keys the panel, the API and the plots read, in the order they were built."""
 

@@ -29,6 +29,7 @@ from server.view.overlays.geometry import (
     wrench_at_origin,
 )
 from server.view.overlays.toggles import SPECS, Overlays
+from server.view.panel.status_text import combined_margin, margin_bar_html
 from server.view.pose_streaming import PoseWriter, quat_multiply, relative_poses
 
 TOL = {
@@ -98,6 +99,46 @@ def test_frame_agrees_with_the_controller(standing: Simulation) -> None:
     assert source == "api"
     hand = standing.model.body(standing.scene.body_aliases["right_hand"]).id
     np.testing.assert_allclose(point, standing.data.xpos[hand], atol=1e-9)
+
+
+def test_frame_agrees_with_the_controller_while_an_arm_gives_way(
+    models: RobotModels,
+) -> None:
+    """−100 N on the right hand at once: the arm saturates and its spring yields,
+    so its commanded F_int no longer carries the pull; the balancing law counts
+    the F/T reading instead. The view's margin (the status bar's) must be the
+    controller's, not the −200 N of the commanded wrenches alone, which read "none:
+    it can tip over (0 N to spare)" while the robot stood."""
+    sim = Simulation(models)
+    sim.load_scenario("standing")
+    sim.step(500)
+    sim.add_force("right_hand", [-100.0, 0.0, 0.0])
+    sim.step(8000)
+    snap = sim.snapshot
+    assert snap.status == "standing"
+    ctrl = sim.balance_controller
+    law = snap.controller.law_interaction_wrenches
+    assert law is not None and snap.controller.interaction_wrenches is not None
+    # the arm gave way: what the law counts differs from −F_cmd by the pull
+    gap = np.subtract(
+        law["right_hand"], snap.controller.interaction_wrenches["right_hand"]
+    )
+    assert gap[0] < -50.0
+    sites = SiteTable.from_description(sim.scene_description)
+    stance = Stance.from_contacts(tuple(ctrl.contacts), ctrl.potential.giwc, ctrl.mass)
+    frame = derive_frame(snap, sites, stance, ctrl.k_b)
+    np.testing.assert_allclose(
+        frame.w_int_at_origin,
+        ctrl.potential.interaction_wrench_at_origin,
+        atol=TOL["model_wrench"],
+    )
+    assert frame.margin == pytest.approx(snap.controller.margin, rel=1e-6)
+    assert frame.margin > 0
+    # what the student reads: newtons to spare, and where to look
+    margin, ratio = combined_margin(frame.margin, frame.margin_ratio, snap.health)
+    assert margin is not None and margin >= 1.0
+    words = margin_bar_html(margin, ratio, fallen=False)
+    assert "tip over" not in words and f"({margin:.0f} N to spare)" in words
 
 
 def test_overlay_toggles_hide_their_nodes(standing: Simulation) -> None:

@@ -96,7 +96,9 @@ class Frame:
     time: float
     com: FloatArray
     w_int_at_origin: FloatArray
-    """(6,) interaction wrenches on the robot (controller's, commanded) at origin."""
+    """(6,) interaction wrenches on the robot at the origin, as the balancing law
+    counts them (commanded, or blended with the F/T reading while a limb gives
+    way)."""
     margin: float
     """min d_i [N] at the CoM (> 0 inside the GIWC)."""
     margin_ratio: float
@@ -163,9 +165,12 @@ def _interaction_wrenches(
     snap: StateSnapshot, sites: SiteTable
 ) -> tuple[FloatArray, FloatArray, dict[str, FloatArray], FloatArray]:
     """The interaction wrenches (commanded F_int on the robot) at the hand frames:
-    points, forces, force by end-effector and their total at the origin."""
-    hand_pts, hand_f, by_name, pairs = [], [], {}, []
-    for name, wrench in (snap.controller.interaction_wrenches or {}).items():
+    points, forces, force by end-effector, and the total at the origin of the ones
+    the balancing law counts (the commanded ones, or blended with the F/T reading
+    while a limb gives way: the margin and H the controller sees)."""
+    ctrl = snap.controller
+    hand_pts, hand_f, by_name, positions = [], [], {}, {}
+    for name, wrench in (ctrl.interaction_wrenches or {}).items():
         p = sites.site_position(snap, name)
         if p is None:
             continue
@@ -173,7 +178,13 @@ def _interaction_wrenches(
         hand_pts.append(p)
         hand_f.append(w[:3])
         by_name[name] = w[:3]
-        pairs.append((p, w))
+        positions[name] = p
+    law = ctrl.law_interaction_wrenches or ctrl.interaction_wrenches or {}
+    pairs = [
+        (positions[name], np.asarray(w, dtype=float))
+        for name, w in law.items()
+        if name in positions
+    ]
     w_int = total_wrench_at_origin(pairs)
     return _as_array(hand_pts, 3), _as_array(hand_f, 3), by_name, w_int
 
