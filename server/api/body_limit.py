@@ -15,7 +15,9 @@ class BodySizeLimit:
 
     Checks the declared Content-Length first, then counts a chunked body while
     buffering it (at most ``limit`` bytes are ever held), so the app never sees an
-    oversized body whatever the client declares.
+    oversized body whatever the client declares. A client that goes away before
+    its body is complete gets nothing run: a truncated body is not a request (its
+    first bytes can be valid JSON, ``{}`` of a longer one).
     """
 
     def __init__(self, app: Any, limit: int = MAX_BODY_BYTES) -> None:
@@ -37,7 +39,7 @@ class BodySizeLimit:
         while more:
             message = await receive()
             if message["type"] != "http.request":
-                break  # client went away: let the app see the disconnect
+                return  # the client went away mid-body: nobody to answer
             chunk = message.get("body", b"")
             size += len(chunk)
             if size > self.limit:

@@ -420,6 +420,31 @@ def test_oversized_bodies_get_413(fuzzer: Fuzzer) -> None:
     assert fuzzer.send("POST", "/api/scenario", content=near).status_code == 422
 
 
+def test_a_body_cut_short_runs_nothing(fuzzer: Fuzzer) -> None:
+    """The client declares more bytes than it sends, then goes away: the first
+    bytes are a valid body (``{}`` resumes the paused lab, a whole force is
+    pushed), but a body that never finished is not a request."""
+    port = fuzzer.lab.config.api_port
+    before = fingerprint(fuzzer.sim)
+    for path, body in (
+        (b"/api/resume", b"{}"),
+        (b"/api/forces", b'{"body": "right_hand", "force": [5, 0, 0]}'),
+    ):
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+            sock.sendall(
+                b"POST " + path + b" HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                b"Content-Type: application/json\r\nX-Requested-With: test\r\n"
+                b"Content-Length: " + str(len(body) + 40).encode() + b"\r\n\r\n" + body
+            )
+            sock.shutdown(socket.SHUT_WR)  # the rest never comes
+            assert sock.recv(4096) == b""  # no answer: the connection closes
+    assert fingerprint(fuzzer.sim) == before
+    # the same bytes, whole, do run (the test can fail)
+    assert fuzzer.client.post("/api/resume", json={}).status_code == 200
+    assert fingerprint(fuzzer.sim) != before
+    fuzzer.restore()
+
+
 def test_unknown_routes_and_methods(fuzzer: Fuzzer) -> None:
     for method, path in [
         ("GET", "/api/nope"),
