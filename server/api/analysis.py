@@ -115,11 +115,17 @@ MAX_EXACT_CONTACTS = 2
 """The exact GIWC takes ~0.1–0.5 s for 2 contacts and seconds for 3: refused."""
 MAX_INTERACTIONS = 16
 
-Coordinate = Annotated[float, Field(ge=-100.0, le=100.0, description="[m]")]
-RotationEntry = Annotated[float, Field(ge=-1.001, le=1.001)]
-Extent = Annotated[float, Field(ge=0.0, le=2.0, description="[m]")]
-ForceComponent = Annotated[float, Field(ge=-1e5, le=1e5, description="[N]")]
-TorqueComponent = Annotated[float, Field(ge=-1e5, le=1e5, description="[N·m]")]
+Coordinate = Annotated[
+    float, Field(ge=-100.0, le=100.0, strict=True, description="[m]")
+]
+RotationEntry = Annotated[float, Field(ge=-1.001, le=1.001, strict=True)]
+Extent = Annotated[float, Field(ge=0.0, le=2.0, strict=True, description="[m]")]
+ForceComponent = Annotated[
+    float, Field(ge=-1e5, le=1e5, strict=True, description="[N]")
+]
+TorqueComponent = Annotated[
+    float, Field(ge=-1e5, le=1e5, strict=True, description="[N·m]")
+]
 Vector3 = tuple[Coordinate, Coordinate, Coordinate]
 RotationRow = tuple[RotationEntry, RotationEntry, RotationEntry]
 
@@ -137,11 +143,14 @@ class ContactIn(_Strict):
         description="world-from-contact, z = normal into the robot (orthonormal)"
     )
     half_extents: tuple[Extent, Extent]
-    friction: float = Field(gt=0.0, le=5.0)
-    min_normal_force: float = Field(default=0.0, ge=0.0, le=1e5, description="[N]")
+    friction: float = Field(gt=0.0, le=5.0, strict=True)
+    min_normal_force: float = Field(
+        default=0.0, ge=0.0, le=1e5, strict=True, description="[N]"
+    )
     max_normal_force: float | None = Field(
         default=None,
         gt=0.0,
+        strict=True,
         le=1e5,
         description=(
             f"[N]; null = unbounded. At most {MAX_BOUNDED_CONTACTS} contacts of a "
@@ -232,7 +241,11 @@ class EquilibriumRequest(_Strict):
         ),
     )
     mass: float | None = Field(
-        default=None, gt=0.0, le=1000.0, description="[kg]; required with contacts"
+        default=None,
+        gt=0.0,
+        le=1000.0,
+        strict=True,
+        description="[kg]; required with contacts",
     )
     com: Vector3 | None = Field(default=None, description="required with contacts")
     interaction_wrenches: list[InteractionIn] = Field(

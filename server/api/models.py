@@ -43,7 +43,8 @@ class EmptyBody(StrictModel):
     """No fields; an empty JSON object or no body at all."""
 
 
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False, strict=True)]
+"""A JSON number: strings ("2") and booleans (true) are refused, not converted."""
 Vector3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
 
 
@@ -118,6 +119,7 @@ class SimulationSettings(StrictModel):
         ge=0.0,
         le=MAX_FACTOR,
         allow_inf_nan=False,
+        strict=True,
         description=f"0 = as fast as possible, else in [{MIN_FACTOR:g}, "
         f"{MAX_FACTOR:g}] (simulated seconds per wall second)",
     )

@@ -420,6 +420,30 @@ def test_oversized_bodies_get_413(fuzzer: Fuzzer) -> None:
     assert fuzzer.send("POST", "/api/scenario", content=near).status_code == 422
 
 
+@pytest.mark.parametrize(
+    ("path", "raw"),
+    [
+        ("/api/controller", b'{"gains": {"com_stiffness_xy": true}}'),
+        ("/api/controller", b'{"gains": {"com_stiffness_xy": "1500"}}'),
+        ("/api/simulation", b'{"realtime_factor": "2"}'),
+        ("/api/simulation", b'{"realtime_factor": true}'),
+        ("/api/forces", b'{"body": "torso", "force": ["10", 0, 0]}'),
+        ("/api/forces", b'{"body": "torso", "force": [true, 0, 0]}'),
+        ("/api/forces", b'{"body": "torso", "force": [10, 0, 0], "duration": "1"}'),
+        (
+            "/api/end_effectors/move",
+            b'{"end_effector": "right_hand", "target": [0, 0, 1], "duration": "2"}',
+        ),
+    ],
+)
+def test_numbers_must_be_json_numbers(fuzzer: Fuzzer, path: str, raw: bytes) -> None:
+    """A string or a boolean where a number belongs is refused (422, naming the
+    field), not converted: ``true`` had set the CoM stiffness to 1 N/m."""
+    response = fuzzer.send("POST", path, content=raw)  # asserts: nothing changed
+    assert response.status_code == 422, response.text
+    assert "valid number" in response.json()["detail"]
+
+
 def test_a_body_cut_short_runs_nothing(fuzzer: Fuzzer) -> None:
     """The client declares more bytes than it sends, then goes away: the first
     bytes are a valid body (``{}`` resumes the paused lab, a whole force is
