@@ -16,8 +16,14 @@ import logging
 import threading
 import time
 
-CLIENT_CAUSED = ("websockets", "websockets.server", "websockets.asyncio.server")
-"""Loggers whose records a remote client can cause (bad frames, bad handshakes)."""
+CLIENT_CAUSED = (
+    "websockets",
+    "websockets.server",
+    "websockets.asyncio.server",
+    "server.view.origin_check",
+)
+"""Loggers whose records a remote client can cause (bad frames, bad handshakes,
+refused upgrades)."""
 
 
 class RateLimit(logging.Filter):

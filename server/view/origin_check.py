@@ -18,6 +18,15 @@ with HTTP 403, a websocket upgrade whose ``Origin`` is present and not one of:
 A missing ``Origin`` (scripts, the tests' raw clients) is allowed: only browsers
 send it, and a script needs no browser's help to connect.
 
+Two more refusals at the same door, both things a client can do at will:
+
+* an upgrade that does not offer this viser's subprotocol (``viser-v<version>``)
+  gets HTTP 400 naming the version (viser itself would print a line per attempt,
+  outside the lab's log limits: 800 lines a second from one script);
+* a frame over :data:`MAX_CLIENT_FRAME_BYTES` closes its connection (1009): viser
+  accepts 50 MiB for a rendered image sent back on request, which the lab never
+  asks for, and two dozen such frames had left the view process 2 GiB larger.
+
 viser internals relied on (viser 1.1.1): viser/infra/_infra.py starts its server
 with ``websockets.asyncio.server.serve(..., process_request=...)`` inside
 ``ViserServer()``; :func:`start_viser` replaces that function for the duration of
@@ -42,6 +51,10 @@ from server.core.hosts import LOCAL_HOSTS, WILDCARD_HOSTS, host_of, is_ip
 
 log = logging.getLogger(__name__)
 
+
+MAX_CLIENT_FRAME_BYTES = 1 << 20
+"""Largest websocket message a viewer may send [bytes]: a browser's largest (a
+GUI text value, a camera update) is a few KiB."""
 
 _PATCH_LOCK = threading.Lock()
 """One ViserServer construction with the patched ``serve`` at a time."""
@@ -125,6 +138,7 @@ def start_viser(host: str, port: int, policy: OriginPolicy) -> viser.ViserServer
 
     def serve(*args: Any, **kwargs: Any) -> Any:
         kwargs["process_request"] = _checking(policy, kwargs.get("process_request"))
+        kwargs["max_size"] = MAX_CLIENT_FRAME_BYTES
         hooked.append(True)
         return original(*args, **kwargs)
 
@@ -161,9 +175,30 @@ def _checking(policy: OriginPolicy, inner: Any) -> Any:
                     f"Origin {origin} is not allowed to open the lab's 3-D view "
                     "(start the lab with --allowed-origin for a proxy's host name)\n",
                 )
+            if not _speaks_this_viser(headers):
+                log.warning("3-D view: websocket of another viser version refused")
+                return connection.respond(
+                    HTTPStatus.BAD_REQUEST,
+                    f"this 3-D view speaks viser-v{viser.__version__}: reload the "
+                    "page (it was loaded from another version of the lab)\n",
+                )
         return None if inner is None else inner(connection, request)
 
     return process_request
+
+
+def _speaks_this_viser(headers: Any) -> bool:
+    """The first ``viser-v…`` subprotocol offered (the one viser picks) is ours."""
+    try:
+        offered = [
+            p.strip()
+            for value in headers.get_all("Sec-WebSocket-Protocol")
+            for p in str(value).split(",")
+        ]
+    except Exception:  # noqa: BLE001 - unreadable headers: refuse
+        return False
+    first = next((p for p in offered if p.startswith("viser-v")), None)
+    return first == f"viser-v{viser.__version__}"
 
 
 def _origin_text(scheme: str, host: str, port: int | None) -> str:
