@@ -13,6 +13,7 @@ import logging
 from collections.abc import AsyncIterator, Sequence
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import asdict
+from html import escape as html_escape
 from typing import Any
 
 from fastapi import APIRouter, Body, FastAPI, Request
@@ -412,10 +413,17 @@ def _mount_web(app: FastAPI) -> None:
         port = request.app.state.viser_port
         # a JS string literal: escape quotes, and "<" so it cannot end the script
         view_url = json.dumps(request.app.state.view_url or "")[1:-1]
+        # behind a proxy at a prefix the page's own links keep the prefix, and the
+        # curl examples name the address the reader used (the Host header passed
+        # the host check; escaped all the same)
+        root = html_escape(request.scope.get("root_path", "").rstrip("/"))
+        api_base = html_escape(str(request.base_url).rstrip("/"))
         html = (
             index.read_text()
             .replace("{{VISER_PORT}}", str(port or 8080))
             .replace("{{VIEW_URL}}", view_url.replace("<", "\\u003c"))
+            .replace("{{ROOT}}", root)
+            .replace("{{API_BASE}}", api_base)
         )
         return HTMLResponse(html.replace("{{LESSONS}}", lessons_html()))
 

@@ -11,6 +11,7 @@ of its own: s01 reads its token from a file, s02 from standard input.
 from __future__ import annotations
 
 import io
+import re
 import secrets
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -118,6 +119,15 @@ def test_landing_page_and_docs_load_under_the_prefix(deployment: Deployment) -> 
     landing = httpx.get(f"{base}/s01/", timeout=10)
     assert landing.status_code == 200 and "text/html" in landing.headers["content-type"]
     assert 'a.href = "view/"' in landing.text  # --view-url: the link to the 3-D view
+    # the page's own links keep the prefix (they had led to the proxy's root)
+    links = re.findall(r'(?:href|src)="([^"#{]+)"', landing.text)
+    assert links and all(link.startswith("/s01/") for link in links), links
+    for link in links:
+        reply = httpx.get(f"{base}{link}", timeout=10)
+        assert reply.status_code == 200 and reply.content, link
+    # the curl examples name the address the reader used
+    shown = re.findall(r"curl -s (?:-X \w+ )?(\S+)/api/", landing.text)
+    assert shown and set(shown) == {f"{base}/s01"}, shown
     docs = httpx.get(f"{base}/s01/docs", timeout=10)
     assert docs.status_code == 200 and "/s01/openapi.json" in docs.text
     schema = httpx.get(f"{base}/s01/openapi.json", timeout=10)
