@@ -106,9 +106,9 @@ def upright_wrench(
     return (fz, ko * ex - do * wx, ko * ey - do * wy, mz)
 
 
-def gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:
-    """k_b of eq. (15) such that k_b ∇²H at the optimum of H (no interaction) has
-    its largest eigenvalue equal to the CoM stiffness K_xy [N/m]."""
+def optimum_curvature(potential: BalancePotential) -> float:
+    """The largest eigenvalue of ∇²H at the optimum of H without interaction
+    [1/(N·m²)]: fixed for a potential (its GIWC), whatever the load."""
     saved = potential.interaction_wrench_at_origin
     potential.update_interaction(())
     try:
@@ -117,7 +117,17 @@ def gradient_gain(potential: BalancePotential, stiffness_xy: float) -> float:
             raise ControlError("No CoM position balances the robot on these contacts")
         # the Hessian too without interaction (evaluated after restoring it, a
         # configuration set under a load got a gain 25 times too small)
-        largest = float(np.linalg.eigvalsh(potential.hessian(optimum.com_xy))[-1])
+        return float(np.linalg.eigvalsh(potential.hessian(optimum.com_xy))[-1])
     finally:
         potential.update_interaction_wrench_at_origin(saved)
+
+
+def gradient_gain(
+    potential: BalancePotential, stiffness_xy: float, curvature: float | None = None
+) -> float:
+    """k_b of eq. (15) such that k_b ∇²H at the optimum of H (no interaction) has
+    its largest eigenvalue equal to the CoM stiffness K_xy [N/m]; ``curvature``:
+    :func:`optimum_curvature` of ``potential`` if already known (it costs an
+    argmin, ≈ 1.6 ms)."""
+    largest = optimum_curvature(potential) if curvature is None else curvature
     return stiffness_xy / max(largest, 1e-12)

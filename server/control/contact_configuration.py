@@ -36,7 +36,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from server.control.com_law import gradient_gain
+from server.control.com_law import gradient_gain, optimum_curvature
 from server.control.config import BalanceGains, EndEffector, Mode, checked_mode
 from server.control.contact_switching import ContactSwitch, plan_switch
 from server.control.interaction_compliance import InteractionCompliances
@@ -88,6 +88,10 @@ class ContactConfiguration:
         self.potential: BalancePotential | None = None
         self.k_b = 0.0
         """Gradient gain k_b of eq. (15) [N²·m]."""
+        self._curvature: tuple[BalancePotential, float] | None = None
+        """(potential, its :func:`optimum_curvature`): a new CoM stiffness costs a
+        division, not an argmin (a script setting it 200 times a second had
+        halved the simulation's speed)."""
         self.switch: ContactSwitch | None = None
         """The running switch (Algorithm 1), or None."""
         self._switch_union: tuple[str, ...] = ()
@@ -193,7 +197,7 @@ class ContactConfiguration:
         self.qp.set_contacts([_qp_constraint(c) for c in contacts])
         self.contacts = tuple(contacts)
         self.potential = potential
-        self.k_b = gradient_gain(potential, self.gains.com_stiffness_xy)
+        self.k_b = self._gradient_gain(potential, self.gains.com_stiffness_xy)
         self.actuation_rebuilds += 1
         return True
 
@@ -226,7 +230,7 @@ class ContactConfiguration:
             potential = self.potential_of(contacts)
         else:
             contacts, potential = prepared
-        k_b = gradient_gain(potential, self.gains.com_stiffness_xy)
+        k_b = self._gradient_gain(potential, self.gains.com_stiffness_xy)
         self.qp.set_contacts([_qp_constraint(c) for c in contacts])
         self.balancing = tuple(balancing)
         self.interacting = tuple(n for n in interacting if n not in balancing)
@@ -312,8 +316,15 @@ class ContactConfiguration:
     def set_gains(self, changes: dict[str, float]) -> None:
         gains = self.gains.updated(changes)
         if "com_stiffness_xy" in changes and self.potential is not None:
-            self.k_b = gradient_gain(self.potential, gains.com_stiffness_xy)
+            self.k_b = self._gradient_gain(self.potential, gains.com_stiffness_xy)
         self.gains = gains
+
+    def _gradient_gain(self, potential: BalancePotential, stiffness_xy: float) -> float:
+        """:func:`gradient_gain`, the potential's curvature computed once."""
+        cached = self._curvature
+        if cached is None or cached[0] is not potential:
+            cached = self._curvature = (potential, optimum_curvature(potential))
+        return gradient_gain(potential, stiffness_xy, cached[1])
 
 
 def _moved(old: Contact, new: Contact) -> bool:

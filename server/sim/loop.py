@@ -288,10 +288,9 @@ class Simulation:
 
     def set_realtime_factor(self, factor: float) -> None:
         try:
-            self.pacer.target = check_factor(factor)
+            self.pacer.set_target(check_factor(factor), self.data.time)
         except ValueError as exc:
             raise CommandError(str(exc)) from None
-        self._reanchor()
 
     def configure_controller(
         self,
@@ -396,7 +395,7 @@ class Simulation:
         log.info("Simulation thread stopped at t = %.3f s", self.data.time)
 
     def _iteration(self) -> None:
-        """Commands, then a tick (unless paused), then pacing."""
+        """Commands, then pacing, then a tick (unless paused or a burst ahead)."""
         if self.suspended:  # idle: wake for commands now and then, else sleep
             self._parked.set()
             self._awake.wait(SUSPENDED_POLL)
@@ -408,8 +407,9 @@ class Simulation:
             self.pacer.measure(self.data.time)
             self._commands.arrived.wait(0.005)  # a command ends the wait
             return
+        if self.pacer.pace(self.data.time):
+            return  # a burst ahead: slept (a command may end it early), no tick
         self._tick()
-        self.pacer.pace(self.data.time)
 
     def _drain_commands(self) -> None:
         # the caller reads the state its command made: publish before answering

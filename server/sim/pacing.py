@@ -81,15 +81,35 @@ class Pacer:
         self.burst = float(seconds)
 
     def reanchor(self, sim_time: float) -> None:
-        """Pace from here (after a pause, a reset, a new target)."""
-        self._anchor = (time.monotonic(), sim_time)
+        """Pace from here (after a pause, a reset, a new target), keeping the lead
+        the loop has run ahead of the wall clock: forgiving it on every re-anchor
+        let a script that set the factor 300 times a second run the lab at 3 ×."""
+        self._anchor = (time.monotonic() + self._lead(sim_time), sim_time)
 
-    def pace(self, sim_time: float) -> None:
+    def set_target(self, factor: float, sim_time: float) -> None:
+        """A new real-time factor from ``sim_time`` on (the lead kept, as it was
+        run at the old factor)."""
+        lead = self._lead(sim_time)
+        self.target = float(factor)
+        self._anchor = (time.monotonic() + lead, sim_time)
+
+    def _lead(self, sim_time: float) -> float:
+        """How far [wall s] ``sim_time`` is ahead of the wall clock at the current
+        anchor; 0 when behind, unpaced, or after a jump back (a reset)."""
+        if self.target <= 0:
+            return 0.0
+        wall0, sim0 = self._anchor
+        return max(0.0, (sim_time - sim0) / self.target - (time.monotonic() - wall0))
+
+    def pace(self, sim_time: float) -> bool:
         """Sleep until the wall clock has caught up with ``sim_time`` once the loop
-        is a burst ahead (or until ``wake`` is set)."""
+        is a burst ahead (or until ``wake`` is set). True when it was a burst
+        ahead: the caller serves its commands and asks again before the next
+        tick (woken early, it may still be ahead; ticking on after each wake let
+        a stream of commands run the lab at several times real time)."""
         if self.target <= 0:
             self.measure(sim_time)
-            return
+            return False
         wall0, sim0 = self._anchor
         ahead = (sim_time - sim0) / self.target - (time.monotonic() - wall0)
         if ahead > self.burst:
@@ -98,10 +118,12 @@ class Pacer:
             # would be off by up to burst / 0.5 s (4 % at 20 ms)
             self.measure(sim_time)
             self._wake.wait(min(ahead, MAX_SLEEP))
-        elif ahead < 0:  # behind: no bursts, the loop runs on
+            return True
+        if ahead < 0:  # behind: no bursts, the loop runs on
             self.measure(sim_time)
             if ahead < -MAX_LATENESS:
                 self.reanchor(sim_time)
+        return False
 
     def measure(self, sim_time: float) -> None:
         now = time.monotonic()

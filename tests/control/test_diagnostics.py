@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from server.control.balance_controller import BalanceController
+from server.control.com_law import gradient_gain
 from server.control.config import MODES, BalanceGains, EndEffector
 from server.control.diagnostics import ControllerDiagnostics
 from server.core.errors import BalanceLabError, ControlError
@@ -131,3 +132,21 @@ def test_view_and_api_modules_import_no_solver() -> None:
     )
     root = Path(__file__).resolve().parents[2]
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root)
+
+
+def test_a_new_com_stiffness_gives_the_gain_computed_afresh(
+    ctrl: BalanceController,
+) -> None:
+    """k_b (eq. 15) after a stiffness change is the one gradient_gain computes
+    from scratch (the potential's curvature is kept between changes, not k_b), and
+    a new stance's potential gets its own."""
+    tick(ctrl)
+    for stiffness in (800.0, 2200.0, 1500.0):
+        ctrl.set_gains({"com_stiffness_xy": stiffness})
+        assert ctrl.k_b == pytest.approx(
+            gradient_gain(ctrl.potential, stiffness), rel=1e-12
+        )
+    ctrl.set_contact_configuration(["left_foot"], ["right_foot"])
+    assert ctrl.k_b == pytest.approx(gradient_gain(ctrl.potential, 1500.0), rel=1e-12)
+    ctrl.set_gains({"com_stiffness_xy": 700.0})
+    assert ctrl.k_b == pytest.approx(gradient_gain(ctrl.potential, 700.0), rel=1e-12)

@@ -120,3 +120,38 @@ def test_an_unwatched_simulation_paces_in_long_bursts_and_answers_commands(
         assert sim.pacer.burst == WATCHED_BURST
     finally:
         sim.stop()
+
+
+@pytest.mark.parametrize("again", ["set_target", "reanchor"])
+def test_re_anchoring_does_not_forgive_the_lead(again: str) -> None:
+    """A new factor (or a pause/resume) re-anchors the pacing clock; if that
+    forgave the burst the loop had run ahead, a script setting the factor 300
+    times a second ran the lab at 3 × real time."""
+    pacer = Pacer(1.0)
+    pacer.set_burst(UNWATCHED_BURST)
+    seconds, sim_time = 1.0, 0.0
+    pacer.reanchor(sim_time)
+    start = time.monotonic()
+    while sim_time < seconds:
+        sim_time += DT
+        pacer.pace(sim_time)
+        if again == "set_target":
+            pacer.set_target(1.0, sim_time)
+        else:
+            pacer.reanchor(sim_time)
+    assert time.monotonic() - start >= seconds - UNWATCHED_BURST - DT
+
+
+def test_a_flood_of_factor_commands_keeps_real_time(models: RobotModels) -> None:
+    sim = Simulation(models, realtime_factor=1.0)
+    sim.set_watched(False)
+    sim.start()
+    try:
+        time.sleep(0.3)
+        t0, w0 = sim.submit(lambda s: s.data.time), time.monotonic()
+        while time.monotonic() - w0 < 2.0:
+            sim.submit(lambda s: s.set_realtime_factor(1.0))
+        rate = (sim.submit(lambda s: s.data.time) - t0) / (time.monotonic() - w0)
+        assert rate < 1.1, rate
+    finally:
+        sim.stop()
