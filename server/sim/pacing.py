@@ -6,7 +6,8 @@ possible). The loop runs in bursts: it sleeps only once it is :attr:`Pacer.burst
 ahead of the wall clock (2 ms while a viewer watches, 20 ms while nobody does), and
 forgives lateness larger than 0.1 s instead of racing to catch up. A sleep ends
 early when the ``wake`` event is set (a command came in), so a longer burst does
-not delay commands.
+not delay commands; the loop then serves the command and sleeps on (a stream of
+commands must not run it faster), and a re-anchor keeps the lead it had run ahead.
 
 Why bursts: every sleep hands the CPU to another process (or, on a VM, back to the
 hypervisor), and the next tick starts with cold caches. With 8 labs on 2 cores,
