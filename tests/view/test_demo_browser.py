@@ -436,7 +436,7 @@ def test_contact_switch_button_starts_the_switch(
         wall.wait_for(timeout=15_000)
         switch = button(page, label)
         wait_for(lambda: switch.count() and switch.is_disabled(), 20, "disabled")
-        page.get_by_text("not in contact: right_hand", exact=False).first.wait_for(
+        page.get_by_text("not in contact: right hand", exact=False).first.wait_for(
             timeout=15_000
         )
         wall.click(force=True)  # the scenario's own move (t = 0.5 s) goes there too

@@ -276,7 +276,7 @@ class ScenarioControls:
         configuration = (*feet, hand)
         if any(set(e.configuration) == set(configuration) for e in entries):
             return []
-        reason = f'not in contact: {hand} (press "{self._move_text}")'
+        reason = f'not in contact: {short_name(hand)} (press "{self._move_text}")'
         return [Candidate(configuration, False, reason)]
 
     def show_contacts(self, state: ContactState) -> None:
