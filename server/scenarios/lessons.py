@@ -151,11 +151,14 @@ EXERCISES: tuple[Lesson, ...] = (
         """1. Switch on *Support polygon*, *CoM region* and *Level sets of H*.
 2. In *External forces*, pick ``right_hand`` and move **Fx** to −80 N (the hand
    is pulled backwards): the blue CoM region and the level sets slide forward, and
-   the CoM follows them (about 5 cm); TALOS holds it for minutes. At −100 N the
-   right elbow and wrist sit at their torque limits: the arm cannot hold this, so
-   it gives way and swings back, the pull turns TALOS on its heels (10–25°),
-   and then it stands for minutes. The status block says so (*About to give
-   way*: the right arm at its limits, the hand giving way). A little more at once
+   the CoM follows them (about 5 cm). Already here the right wrist sits at its
+   torque limit: the arm cannot hold the pull, so it gives way and swings back,
+   and the balance counts the force the hand's F/T sensor feels instead; TALOS
+   holds it for minutes. The status block says so (*About to give way*: the right
+   arm at its limits, the hand giving way; the margin bar red with the newtons
+   still to spare). At −100 N the
+   right elbow and wrist sit at their torque limits, the pull turns TALOS on its
+   heels (10–25°), and then it stands for minutes. A little more at once
    (−105 N) and it falls within 2 s. Grown slowly instead — 10 N more every 3 s —
    TALOS leans into it and holds −170 N, its arm stretched out behind.
 3. Shift-drag the torso gently sideways (30–50 N). The controller does not know

@@ -200,10 +200,18 @@ def test_standing_exercise_hand_pull_com_shift() -> None:
     run_for(sim, 1.0)
     com0 = sim.snapshot.com.copy()
     sim.run(AddForce("right_hand", (-pull, 0.0, 0.0), source="gui:right_hand"))
-    run_for(sim, 8.0)
+    said = set()
+    for _ in range(8):
+        run_for(sim, 1.0)
+        said |= {a.kind for a in sim.snapshot.health.alerts}
     shift = float(np.linalg.norm(sim.snapshot.com[:2] - com0[:2]))
     print(f"standing, right hand −{pull:.0f} N: CoM moved {100 * shift:.2f} cm")
     assert shift == pytest.approx(follows / 100, abs=0.01)
+    # "already here the right wrist sits at its torque limit … it gives way"
+    assert "right wrist sits at its torque limit" in " ".join(text.split())
+    assert {"joint_limit", "limb_yield"} <= said, said
+    assert "arm_right_7_joint" in sim.snapshot.health.saturated
+    assert sim.snapshot.status == "standing"
 
 
 def foot_yaw_deg(sim: Simulation, foot: str) -> float:
