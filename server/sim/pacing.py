@@ -85,22 +85,21 @@ class Pacer:
         """Pace from here (after a pause, a reset, a new target), keeping the lead
         the loop has run ahead of the wall clock: forgiving it on every re-anchor
         let a script that set the factor 300 times a second run the lab at 3 ×."""
-        self._anchor = (time.monotonic() + self._lead(sim_time), sim_time)
+        self.set_target(self.target, sim_time)
 
     def set_target(self, factor: float, sim_time: float) -> None:
-        """A new real-time factor from ``sim_time`` on (the lead kept, as it was
-        run at the old factor)."""
-        lead = self._lead(sim_time)
+        """A new real-time factor from ``sim_time`` on, re-anchored there; the lead
+        (as it was run, at the old factor) is kept: 0 when behind, unpaced,
+        or after a jump back (a reset)."""
+        lead = max(0.0, self._ahead(sim_time)) if self.target > 0 else 0.0
         self.target = float(factor)
         self._anchor = (time.monotonic() + lead, sim_time)
 
-    def _lead(self, sim_time: float) -> float:
+    def _ahead(self, sim_time: float) -> float:
         """How far [wall s] ``sim_time`` is ahead of the wall clock at the current
-        anchor; 0 when behind, unpaced, or after a jump back (a reset)."""
-        if self.target <= 0:
-            return 0.0
+        anchor (negative: behind); only while paced (``target`` > 0)."""
         wall0, sim0 = self._anchor
-        return max(0.0, (sim_time - sim0) / self.target - (time.monotonic() - wall0))
+        return (sim_time - sim0) / self.target - (time.monotonic() - wall0)
 
     def pace(self, sim_time: float) -> bool:
         """Sleep until the wall clock has caught up with ``sim_time`` once the loop
@@ -111,8 +110,7 @@ class Pacer:
         if self.target <= 0:
             self.measure(sim_time)
             return False
-        wall0, sim0 = self._anchor
-        ahead = (sim_time - sim0) / self.target - (time.monotonic() - wall0)
+        ahead = self._ahead(sim_time)
         if ahead > self.burst:
             # the real-time factor is measured at the end of a burst, the same
             # phase of the pacing each time: measured mid-burst, a 0.5 s window

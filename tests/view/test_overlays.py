@@ -23,7 +23,7 @@ from server.sim.loop import Simulation
 from server.sim.scene_geometry import scene_tree
 from server.view.drag_push import spring_force
 from server.view.live_plots import RollingSeries
-from server.view.overlays.frame import SiteTable, Stance, derive_frame
+from server.view.overlays.frame import Frame, SiteTable, Stance, derive_frame
 from server.view.overlays.geometry import (
     quat_wxyz_to_matrix,
     wrench_at_origin,
@@ -67,18 +67,28 @@ def test_sites_match_mujoco(standing: Simulation) -> None:
         )
 
 
-def test_frame_agrees_with_the_controller(standing: Simulation) -> None:
-    ctrl = standing.balance_controller
-    sites = SiteTable.from_description(standing.scene_description)
+def frame_of(sim: Simulation) -> Frame:
+    """The view's frame of ``sim``'s snapshot, on the controller's own stance."""
+    ctrl = sim.balance_controller
+    sites = SiteTable.from_description(sim.scene_description)
     stance = Stance.from_contacts(tuple(ctrl.contacts), ctrl.potential.giwc, ctrl.mass)
-    snap = standing.snapshot
-    frame = derive_frame(snap, sites, stance, ctrl.k_b)
-    # the interaction wrench rebuilt from the snapshot = the controller's own
+    return derive_frame(sim.snapshot, sites, stance, ctrl.k_b)
+
+
+def assert_the_controllers_interaction(frame: Frame, sim: Simulation) -> None:
+    """The interaction wrench rebuilt from the snapshot = the controller's own."""
     np.testing.assert_allclose(
         frame.w_int_at_origin,
-        ctrl.potential.interaction_wrench_at_origin,
+        sim.balance_controller.potential.interaction_wrench_at_origin,
         atol=TOL["model_wrench"],
     )
+
+
+def test_frame_agrees_with_the_controller(standing: Simulation) -> None:
+    ctrl = standing.balance_controller
+    snap = standing.snapshot
+    frame = frame_of(standing)
+    assert_the_controllers_interaction(frame, standing)
     assert frame.potential == pytest.approx(snap.controller.potential, rel=1e-6)
     assert frame.margin == pytest.approx(snap.controller.margin, rel=1e-6)
     # the commanded ZMP by hand from the QP's two foot wrenches
@@ -116,7 +126,6 @@ def test_frame_agrees_with_the_controller_while_an_arm_gives_way(
     sim.step(8000)
     snap = sim.snapshot
     assert snap.status == "standing"
-    ctrl = sim.balance_controller
     law = snap.controller.law_interaction_wrenches
     assert law is not None and snap.controller.interaction_wrenches is not None
     # the arm gave way: what the law counts differs from −F_cmd by the pull
@@ -124,14 +133,8 @@ def test_frame_agrees_with_the_controller_while_an_arm_gives_way(
         law["right_hand"], snap.controller.interaction_wrenches["right_hand"]
     )
     assert gap[0] < -50.0
-    sites = SiteTable.from_description(sim.scene_description)
-    stance = Stance.from_contacts(tuple(ctrl.contacts), ctrl.potential.giwc, ctrl.mass)
-    frame = derive_frame(snap, sites, stance, ctrl.k_b)
-    np.testing.assert_allclose(
-        frame.w_int_at_origin,
-        ctrl.potential.interaction_wrench_at_origin,
-        atol=TOL["model_wrench"],
-    )
+    frame = frame_of(sim)
+    assert_the_controllers_interaction(frame, sim)
     assert frame.margin == pytest.approx(snap.controller.margin, rel=1e-6)
     assert frame.margin > 0
     # what the student reads: newtons to spare, and where to look

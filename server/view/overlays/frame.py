@@ -179,10 +179,9 @@ def _interaction_wrenches(
         hand_f.append(w[:3])
         by_name[name] = w[:3]
         positions[name] = p
-    law = ctrl.law_interaction_wrenches or ctrl.interaction_wrenches or {}
     pairs = [
         (positions[name], np.asarray(w, dtype=float))
-        for name, w in law.items()
+        for name, w in (ctrl.law_interaction_wrenches or {}).items()
         if name in positions
     ]
     w_int = total_wrench_at_origin(pairs)
